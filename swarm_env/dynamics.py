@@ -1,0 +1,142 @@
+"""Robot dynamics and kinematics, batched over any leading shape ``(..., N)``.
+
+The physical state of every robot is one row of a packed array ``s`` of shape
+``(..., N, 7)``::
+
+    s[..., X]  s[..., Y]  s[..., BETA]   position of A [m] and heading β [rad]
+    s[..., Q]                             wheel angles q = (α1, α2) [rad]
+    s[..., QDOT]                          wheel speeds q̇ = (α̇1, α̇2) [rad/s]
+
+Wheel 1 is the right wheel, wheel 2 the left one. The wheel-space dynamics with the
+servomotors is eq. (26) of the paper,
+
+    [M + J] q̈ + [C(q̇) + B] q̇ + F(q̇) = u,
+
+with ``C(q̇) = a4 (α̇1 − α̇2) [[0, 1], [−1, 0]]`` (skew, as §2.4 needs) and the smoothed
+rolling resistance ``F(q̇) = f ⊙ tanh(q̇ / ε_F)``; the nonholonomic kinematics is
+
+    v_A = r (α̇1 + α̇2) / 2,   β̇ = r (α̇1 − α̇2) / (2 l),   ẋ = v_A cos β,   ẏ = v_A sin β.
+
+The wheel input ``u`` is held constant over a control period and integrated with
+classical RK4 at the physics step ``dt``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .params import Coefficients
+
+X, Y, BETA = 0, 1, 2
+Q = slice(3, 5)
+QDOT = slice(5, 7)
+POS = slice(0, 2)
+STATE_DIM = 7
+
+__all__ = [
+    "X",
+    "Y",
+    "BETA",
+    "Q",
+    "QDOT",
+    "POS",
+    "STATE_DIM",
+    "wheel_to_body",
+    "body_to_wheel",
+    "coriolis_matrix",
+    "friction",
+    "wheel_acceleration",
+    "derivative",
+    "rk4",
+    "clip_input",
+    "kinetic_energy",
+    "wrap_angle",
+]
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Wrap angles to ``(−π, π]`` [rad]."""
+    w = np.remainder(a + np.pi, 2.0 * np.pi) - np.pi
+    return np.where(w == -np.pi, np.pi, w)
+
+
+def wheel_to_body(q_dot: np.ndarray, r: float, l: float) -> tuple[np.ndarray, np.ndarray]:
+    """Forward kinematics: wheel speeds ``(..., 2)`` to ``(v_A [m/s], β̇ [rad/s])``."""
+    w1, w2 = q_dot[..., 0], q_dot[..., 1]
+    return 0.5 * r * (w1 + w2), r * (w1 - w2) / (2.0 * l)
+
+
+def body_to_wheel(u_v: np.ndarray, u_beta: np.ndarray, r: float, l: float) -> np.ndarray:
+    """Eq. (21): desired wheel speeds ``(..., 2)`` [rad/s] from ``u_v`` [m/s], ``u_β`` [rad/s]."""
+    a = np.asarray(u_v) / r
+    b = np.asarray(u_beta) * (l / r)
+    return np.stack([a + b, a - b], axis=-1)
+
+
+def coriolis_matrix(q_dot: np.ndarray, a4: np.ndarray) -> np.ndarray:
+    """``C(q̇) = a4 (α̇1 − α̇2) [[0, 1], [−1, 0]]``, shape ``(..., 2, 2)`` [kg·m²/s]."""
+    c = np.asarray(a4) * (q_dot[..., 0] - q_dot[..., 1])
+    out = np.zeros(q_dot.shape[:-1] + (2, 2))
+    out[..., 0, 1] = c
+    out[..., 1, 0] = -c
+    return out
+
+
+def friction(q_dot: np.ndarray, coef: Coefficients) -> np.ndarray:
+    """Smoothed rolling resistance ``F(q̇) = f tanh(q̇/ε_F)`` [N·m]; ``F(0) = 0``."""
+    return coef.f[..., None] * np.tanh(q_dot / coef.eps_f)
+
+
+def wheel_acceleration(q_dot: np.ndarray, u: np.ndarray, coef: Coefficients) -> np.ndarray:
+    """Solve eq. (26) for ``q̈`` [rad/s²] given ``q̇`` and ``u`` of shape ``(..., N, 2)``."""
+    w1 = q_dot[..., 0]
+    w2 = q_dot[..., 1]
+    c = coef.a4 * (w1 - w2)
+    # rhs = u − C(q̇) q̇ − B q̇ − F(q̇), with C q̇ = c (α̇2, −α̇1)
+    rhs = u - coef.b[..., None] * q_dot - friction(q_dot, coef)
+    rhs[..., 0] -= c * w2
+    rhs[..., 1] += c * w1
+    return coef.inv11[..., None] * rhs + coef.inv12[..., None] * rhs[..., ::-1]
+
+
+def derivative(s: np.ndarray, u: np.ndarray, coef: Coefficients) -> np.ndarray:
+    """Time derivative of the packed state ``s`` ``(..., N, 7)`` under the input ``u``."""
+    q_dot = s[..., QDOT]
+    v, beta_dot = wheel_to_body(q_dot, coef.r, coef.l)
+    beta = s[..., BETA]
+    ds = np.empty_like(s)
+    ds[..., X] = v * np.cos(beta)
+    ds[..., Y] = v * np.sin(beta)
+    ds[..., BETA] = beta_dot
+    ds[..., Q] = q_dot
+    ds[..., QDOT] = wheel_acceleration(q_dot, u, coef)
+    return ds
+
+
+def rk4(s: np.ndarray, u: np.ndarray, coef: Coefficients, dt: float, n_steps: int) -> np.ndarray:
+    """Advance ``s`` by ``n_steps`` classical RK4 steps of ``dt`` [s] with ``u`` held."""
+    half = 0.5 * dt
+    sixth = dt / 6.0
+    for _ in range(n_steps):
+        k1 = derivative(s, u, coef)
+        k2 = derivative(s + half * k1, u, coef)
+        k3 = derivative(s + half * k2, u, coef)
+        k4 = derivative(s + dt * k3, u, coef)
+        s = s + sixth * (k1 + 2.0 * (k2 + k3) + k4)
+    return s
+
+
+def clip_input(u: np.ndarray, coef: Coefficients) -> tuple[np.ndarray, np.ndarray]:
+    """Saturate ``u`` at the voltage limit ``|V_k| ≤ V_max``, i.e. ``|u_k| ≤ u_max``.
+
+    Returns the clipped input and a boolean array ``(..., N)`` of robots clipped.
+    """
+    u_max = coef.u_max[..., None]
+    clipped = np.clip(u, -u_max, u_max)
+    return clipped, np.any(clipped != u, axis=-1)
+
+
+def kinetic_energy(q_dot: np.ndarray, coef: Coefficients) -> np.ndarray:
+    """``½ q̇ᵀ [M+J] q̇`` per robot [J], the first term of the Lyapunov function (28)."""
+    w1, w2 = q_dot[..., 0], q_dot[..., 1]
+    return 0.5 * (coef.m11 * (w1 * w1 + w2 * w2) + 2.0 * coef.m12 * w1 * w2)

@@ -1,0 +1,165 @@
+"""Metrics of ``docs/model.md`` §4, computed from a :class:`~swarm_env.sim.Trajectory`.
+
+Everything is computed from the recorded arrays alone (positions, wheel states, inputs),
+so a trajectory recorded by the simulator and one recorded from an environment rollout
+are scored by the same code.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .controllers import lyapunov_dpd
+
+__all__ = [
+    "pair_distances",
+    "formation_metrics",
+    "safety_metrics",
+    "tracking_metrics",
+    "aggregation_metrics",
+    "convergence_time",
+    "trajectory_metrics",
+]
+
+
+def pair_distances(pos: np.ndarray) -> np.ndarray:
+    """Distances of all unordered pairs ``(..., N(N−1)/2)`` for positions ``(..., N, 2)``."""
+    n = pos.shape[-2]
+    i, j = np.triu_indices(n, k=1)
+    d = pos[..., j, :] - pos[..., i, :]
+    return np.hypot(d[..., 0], d[..., 1])
+
+
+def formation_metrics(pos: np.ndarray, delta: float, sr: float) -> dict[str, float]:
+    """Final-formation quality for positions ``(N, 2)``.
+
+    For the pairs closer than ``SR``: mean relative edge error ``|l − δ| / δ``, the
+    fraction of pairs with error under 0.1, and the sensed neighbours per robot (6 inside
+    a perfect triangular lattice). ``δ = 0`` uses the absolute error ``|l|`` [m] instead.
+    """
+    n = pos.shape[0]
+    i, j = np.triu_indices(n, k=1)
+    d = pair_distances(pos)
+    near = d < sr
+    counts = np.bincount(i[near], minlength=n) + np.bincount(j[near], minlength=n)
+    if near.any():
+        err = np.abs(d[near] - delta) / (delta if delta > 0 else 1.0)
+        mean_err, frac = float(err.mean()), float(np.mean(err < 0.1))
+    else:
+        mean_err, frac = float("nan"), 0.0
+    return {
+        "edge_error_mean": mean_err,
+        "edge_fraction_within_10pct": frac,
+        "n_edges": int(near.sum()),
+        "neighbours_mean": float(counts.mean()),
+        "neighbours_max": int(counts.max()) if n else 0,
+        "isolated_robots": int(np.sum(counts == 0)),
+    }
+
+
+def safety_metrics(pos: np.ndarray, diameter: float) -> dict[str, float]:
+    """Least centre distance over the run and the number of collisions.
+
+    ``pos`` is ``(T, N, 2)``. A collision is the onset of a contact: a pair whose centres
+    come closer than ``diameter`` at sample ``k`` but were not at ``k − 1`` (a contact
+    already present at ``t = 0`` counts once).
+    """
+    T, n = pos.shape[:2]
+    if n < 2:
+        return {"min_distance": float("inf"), "collisions": 0, "contact_fraction": 0.0}
+    if n <= 200:
+        d = pair_distances(pos)  # (T, P)
+        contact = d < diameter
+        onset = contact[0].sum() + np.sum(contact[1:] & ~contact[:-1])
+        return {
+            "min_distance": float(d.min()),
+            "collisions": int(onset),
+            "contact_fraction": float(contact.any(axis=1).mean()),
+        }
+    from scipy.spatial import cKDTree  # large swarms: no N² arrays
+
+    prev: set = set()
+    onset, dmin, frames_in_contact = 0, np.inf, 0
+    for k in range(T):
+        tree = cKDTree(pos[k])
+        dd, _ = tree.query(pos[k], k=2)
+        dmin = min(dmin, float(dd[:, 1].min()))
+        cur = tree.query_pairs(diameter)
+        onset += len(cur - prev)
+        frames_in_contact += bool(cur)
+        prev = cur
+    return {"min_distance": dmin, "collisions": int(onset), "contact_fraction": frames_in_contact / T}
+
+
+def tracking_metrics(traj: Any) -> dict[str, float]:
+    """RMS of ``q̇_d − q̇`` [rad/s] and of ``e_t = q_d − q`` [rad]; effort ``∫|u|² dt`` per robot.
+
+    Averaged over robots, wheels and samples; the effort integrates the held input over
+    each period (the last, unapplied sample excluded) and is averaged over robots [N²·m²·s].
+    """
+    dt = float(traj.t[1] - traj.t[0]) if traj.t.size > 1 else 0.0
+    w_err = traj.q_dot_d - traj.q_dot
+    e_t = traj.q_d - traj.q
+    effort = float(np.sum(traj.u[:-1] ** 2) * dt / traj.n_robots)
+    return {
+        "tracking_rmse_speed": float(np.sqrt(np.mean(w_err**2))),
+        "tracking_rmse_angle": float(np.sqrt(np.mean(e_t**2))),
+        "effort": effort,
+        "clipped_fraction": float(np.mean(traj.clipped)),
+    }
+
+
+def aggregation_metrics(pos: np.ndarray) -> dict[str, float]:
+    """Radius of gyration of the swarm and mean nearest-neighbour distance, ``pos (N, 2)`` [m]."""
+    c = pos.mean(axis=0)
+    rg = float(np.sqrt(np.mean(np.sum((pos - c) ** 2, axis=1))))
+    n = pos.shape[0]
+    if n < 2:
+        return {"radius_of_gyration": rg, "nearest_neighbour_mean": float("nan")}
+    from scipy.spatial import cKDTree
+
+    dd, _ = cKDTree(pos).query(pos, k=2)
+    return {"radius_of_gyration": rg, "nearest_neighbour_mean": float(dd[:, 1].mean())}
+
+
+def convergence_time(t: np.ndarray, e_delta: np.ndarray, tol: float) -> float:
+    """First time after which ``max_i e_δ,i < tol`` holds to the end; ``nan`` if never."""
+    ok = e_delta.max(axis=1) < tol
+    if not ok[-1]:
+        return float("nan")
+    bad = np.flatnonzero(~ok)
+    return float(t[0] if bad.size == 0 else t[bad[-1] + 1])
+
+
+def trajectory_metrics(traj: Any, tol: float | None = None) -> dict[str, Any]:
+    """Every metric of ``docs/model.md`` §4 for one trajectory, as a flat JSON-ready dict.
+
+    ``tol`` is the convergence tolerance on ``max_i e_δ`` [m]; default: 2.5 × the
+    proximity-zone radius (the zone stops robots just inside ``eps_p``, and the sampled
+    ramp lets them coast a little beyond it).
+    """
+    cfg = traj.config
+    delta = cfg["swarm"]["delta"]
+    sr = cfg["swarm"]["sensing_range"] or 1.2 * delta
+    if tol is None:
+        tol = 2.5 * cfg["dpd"]["eps_p"] if cfg["dpd"]["eps_p"] > 0 else 0.01 * max(delta, 0.1)
+    pos = traj.pos
+    V = lyapunov_dpd(traj.e_delta, traj.psi)
+    out: dict[str, Any] = {
+        "n_robots": int(traj.n_robots),
+        "duration": float(traj.t[-1]),
+        "e_delta_final_mean": float(traj.e_delta[-1].mean()),
+        "e_delta_final_max": float(traj.e_delta[-1].max()),
+        "psi_final_abs_mean": float(np.abs(traj.psi[-1]).mean()),
+        "lyapunov_initial_mean": float(V[0].mean()),
+        "lyapunov_final_mean": float(V[-1].mean()),
+        "convergence_tol": float(tol),
+        "convergence_time": convergence_time(traj.t, traj.e_delta, tol),
+    }
+    out.update(formation_metrics(pos[-1], delta, sr))
+    out.update(safety_metrics(pos, cfg["robot"]["diameter"]))
+    out.update(tracking_metrics(traj))
+    out.update(aggregation_metrics(pos[-1]))
+    return out

@@ -1,0 +1,478 @@
+"""Parameters of the robot, its servomotors, the paper's controller and the swarm.
+
+Every parameter lives in a frozen dataclass, typed and stated in SI units, and validated in
+``__post_init__`` with a :class:`ValueError` that names the parameter, its value and the
+allowed range. Derived quantities (the ``a1 .. a6`` of the wheel-space dynamics, the
+reflected motor inertia and damping, the input limit) are properties, computed from the
+fields and never stored twice.
+
+Equation numbers refer to the paper (``shared/paper.md``); the model itself is fixed in
+``docs/model.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+GRAVITY = 9.81  # m/s²
+
+__all__ = [
+    "GRAVITY",
+    "MotorParams",
+    "RobotParams",
+    "DPDParams",
+    "PDParams",
+    "SwarmParams",
+    "SimParams",
+    "Coefficients",
+    "check_range",
+    "from_kwargs",
+]
+
+
+def check_range(
+    owner: str,
+    name: str,
+    value: Any,
+    lo: float = -math.inf,
+    hi: float = math.inf,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    allow_inf: bool = False,
+) -> None:
+    """Raise ``ValueError`` unless every element of ``value`` lies in the stated interval.
+
+    NaN is always refused, infinities unless ``allow_inf``. The message names
+    ``owner.name``, the offending value and the allowed interval, e.g.
+    ``RobotParams.r = -0.1 is out of range: allowed (0.0, inf)``.
+    """
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}.{name} = {value!r} is not a number") from None
+    ok = ~np.isnan(arr)
+    ok &= (arr > lo) if lo_open else (arr >= lo)
+    ok &= (arr < hi) if hi_open else (arr <= hi)
+    if not allow_inf:
+        ok &= np.isfinite(arr)
+    if not np.all(ok):
+        left = "(" if lo_open else "["
+        right = ")" if hi_open or (math.isinf(hi) and not allow_inf) else "]"
+        shown = value if arr.ndim == 0 else f"<array, {int(np.sum(~ok))} element(s) out of range>"
+        raise ValueError(
+            f"{owner}.{name} = {shown!r} is out of range: allowed {left}{lo}, {hi}{right}"
+        )
+
+
+def _positive(owner: str, obj: Any, *names: str) -> None:
+    for name in names:
+        check_range(owner, name, getattr(obj, name), 0.0, lo_open=True)
+
+
+def _nonnegative(owner: str, obj: Any, *names: str) -> None:
+    for name in names:
+        check_range(owner, name, getattr(obj, name), 0.0)
+
+
+@dataclass(frozen=True)
+class MotorParams:
+    """A DC servomotor with gearbox driving one wheel, eqs. (23)-(25).
+
+    Attributes:
+        K_M: torque constant [N·m/A].
+        K_D: back-emf constant [V·s/rad].
+        R: armature resistance [Ω].
+        J_k: rotor plus gear inertia at the rotor [kg·m²].
+        B_k: rotor viscous friction [N·m·s/rad].
+        r_k: gear ratio, wheel angle / rotor angle (``Θ_k = α_k / r_k``) [-].
+        V_max: armature voltage limit [V]; ``|V_k| ≤ V_max``.
+    """
+
+    K_M: float = 0.0234
+    K_D: float = 0.0234
+    R: float = 2.32
+    J_k: float = 1.03e-6
+    B_k: float = 1e-6
+    r_k: float = 1.0 / 30.0
+    V_max: float = 24.0
+
+    def __post_init__(self) -> None:
+        _positive("MotorParams", self, "K_M", "R", "r_k", "V_max")
+        _nonnegative("MotorParams", self, "K_D", "J_k", "B_k")
+
+    @property
+    def J(self) -> float:
+        """Rotor inertia reflected to the wheel, ``J = J_k / r_k²`` (25) [kg·m²]."""
+        return self.J_k / self.r_k**2
+
+    @property
+    def B(self) -> float:
+        """Damping reflected to the wheel, ``B = (B_k + K_D K_M / R) / r_k²`` (25) [N·m·s/rad]."""
+        return (self.B_k + self.K_D * self.K_M / self.R) / self.r_k**2
+
+    @property
+    def u_per_volt(self) -> float:
+        """Wheel input per armature volt, ``u_k = K_M / (r_k R) · V_k`` (26) [N·m/V]."""
+        return self.K_M / (self.r_k * self.R)
+
+    @property
+    def u_max(self) -> float:
+        """Largest wheel input, reached at ``V_max`` [N·m]."""
+        return self.u_per_volt * self.V_max
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """A two-wheeled differential-drive robot (Fig. 5) and its motors.
+
+    Wheel 1 is the right wheel, wheel 2 the left one. Point A is the midpoint of the axle.
+    Defaults describe a small robot of the paper's 0.15 m diameter (``docs/model.md``).
+
+    Attributes:
+        r: wheel radius [m].
+        l: half the axle length [m].
+        m_c: body mass [kg].
+        m_w: mass of one wheel [kg].
+        d: distance of the body's centre of mass ahead of A [m].
+        body_radius: radius of the body, modelled as a uniform disc for ``I_c`` [m].
+        wheel_width: wheel width, for the wheel's diametral inertia [m].
+        rolling_lever: rolling-resistance lever arm [m].
+        wheel_load_fraction: share of the weight on each driven wheel [-].
+        eps_f: velocity scale of the smoothed rolling resistance ``tanh(q̇/ε_F)`` [rad/s].
+        diameter: collision diameter; two robots collide when their centres are closer [m].
+        motor: the servomotor of each wheel.
+    """
+
+    r: float = 0.025
+    l: float = 0.06
+    m_c: float = 1.0
+    m_w: float = 0.05
+    d: float = 0.02
+    body_radius: float = 0.075
+    wheel_width: float = 0.01
+    rolling_lever: float = 0.001
+    wheel_load_fraction: float = 0.4
+    eps_f: float = 0.05
+    diameter: float = 0.15
+    motor: MotorParams = field(default_factory=MotorParams)
+
+    def __post_init__(self) -> None:
+        _positive("RobotParams", self, "r", "l", "m_c", "m_w", "body_radius", "eps_f", "diameter")
+        _nonnegative("RobotParams", self, "d", "wheel_width", "rolling_lever")
+        check_range("RobotParams", "wheel_load_fraction", self.wheel_load_fraction, 0.0, 1.0)
+        if not isinstance(self.motor, MotorParams):
+            raise ValueError(f"RobotParams.motor must be a MotorParams, got {type(self.motor).__name__}")
+
+    # Masses and inertias -----------------------------------------------------------------
+    @property
+    def m(self) -> float:
+        """Total mass ``m = m_c + 2 m_w`` [kg]."""
+        return self.m_c + 2.0 * self.m_w
+
+    @property
+    def I_c(self) -> float:
+        """Body yaw inertia about its centre of mass (uniform disc) [kg·m²]."""
+        return 0.5 * self.m_c * self.body_radius**2
+
+    @property
+    def I_w(self) -> float:
+        """Spin inertia of one wheel (uniform disc) [kg·m²]."""
+        return 0.5 * self.m_w * self.r**2
+
+    @property
+    def I_m(self) -> float:
+        """Diametral inertia of one wheel [kg·m²]."""
+        return self.m_w * (3.0 * self.r**2 + self.wheel_width**2) / 12.0
+
+    @property
+    def I_A(self) -> float:
+        """Yaw inertia of the whole robot about A [kg·m²]."""
+        return self.I_c + self.m_c * self.d**2 + 2.0 * self.m_w * self.l**2 + 2.0 * self.I_m
+
+    # Coefficients of the wheel-space dynamics (20) ------------------------------------------
+    @property
+    def a1(self) -> float:
+        """``a1 = m r² / 4`` [kg·m²]."""
+        return self.m * self.r**2 / 4.0
+
+    @property
+    def a2(self) -> float:
+        """``a2 = I_A r² / (4 l²)`` [kg·m²]."""
+        return self.I_A * self.r**2 / (4.0 * self.l**2)
+
+    @property
+    def a3(self) -> float:
+        """``a3 = I_w`` [kg·m²]."""
+        return self.I_w
+
+    @property
+    def a4(self) -> float:
+        """``a4 = r³ m_c d / (4 l²)``, scale of the skew Coriolis matrix [kg·m²]."""
+        return self.r**3 * self.m_c * self.d / (4.0 * self.l**2)
+
+    @property
+    def a5(self) -> float:
+        """Rolling-resistance torque of wheel 1, ``a5 = f m g · lever`` [N·m]."""
+        return self.wheel_load_fraction * self.m * GRAVITY * self.rolling_lever
+
+    @property
+    def a6(self) -> float:
+        """Rolling-resistance torque of wheel 2 (equal to ``a5``) [N·m]."""
+        return self.a5
+
+    @property
+    def M(self) -> np.ndarray:
+        """Inertia matrix ``M`` of eq. (20), shape ``(2, 2)`` [kg·m²]."""
+        p, s = self.a1 + self.a2 + self.a3, self.a1 - self.a2
+        return np.array([[p, s], [s, p]])
+
+    @property
+    def MJ(self) -> np.ndarray:
+        """``M + J`` of eq. (26), shape ``(2, 2)`` [kg·m²]."""
+        return self.M + self.motor.J * np.eye(2)
+
+    @property
+    def wheel_speed_no_load(self) -> float:
+        """Steady wheel speed at ``V_max`` with no load but the motor damping [rad/s]."""
+        return self.motor.u_max / self.motor.B
+
+    def coefficients(self, **scale: Any) -> Coefficients:
+        """The numeric coefficients of eq. (26), optionally scaled per robot.
+
+        Args:
+            **scale: multiplicative factors, scalars or arrays broadcastable to ``(..., N)``
+                (domain randomisation): ``mass`` scales every mass and inertia of the robot
+                (``a1 .. a4`` and, through the weight, the rolling resistance), ``inertia``
+                scales the yaw inertia ``I_A`` (``a2``) on top, ``friction`` scales the
+                rolling resistance ``a5, a6``, and ``motor`` scales ``K_M`` and ``K_D``
+                together (input per volt and back-emf damping). The reflected rotor
+                inertia ``J`` is not scaled. Unknown names raise ``TypeError``.
+        """
+        allowed = {"mass", "inertia", "friction", "motor"}
+        unknown = set(scale) - allowed
+        if unknown:
+            raise TypeError(f"unknown scale factor(s) {sorted(unknown)}; allowed {sorted(allowed)}")
+        for key, value in scale.items():
+            check_range("coefficients", key, value, 0.0, lo_open=True)
+        k_mass = np.asarray(scale.get("mass", 1.0), dtype=float)
+        k_inertia = np.asarray(scale.get("inertia", 1.0), dtype=float)
+        k_fric = np.asarray(scale.get("friction", 1.0), dtype=float)
+        k_motor = np.asarray(scale.get("motor", 1.0), dtype=float)
+        # Mass scales m (a1), I_A (a2) and I_w (a3) alike; inertia scales I_A further.
+        a1 = self.a1 * k_mass
+        a2 = self.a2 * k_mass * k_inertia
+        a3 = self.a3 * k_mass
+        mo = self.motor
+        J = mo.J
+        B = (mo.B_k + (mo.K_D * k_motor) * (mo.K_M * k_motor) / mo.R) / mo.r_k**2
+        shape = np.broadcast_shapes(a1.shape, a2.shape, k_fric.shape, k_motor.shape)
+        return Coefficients(
+            m11=np.broadcast_to(a1 + a2 + a3 + J, shape).astype(float),
+            m12=np.broadcast_to(a1 - a2, shape).astype(float),
+            a4=np.broadcast_to(self.a4 * k_mass, shape).astype(float),
+            b=np.broadcast_to(B, shape).astype(float),
+            f=np.broadcast_to(self.a5 * k_fric * k_mass, shape).astype(float),
+            eps_f=float(self.eps_f),
+            u_per_volt=np.broadcast_to(mo.u_per_volt * k_motor, shape).astype(float),
+            v_max=float(mo.V_max),
+            r=float(self.r),
+            l=float(self.l),
+        )
+
+
+@dataclass(frozen=True)
+class Coefficients:
+    """Numeric form of eq. (26) for the integrator: arrays broadcastable to ``(..., N)``.
+
+    ``[M+J] = [[m11, m12], [m12, m11]]``, ``C(q̇) = a4 (α̇1 − α̇2) [[0, 1], [−1, 0]]``,
+    damping ``b`` (the reflected ``B``), rolling resistance ``f ⊙ tanh(q̇/eps_f)``, and the
+    input per volt with the voltage limit ``v_max``. Built by
+    :meth:`RobotParams.coefficients`; robots may differ (domain randomisation).
+    """
+
+    m11: np.ndarray
+    m12: np.ndarray
+    a4: np.ndarray
+    b: np.ndarray
+    f: np.ndarray
+    eps_f: float
+    u_per_volt: np.ndarray
+    v_max: float
+    r: float
+    l: float
+
+    @property
+    def det(self) -> np.ndarray:
+        """Determinant of ``M + J`` [kg²·m⁴]."""
+        return self.m11**2 - self.m12**2
+
+    @functools.cached_property
+    def inv11(self) -> np.ndarray:
+        """Diagonal entry of ``[M+J]⁻¹`` [1/(kg·m²)]."""
+        return self.m11 / self.det
+
+    @functools.cached_property
+    def inv12(self) -> np.ndarray:
+        """Off-diagonal entry of ``[M+J]⁻¹`` [1/(kg·m²)]."""
+        return -self.m12 / self.det
+
+    @property
+    def u_max(self) -> np.ndarray:
+        """Largest wheel input per robot, at the voltage limit [N·m]."""
+        return self.u_per_volt * self.v_max
+
+
+@dataclass(frozen=True)
+class DPDParams:
+    """Stage 1 of the paper's controller: the distributed PD (DPD) kinematic controller.
+
+    Eqs. (5), (14), (16), with the practical parts of the paper's summary.
+
+    Attributes:
+        k_dp: proportional DPD gain ``k_DP`` of eq. (12) [1/s].
+        k_dd: derivative DPD gain ``k_DD`` of eq. (12) [-].
+        lam: angular gain ``λ`` of eq. (15) [1/s].
+        v_max: saturation of the commanded linear speed, ``|u_v| ≤ v_max`` [m/s].
+        wheel_speed_max: limit of each desired wheel speed ``|α̇_kd|``; it bounds ``u_β``
+            after ``u_v`` has been saturated [rad/s].
+        accel_max: smooth velocity ramp, the largest rate of change of the commanded
+            ``u_v`` [m/s²]; ``inf`` disables the ramp.
+        eps_p: radius of the proximity zone; where ``e_δ < eps_p`` the robot is commanded
+            to stop [m].
+    """
+
+    k_dp: float = 2.4
+    k_dd: float = 1.3
+    lam: float = 10.0
+    v_max: float = 0.3
+    wheel_speed_max: float = 30.0
+    accel_max: float = 0.5
+    eps_p: float = 0.02
+
+    def __post_init__(self) -> None:
+        _positive("DPDParams", self, "k_dp", "k_dd", "lam", "v_max", "wheel_speed_max")
+        check_range("DPDParams", "accel_max", self.accel_max, 0.0, lo_open=True, allow_inf=True)
+        _nonnegative("DPDParams", self, "eps_p")
+
+
+@dataclass(frozen=True)
+class PDParams:
+    """Stage 2 of the paper's controller: PD tracking of the desired wheel angles, eq. (27).
+
+    ``u = k_P e_t − k_D q̇`` with ``k_P = k_p I`` and ``k_D = k_d I``.
+
+    Attributes:
+        k_p: proportional tracking gain [N·m/rad].
+        k_d: derivative tracking gain [N·m·s/rad].
+        e_t_max: anti-windup bound on the tracking error ``|q_d − q|``: when a wheel
+            falls further behind, its desired angle is held at this distance. It is not
+            reached by the paper's PD on the nominal robot (its largest error is below
+            5 rad), and it keeps a failing learned policy's error finite [rad].
+    """
+
+    k_p: float = 3.0
+    k_d: float = 0.2
+    e_t_max: float = 10.0
+
+    def __post_init__(self) -> None:
+        _positive("PDParams", self, "k_p", "e_t_max")
+        _nonnegative("PDParams", self, "k_d")
+
+
+@dataclass(frozen=True)
+class SwarmParams:
+    """The swarm, its sensing and its initial distribution.
+
+    Attributes:
+        n_robots: number of robots ``N`` [-].
+        delta: desired distance ``δ`` between neighbours [m].
+        sensing_range: sensing range ``SR`` [m]; ``None`` means ``1.2 δ``.
+        allow_any_range: accept a sensing range outside ``(δ, δ√3)`` of eq. (4), which
+            the aggregation scenario needs; otherwise such a range raises.
+        init_radius: robots start uniformly in a disc of this radius about the origin [m].
+        init_min_separation: smallest initial centre distance; ``None`` means one robot
+            diameter [m].
+    """
+
+    n_robots: int = 21
+    delta: float = 1.5
+    sensing_range: float | None = None
+    allow_any_range: bool = False
+    init_radius: float = 1.5
+    init_min_separation: float | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.n_robots, bool) or not isinstance(self.n_robots, (int, np.integer)):
+            raise ValueError(f"SwarmParams.n_robots must be an int, got {self.n_robots!r}")
+        check_range("SwarmParams", "n_robots", self.n_robots, 1)
+        check_range("SwarmParams", "delta", self.delta, 0.0)
+        if self.sensing_range is not None:
+            check_range("SwarmParams", "sensing_range", self.sensing_range, 0.0, lo_open=True)
+        sr = self.sr
+        if not self.allow_any_range and not (self.delta < sr < self.delta * math.sqrt(3.0)):
+            raise ValueError(
+                f"SwarmParams.sensing_range = {sr!r} is out of range: eq. (4) needs "
+                f"delta < SR < delta*sqrt(3), i.e. ({self.delta}, {self.delta * math.sqrt(3.0):.6g}) "
+                f"for delta = {self.delta}; pass allow_any_range=True to use it anyway"
+            )
+        check_range("SwarmParams", "init_radius", self.init_radius, 0.0, lo_open=True)
+        if self.init_min_separation is not None:
+            check_range("SwarmParams", "init_min_separation", self.init_min_separation, 0.0)
+
+    @property
+    def sr(self) -> float:
+        """The sensing range in force, ``SR`` [m] (default ``1.2 δ``)."""
+        if self.sensing_range is None:
+            if self.delta == 0.0:
+                raise ValueError("SwarmParams.sensing_range must be given when delta = 0")
+            return 1.2 * self.delta
+        return float(self.sensing_range)
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """Time discretisation.
+
+    Attributes:
+        dt: physics step of the RK4 integrator [s]; chosen by the convergence test
+            ``tests/test_dynamics.py::test_physics_step_converged``.
+        control_period: period at which both controller stages (or a policy) act; their
+            output is held over the physics substeps in between [s]. Must be a whole
+            multiple of ``dt``.
+    """
+
+    dt: float = 0.0025
+    control_period: float = 0.01
+
+    def __post_init__(self) -> None:
+        check_range("SimParams", "dt", self.dt, 0.0, 0.01, lo_open=True)
+        check_range("SimParams", "control_period", self.control_period, 0.0, 1.0, lo_open=True)
+        ratio = self.control_period / self.dt
+        if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+            raise ValueError(
+                f"SimParams.control_period = {self.control_period!r} must be a whole multiple "
+                f"of dt = {self.dt!r} (ratio {ratio:.6g})"
+            )
+
+    @property
+    def substeps(self) -> int:
+        """Physics substeps per control period [-]."""
+        return int(round(self.control_period / self.dt))
+
+
+def from_kwargs(cls: type, owner: str | None = None, **kwargs: Any) -> Any:
+    """Build dataclass ``cls`` from keyword arguments; unknown names raise ``TypeError``."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(kwargs) - names
+    if unknown:
+        raise TypeError(
+            f"{owner or cls.__name__}: unknown option(s) {sorted(unknown)}; known: {sorted(names)}"
+        )
+    return cls(**kwargs)

@@ -1,0 +1,246 @@
+"""Limited-range neighbour sensing and the distance-error vector of eqs. (1)-(3).
+
+Robot ``i`` senses every robot ``j ≠ i`` whose centre lies closer than the sensing range
+``SR``: its distance ``l_j`` and bearing ``γ_j``. From these it forms the distance-error
+vector (our reading of eqs. (1)-(3), see ``docs/model.md``)
+
+    e_δ⃗ = Σ_j (l_j − δ) (cos γ_j, sin γ_j),
+
+the net pull of virtual springs of rest length ``δ``; the goal point ``R_z`` of Fig. 1 is
+``A + e_δ⃗``. Two implementations give the same result:
+
+* ``dense``: all pairs at once as ``(..., N, N)`` arrays; fastest for small swarms and
+  for many worlds of a small swarm.
+* ``pairs``: a KD-tree (``scipy.spatial.cKDTree``) finds the pairs within range, and the
+  sums are accumulated with ``np.bincount``; memory grows with the number of sensed
+  pairs, never ``N²``. Many worlds go into one tree, each shifted far from the others.
+
+Optional sensor noise (Gaussian on range and bearing) and dropout (each directed
+measurement lost with a probability) draw from an explicit ``numpy.random.Generator``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["SensorNoise", "Sensed", "sense", "DENSE_MAX_N"]
+
+DENSE_MAX_N = 128  # "auto" uses the dense path up to this many robots per world
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Sensor imperfections.
+
+    Attributes:
+        range_std: standard deviation of the range noise [m].
+        bearing_std: standard deviation of the bearing noise [rad].
+        dropout: probability that one robot misses one neighbour in one period [-].
+    """
+
+    range_std: float = 0.0
+    bearing_std: float = 0.0
+    dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        from .params import check_range
+
+        check_range("SensorNoise", "range_std", self.range_std, 0.0)
+        check_range("SensorNoise", "bearing_std", self.bearing_std, 0.0)
+        check_range("SensorNoise", "dropout", self.dropout, 0.0, 1.0, hi_open=True)
+
+    @property
+    def active(self) -> bool:
+        """Whether any imperfection is switched on."""
+        return self.range_std > 0 or self.bearing_std > 0 or self.dropout > 0
+
+
+@dataclass(frozen=True)
+class Sensed:
+    """What each robot senses, in the world frame.
+
+    Attributes:
+        e_vec: distance-error vector ``e_δ⃗`` ``(..., N, 2)`` [m].
+        count: number of sensed neighbours ``(..., N)``.
+        nearest: relative positions of the ``K`` nearest sensed neighbours, nearest first,
+            zero where missing, ``(..., N, K, 2)`` [m].
+        nearest_mask: which of those ``K`` slots hold a neighbour ``(..., N, K)``.
+        min_dist: true distance to the nearest other robot if closer than
+            ``max(SR, diameter)``, else ``inf`` ``(..., N)`` [m].
+        contacts: number of robots closer than ``diameter`` (collisions) ``(..., N)``.
+    """
+
+    e_vec: np.ndarray
+    count: np.ndarray
+    nearest: np.ndarray
+    nearest_mask: np.ndarray
+    min_dist: np.ndarray
+    contacts: np.ndarray
+
+
+def _measure(
+    rel: np.ndarray, dist: np.ndarray, noise: SensorNoise | None, rng: np.random.Generator | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Apply range/bearing noise; returns measured relative position, distance, kept mask."""
+    if noise is None or not noise.active:
+        return rel, dist, None
+    if rng is None:
+        raise ValueError("sense: noise is active but no numpy.random.Generator was given")
+    keep = rng.random(dist.shape) >= noise.dropout if noise.dropout > 0 else None
+    m_dist = dist
+    if noise.range_std > 0:
+        m_dist = np.maximum(dist + noise.range_std * rng.standard_normal(dist.shape), 0.0)
+    unit = np.divide(rel, dist[..., None], out=np.zeros_like(rel), where=dist[..., None] > 0)
+    if noise.bearing_std > 0:
+        ang = noise.bearing_std * rng.standard_normal(dist.shape)
+        c, s = np.cos(ang), np.sin(ang)
+        unit = np.stack([c * unit[..., 0] - s * unit[..., 1], s * unit[..., 0] + c * unit[..., 1]], -1)
+    return unit * m_dist[..., None], m_dist, keep
+
+
+def _spring_weight(m_dist: np.ndarray, delta: float, valid: np.ndarray) -> np.ndarray:
+    """``(l_j − δ) / l_j`` for valid pairs, 0 elsewhere: ``e_j (cos γ_j, sin γ_j) = w_j · rel_j``.
+
+    Guarded: a neighbour at distance 0 has no bearing and contributes nothing.
+    """
+    ok = valid & (m_dist > 0)
+    return np.divide(m_dist - delta, m_dist, out=np.zeros_like(m_dist), where=ok)
+
+
+def _dense(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
+    n = pos.shape[-2]
+    rel = pos[..., None, :, :] - pos[..., :, None, :]  # rel[..., i, j] = p_j − p_i
+    dist = np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2)
+    eye = np.eye(n, dtype=bool)
+    other = ~eye
+    true_valid = (dist < sr) & other
+    m_rel, m_dist, keep = _measure(rel, dist, noise, rng)
+    valid = true_valid if keep is None else true_valid & keep
+    w = _spring_weight(m_dist, delta, valid)
+    e_vec = np.einsum("...ij,...ijk->...ik", w, m_rel)
+    count = valid.sum(axis=-1)
+    near_d = np.where(other & (dist < max(sr, diameter)), dist, np.inf)
+    min_dist = near_d.min(axis=-1) if n > 1 else np.full(pos.shape[:-1], np.inf)
+    contacts = ((dist < diameter) & other).sum(axis=-1)
+    if k > 0:
+        key = np.where(valid, m_dist, np.inf)
+        kk = min(k, n)
+        idx = np.argsort(key, axis=-1, kind="stable")[..., :kk]
+        sel_d = np.take_along_axis(key, idx, axis=-1)
+        sel_rel = np.take_along_axis(m_rel, idx[..., None], axis=-2)
+        mask = np.isfinite(sel_d)
+        nearest = np.zeros(pos.shape[:-1] + (k, 2))
+        nearest_mask = np.zeros(pos.shape[:-1] + (k,), dtype=bool)
+        nearest[..., :kk, :] = np.where(mask[..., None], sel_rel, 0.0)
+        nearest_mask[..., :kk] = mask
+    else:
+        nearest = np.zeros(pos.shape[:-1] + (0, 2))
+        nearest_mask = np.zeros(pos.shape[:-1] + (0,), dtype=bool)
+    return Sensed(e_vec, count, nearest, nearest_mask, min_dist, contacts)
+
+
+def _pairs(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
+    from scipy.spatial import cKDTree
+
+    batch = pos.shape[:-2]
+    n = pos.shape[-2]
+    flat = pos.reshape(-1, 2)
+    n_tot = flat.shape[0]
+    reach = max(sr, diameter)
+    if batch:
+        # One tree for all worlds: world w is shifted by w * gap along x.
+        lo, hi = flat.min(axis=0), flat.max(axis=0)
+        gap = float(hi[0] - lo[0]) + 4.0 * reach + 1.0
+        world = np.repeat(np.arange(n_tot // n), n)
+        tree_pts = flat - lo + np.stack([world * gap, np.zeros(n_tot)], -1)
+    else:
+        tree_pts = flat
+    tree = cKDTree(tree_pts)
+    pr = tree.query_pairs(reach * (1.0 + 1e-9) + 1e-12, output_type="ndarray")
+    i = np.concatenate([pr[:, 0], pr[:, 1]])
+    j = np.concatenate([pr[:, 1], pr[:, 0]])
+    rel = flat[j] - flat[i]
+    dist = np.sqrt(rel[:, 0] ** 2 + rel[:, 1] ** 2)
+    near = dist < reach  # exact filter; the tree used a padded radius
+    i, j, rel, dist = i[near], j[near], rel[near], dist[near]
+    # Order the directed pairs by (i, j) so that noise draws do not depend on the tree.
+    order = np.lexsort((j, i))
+    i, j, rel, dist = i[order], j[order], rel[order], dist[order]
+    min_dist = np.full(n_tot, np.inf)
+    np.minimum.at(min_dist, i, dist)
+    contacts = np.bincount(i, weights=(dist < diameter), minlength=n_tot).astype(int)
+    in_range = dist < sr
+    i, j, rel, dist = i[in_range], j[in_range], rel[in_range], dist[in_range]
+    m_rel, m_dist, keep = _measure(rel, dist, noise, rng)
+    valid = np.ones(i.shape, dtype=bool) if keep is None else keep
+    w = _spring_weight(m_dist, delta, valid)
+    e_vec = np.stack(
+        [
+            np.bincount(i, weights=w * m_rel[:, 0], minlength=n_tot),
+            np.bincount(i, weights=w * m_rel[:, 1], minlength=n_tot),
+        ],
+        axis=-1,
+    )
+    count = np.bincount(i, weights=valid, minlength=n_tot).astype(int)
+    nearest = np.zeros((n_tot, k, 2))
+    nearest_mask = np.zeros((n_tot, k), dtype=bool)
+    if k > 0:
+        vi, vrel, vd = i[valid], m_rel[valid], m_dist[valid]
+        order = np.lexsort((vd, vi))
+        vi, vrel = vi[order], vrel[order]
+        starts = np.searchsorted(vi, vi, side="left")
+        rank = np.arange(vi.size) - starts
+        take = rank < k
+        nearest[vi[take], rank[take]] = vrel[take]
+        nearest_mask[vi[take], rank[take]] = True
+    shp = batch + (n,)
+    return Sensed(
+        e_vec.reshape(shp + (2,)),
+        count.reshape(shp),
+        nearest.reshape(shp + (k, 2)),
+        nearest_mask.reshape(shp + (k,)),
+        min_dist.reshape(shp),
+        contacts.reshape(shp),
+    )
+
+
+def sense(
+    pos: np.ndarray,
+    delta: float,
+    sr: float,
+    *,
+    k: int = 0,
+    diameter: float = 0.0,
+    noise: SensorNoise | None = None,
+    rng: np.random.Generator | None = None,
+    method: str = "auto",
+) -> Sensed:
+    """Sense the neighbours of every robot.
+
+    Args:
+        pos: positions of point A, ``(..., N, 2)`` [m].
+        delta: desired distance ``δ`` [m].
+        sr: sensing range ``SR`` [m]; robots closer than ``SR`` are sensed.
+        k: number of nearest neighbours to report (observations).
+        diameter: robot diameter, for contacts and ``min_dist`` [m].
+        noise: optional sensor noise and dropout.
+        rng: generator for the noise; required when ``noise`` is active.
+        method: ``"dense"``, ``"pairs"`` or ``"auto"`` (dense up to ``DENSE_MAX_N`` robots).
+
+    Returns:
+        :class:`Sensed`, all in the world frame.
+    """
+    pos = np.asarray(pos, dtype=float)
+    if pos.ndim < 2 or pos.shape[-1] != 2:
+        raise ValueError(f"sense: pos must have shape (..., N, 2), got {pos.shape}")
+    if not np.all(np.isfinite(pos)):
+        raise ValueError("sense: positions contain NaN or infinity")
+    if method == "auto":
+        method = "dense" if pos.shape[-2] <= DENSE_MAX_N else "pairs"
+    if method == "dense":
+        return _dense(pos, delta, sr, k, diameter, noise, rng)
+    if method == "pairs":
+        return _pairs(pos, delta, sr, k, diameter, noise, rng)
+    raise ValueError(f"sense: method = {method!r}; allowed 'auto', 'dense', 'pairs'")
