@@ -48,6 +48,8 @@ __all__ = [
     "wheel_acceleration",
     "derivative",
     "rk4",
+    "stiffness",
+    "check_step",
     "clip_input",
     "kinetic_energy",
     "wrap_angle",
@@ -124,6 +126,28 @@ def rk4(s: np.ndarray, u: np.ndarray, coef: Coefficients, dt: float, n_steps: in
         k4 = derivative(s + dt * k3, u, coef)
         s = s + sixth * (k1 + 2.0 * (k2 + k3) + k4)
     return s
+
+
+RK4_STEP_LIMIT = 2.0  # |h λ| allowed; RK4's real-axis stability limit is 2.785
+
+
+def stiffness(coef: Coefficients) -> float:
+    """Largest decay rate of the wheel dynamics, ``max λ([M+J]⁻¹ (B + F'(0)))`` [1/s].
+
+    It bounds the physics step of explicit RK4: ``dt · stiffness ≤ RK4_STEP_LIMIT``.
+    """
+    slope = coef.b + coef.f / coef.eps_f
+    return float(np.max(slope / (coef.m11 - np.abs(coef.m12))))
+
+
+def check_step(coef: Coefficients, dt: float) -> None:
+    """Raise ``ValueError`` if ``dt`` is too large for RK4 on these (possibly scaled) dynamics."""
+    lam = stiffness(coef)
+    if dt * lam > RK4_STEP_LIMIT:
+        raise ValueError(
+            f"SimParams.dt = {dt!r} is too large for these dynamics (stiffness {lam:.4g} 1/s): "
+            f"allowed dt <= {RK4_STEP_LIMIT / lam:.4g} s for stable RK4"
+        )
 
 
 def clip_input(u: np.ndarray, coef: Coefficients) -> tuple[np.ndarray, np.ndarray]:

@@ -448,7 +448,7 @@ class SimParams:
             multiple of ``dt``.
     """
 
-    dt: float = 0.0025
+    dt: float = 0.005
     control_period: float = 0.01
 
     def __post_init__(self) -> None:

@@ -17,7 +17,7 @@ import numpy as np
 
 from . import core
 from .core import SwarmConfig, SwarmState
-from .dynamics import wheel_to_body
+from .dynamics import check_step, wheel_to_body
 
 __all__ = ["Trajectory", "simulate", "simulate_batch"]
 
@@ -145,6 +145,7 @@ def simulate_batch(
         if state.s.shape[:2] != (E, N):
             raise ValueError(f"initial state must have batch shape ({E}, {N}), got {state.s.shape[:2]}")
     coef = config.robot.coefficients(**(coef_scale or {}))
+    check_step(coef, config.sim.dt)
     T = n_periods + 1
     rec = {
         name: np.empty((T, E, N) + tail, dtype=dt)
