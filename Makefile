@@ -1,0 +1,47 @@
+# One command sets up and runs the main job, one sets up and runs the tests.
+#   make reproduce   -> .venv with the package, then the paper's section 3 into results/paper
+#   make test        -> .venv with every extra, then ruff and the whole test suite
+# torch is installed first from TORCH_SPEC (on the project's machines a CPU build of
+# torch 2.13.0 lies on disk and pip takes it); elsewhere pass the build you want, e.g.
+#   make test TORCH_SPEC="torch --index-url https://download.pytorch.org/whl/cpu"
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+TORCH_SPEC ?= torch==2.13.0
+
+.PHONY: setup setup-train reproduce train test lint bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+
+$(VENV)/.core: pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -q -e '.[plot,dev]'
+	touch $@
+
+$(VENV)/.train: pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -q $(TORCH_SPEC)
+	$(BIN)/pip install -q -e '.[plot,dev,train]'
+	touch $(VENV)/.core $@
+
+setup: $(VENV)/.core
+setup-train: $(VENV)/.train
+
+reproduce: setup
+	$(BIN)/python -m baselines.reproduce --out results/paper
+
+train: setup-train
+	$(BIN)/python train.py --out results/train
+
+test: setup-train
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q
+
+lint: setup
+	$(BIN)/ruff check .
+
+bench: setup-train
+	$(BIN)/python benchmarks/bench_step.py
+
+clean:
+	rm -rf $(VENV) results .pytest_cache .ruff_cache
