@@ -45,6 +45,8 @@ __all__ = [
     "SCENARIOS",
     "sample_positions",
     "initial_state",
+    "initial_batch",
+    "stack_states",
     "sense_swarm",
     "reference_command",
     "set_command",
@@ -253,6 +255,34 @@ def initial_state(
     s[..., 2] = headings
     zeros = np.zeros(shape + (2,))
     return SwarmState(s=s, q_d=zeros.copy(), q_dot_d=zeros.copy(), cmd=zeros.copy(), t=0.0)
+
+
+def stack_states(states: list[SwarmState]) -> SwarmState:
+    """Stack single-world states into one batch of shape ``(E, N, ...)``."""
+    return SwarmState(
+        s=np.stack([st.s for st in states]),
+        q_d=np.stack([st.q_d for st in states]),
+        q_dot_d=np.stack([st.q_dot_d for st in states]),
+        cmd=np.stack([st.cmd for st in states]),
+        t=states[0].t,
+    )
+
+
+def initial_batch(
+    cfg: SwarmConfig,
+    rngs: list[np.random.Generator],
+    positions: np.ndarray | None = None,
+    headings: np.ndarray | None = None,
+) -> SwarmState:
+    """One world per generator: world ``w`` is ``initial_state(cfg, rngs[w])``.
+
+    ``positions`` ``(E, N, 2)`` and ``headings`` ``(E, N)`` override the sampling.
+    """
+    return stack_states([
+        initial_state(cfg, g, positions=None if positions is None else positions[w],
+                      headings=None if headings is None else headings[w])
+        for w, g in enumerate(rngs)
+    ])
 
 
 def sense_swarm(

@@ -96,12 +96,14 @@ def safety_metrics(pos: np.ndarray, diameter: float) -> dict[str, float]:
 def tracking_metrics(traj: Any) -> dict[str, float]:
     """RMS of ``q̇_d − q̇`` [rad/s] and of ``e_t = q_d − q`` [rad]; effort ``∫|u|² dt`` per robot.
 
-    Averaged over robots, wheels and samples; the effort integrates the held input over
-    each period (the last, unapplied sample excluded) and is averaged over robots [N²·m²·s].
+    Each period compares the desired values in force during it with the wheel state at
+    its end (what the tracking controller achieved), averaged over robots, wheels and
+    periods. The effort integrates the held input over each period and is averaged over
+    robots [N²·m²·s]. The environment's running ``infos`` use the same definitions.
     """
     dt = float(traj.t[1] - traj.t[0]) if traj.t.size > 1 else 0.0
-    w_err = traj.q_dot_d - traj.q_dot
-    e_t = traj.q_d - traj.q
+    w_err = traj.q_dot_d[:-1] - traj.q_dot[1:]
+    e_t = traj.q_d[:-1] - traj.q[1:]
     effort = float(np.sum(traj.u[:-1] ** 2) * dt / traj.n_robots)
     return {
         "tracking_rmse_speed": float(np.sqrt(np.mean(w_err**2))),

@@ -21,6 +21,7 @@ measurement lost with a probability) draw from an explicit ``numpy.random.Genera
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,6 +71,9 @@ class Sensed:
         min_dist: true distance to the nearest other robot if closer than
             ``max(SR, diameter)``, else ``inf`` ``(..., N)`` [m].
         contacts: number of robots closer than ``diameter`` (collisions) ``(..., N)``.
+        true_count: robots truly within ``SR`` (before dropout) ``(..., N)``.
+        edge_err_sum: ``Σ_j |l_j − δ|`` over the robots truly within ``SR`` ``(..., N)`` [m].
+        edge_ok: how many of those have ``|l_j − δ| < 0.1 δ`` ``(..., N)``.
     """
 
     e_vec: np.ndarray
@@ -78,23 +82,45 @@ class Sensed:
     nearest_mask: np.ndarray
     min_dist: np.ndarray
     contacts: np.ndarray
+    true_count: np.ndarray
+    edge_err_sum: np.ndarray
+    edge_ok: np.ndarray
+
+
+
+
+def _draw(rng, sizes: Sequence[int], fn) -> np.ndarray:
+    """Draw ``sum(sizes)`` values; with one generator per world, world ``w`` draws ``sizes[w]``."""
+    if isinstance(rng, np.random.Generator):
+        return fn(rng, int(sum(sizes)))
+    if len(rng) != len(sizes):
+        raise ValueError(f"sense: {len(rng)} generators given for {len(sizes)} worlds")
+    return np.concatenate([fn(g, int(k)) for g, k in zip(rng, sizes, strict=True)])
 
 
 def _measure(
-    rel: np.ndarray, dist: np.ndarray, noise: SensorNoise | None, rng: np.random.Generator | None
+    rel: np.ndarray, dist: np.ndarray, noise: SensorNoise | None, rng, sizes: Sequence[int]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """Apply range/bearing noise; returns measured relative position, distance, kept mask."""
+    """Apply dropout, range and bearing noise to flat-ordered measurements.
+
+    ``sizes`` splits the measurements, in C order, into worlds (for per-world generators).
+    Returns the measured relative position, the measured distance and the kept mask.
+    """
     if noise is None or not noise.active:
         return rel, dist, None
     if rng is None:
         raise ValueError("sense: noise is active but no numpy.random.Generator was given")
-    keep = rng.random(dist.shape) >= noise.dropout if noise.dropout > 0 else None
+    shape = dist.shape
+    keep = None
+    if noise.dropout > 0:
+        keep = _draw(rng, sizes, lambda g, k: g.random(k)).reshape(shape) >= noise.dropout
     m_dist = dist
     if noise.range_std > 0:
-        m_dist = np.maximum(dist + noise.range_std * rng.standard_normal(dist.shape), 0.0)
+        n_r = _draw(rng, sizes, lambda g, k: g.standard_normal(k)).reshape(shape)
+        m_dist = np.maximum(dist + noise.range_std * n_r, 0.0)
     unit = np.divide(rel, dist[..., None], out=np.zeros_like(rel), where=dist[..., None] > 0)
     if noise.bearing_std > 0:
-        ang = noise.bearing_std * rng.standard_normal(dist.shape)
+        ang = noise.bearing_std * _draw(rng, sizes, lambda g, k: g.standard_normal(k)).reshape(shape)
         c, s = np.cos(ang), np.sin(ang)
         unit = np.stack([c * unit[..., 0] - s * unit[..., 1], s * unit[..., 0] + c * unit[..., 1]], -1)
     return unit * m_dist[..., None], m_dist, keep
@@ -116,7 +142,8 @@ def _dense(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
     eye = np.eye(n, dtype=bool)
     other = ~eye
     true_valid = (dist < sr) & other
-    m_rel, m_dist, keep = _measure(rel, dist, noise, rng)
+    n_worlds = int(np.prod(pos.shape[:-2])) if pos.ndim > 2 else 1
+    m_rel, m_dist, keep = _measure(rel, dist, noise, rng, [n * n] * n_worlds)
     valid = true_valid if keep is None else true_valid & keep
     w = _spring_weight(m_dist, delta, valid)
     e_vec = np.einsum("...ij,...ijk->...ik", w, m_rel)
@@ -124,6 +151,12 @@ def _dense(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
     near_d = np.where(other & (dist < max(sr, diameter)), dist, np.inf)
     min_dist = near_d.min(axis=-1) if n > 1 else np.full(pos.shape[:-1], np.inf)
     contacts = ((dist < diameter) & other).sum(axis=-1)
+    err = np.abs(dist - delta)
+    stats = (
+        true_valid.sum(axis=-1),
+        np.where(true_valid, err, 0.0).sum(axis=-1),
+        (true_valid & (err < 0.1 * delta)).sum(axis=-1),
+    )
     if k > 0:
         key = np.where(valid, m_dist, np.inf)
         kk = min(k, n)
@@ -138,7 +171,7 @@ def _dense(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
     else:
         nearest = np.zeros(pos.shape[:-1] + (0, 2))
         nearest_mask = np.zeros(pos.shape[:-1] + (0,), dtype=bool)
-    return Sensed(e_vec, count, nearest, nearest_mask, min_dist, contacts)
+    return Sensed(e_vec, count, nearest, nearest_mask, min_dist, contacts, *stats)
 
 
 def _pairs(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
@@ -173,7 +206,15 @@ def _pairs(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
     contacts = np.bincount(i, weights=(dist < diameter), minlength=n_tot).astype(int)
     in_range = dist < sr
     i, j, rel, dist = i[in_range], j[in_range], rel[in_range], dist[in_range]
-    m_rel, m_dist, keep = _measure(rel, dist, noise, rng)
+    err = np.abs(dist - delta)
+    stats = (
+        np.bincount(i, minlength=n_tot),
+        np.bincount(i, weights=err, minlength=n_tot),
+        np.bincount(i, weights=err < 0.1 * delta, minlength=n_tot).astype(int),
+    )
+    n_worlds = n_tot // n
+    sizes = np.bincount(i // n, minlength=n_worlds)  # pairs are sorted by i, hence by world
+    m_rel, m_dist, keep = _measure(rel, dist, noise, rng, sizes)
     valid = np.ones(i.shape, dtype=bool) if keep is None else keep
     w = _spring_weight(m_dist, delta, valid)
     e_vec = np.stack(
@@ -203,6 +244,7 @@ def _pairs(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
         nearest_mask.reshape(shp + (k,)),
         min_dist.reshape(shp),
         contacts.reshape(shp),
+        *(a.reshape(shp) for a in stats),
     )
 
 
@@ -214,7 +256,7 @@ def sense(
     k: int = 0,
     diameter: float = 0.0,
     noise: SensorNoise | None = None,
-    rng: np.random.Generator | None = None,
+    rng: np.random.Generator | Sequence[np.random.Generator] | None = None,
     method: str = "auto",
 ) -> Sensed:
     """Sense the neighbours of every robot.
@@ -226,7 +268,9 @@ def sense(
         k: number of nearest neighbours to report (observations).
         diameter: robot diameter, for contacts and ``min_dist`` [m].
         noise: optional sensor noise and dropout.
-        rng: generator for the noise; required when ``noise`` is active.
+        rng: generator for the noise, required when ``noise`` is active: one
+            ``numpy.random.Generator``, or a sequence of one per world (batch shape
+            ``(E,)``), so that world ``w`` draws only from ``rng[w]``.
         method: ``"dense"``, ``"pairs"`` or ``"auto"`` (dense up to ``DENSE_MAX_N`` robots).
 
     Returns:

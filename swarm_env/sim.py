@@ -133,13 +133,7 @@ def simulate_batch(
     n_periods = int(round(seconds / config.sim.control_period))
     E, N = len(seeds), config.n
     if initial is None:
-        states = [core.initial_state(config, np.random.default_rng(s)) for s in seeds]
-        state = SwarmState(
-            s=np.stack([st.s for st in states]),
-            q_d=np.stack([st.q_d for st in states]),
-            q_dot_d=np.stack([st.q_dot_d for st in states]),
-            cmd=np.stack([st.cmd for st in states]),
-        )
+        state = core.initial_batch(config, [np.random.default_rng(s) for s in seeds])
     else:
         state = initial
         if state.s.shape[:2] != (E, N):

@@ -138,3 +138,26 @@ def test_bad_method_and_noise_raise():
         SensorNoise(dropout=1.0)
     with pytest.raises(ValueError, match="range_std"):
         SensorNoise(range_std=-0.1)
+
+
+def test_per_world_generators_make_worlds_independent():
+    """World w of a batch with generators [g_0, g_1, ...] equals a single world with g_w."""
+    rng = np.random.default_rng(5)
+    noise = SensorNoise(range_std=0.05, bearing_std=0.05, dropout=0.2)
+    for method, n in [("dense", 25), ("pairs", 150)]:
+        pos = rng.uniform(-3, 3, size=(3, n, 2))
+        batch = sense(pos, 1.0, 1.5, k=3, noise=noise, method=method,
+                      rng=[np.random.default_rng(s) for s in (10, 11, 12)])
+        for w, s in enumerate((10, 11, 12)):
+            one = sense(pos[w], 1.0, 1.5, k=3, noise=noise, method=method, rng=np.random.default_rng(s))
+            np.testing.assert_allclose(batch.e_vec[w], one.e_vec, atol=1e-12)
+            np.testing.assert_array_equal(batch.count[w], one.count)
+
+
+def test_true_edge_statistics():
+    pos = np.array([[0.0, 0.0], [1.5, 0.0], [0.0, 1.7], [10.0, 0.0]])
+    for method in ["dense", "pairs"]:
+        s = sense(pos, 1.5, 1.8, method=method)
+        assert s.true_count.tolist() == [2, 1, 1, 0]
+        np.testing.assert_allclose(s.edge_err_sum, [0.2, 0.0, 0.2, 0.0], atol=1e-12)
+        assert s.edge_ok.tolist() == [1, 1, 0, 0]

@@ -1,0 +1,238 @@
+"""Simulation throughput of two peer multi-agent environments, measured on the CPU.
+
+The figure of merit is *agent-steps per second*: one agent advanced by one environment step counts as one
+agent-step, so an environment with ``N`` agents and ``E`` parallel copies that does ``S`` steps in ``T``
+seconds scores ``E * N * S / T``.  Our own benchmark imports this module and prints its numbers as ratios
+against these peers, measured in the same process run on the same machine.
+
+Peers measured:
+
+* ``bench_mpe2``: MPE2's ``simple_spread_v3`` as a PettingZoo ``ParallelEnv`` with continuous actions,
+  stepped exactly as a user would (``env.step(actions_dict)``), with uniform random actions drawn from
+  each agent's ``Box`` bounds by a seeded ``numpy.random.Generator`` (pre-generated, so that sampling is
+  not timed), resetting when all agents are done.  ``max_cycles`` is set so high that resets are rare.
+* ``bench_vmas``: a VMAS scenario on ``device="cpu"`` with ``num_envs`` vectorised copies, stepped with
+  ``env.step(actions)`` on pre-generated uniform random ``torch`` actions within each agent's action-space
+  bounds; sub-environments that report done are reset with ``env.reset_at``.  Unless a scenario is named,
+  the first of ``VMAS_SCENARIOS`` that builds and steps with ``n_agents`` agents is used; the choice is in
+  the result's ``"scenario"`` and ``"name"``.
+
+Each benchmark warms up briefly, then steps for about ``seconds`` wall-clock seconds timed with
+``time.perf_counter``.  Rendering is off.  If a peer is not importable the function warns and returns
+``None``.  Both peers come with the ``bench`` extra::
+
+    pip install 'swarm_env[bench]'      # bench = ["mpe2", "vmas"]; vmas needs torch
+
+Run ``python benchmarks/peers.py`` to print a table of MPE2 (E = 1) and VMAS (E = 1 and E = 1024).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.metadata
+import time
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+# VMAS scenarios tried in this order; each must accept an ``n_agents`` keyword.
+VMAS_SCENARIOS: tuple[str, ...] = ("dispersion", "navigation", "flocking", "simple_spread")
+
+_ACTION_BLOCK = 64  # pre-generated random action steps, cycled through while timing
+_VMAS_BUFFER_FLOATS = 1 << 22  # cap on the pre-generated VMAS action buffer (16 MiB of float32)
+_WARMUP_STEPS = 3
+
+
+def _version(dist: str) -> str:
+    try:
+        return importlib.metadata.version(dist)
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _timed_loop(step: Callable[[int], None], seconds: float) -> tuple[int, float]:
+    """Warm up, then call ``step(i)`` for about ``seconds``; return (timed steps, elapsed seconds)."""
+    warmup_s = min(1.0, 0.1 * seconds)
+    i = 0
+    t0 = time.perf_counter()
+    while i < _WARMUP_STEPS or time.perf_counter() - t0 < warmup_s:
+        step(i)
+        i += 1
+    n = 0
+    t0 = time.perf_counter()
+    elapsed = 0.0
+    while n == 0 or elapsed < seconds:
+        step(i + n)
+        n += 1
+        elapsed = time.perf_counter() - t0
+    return n, elapsed
+
+
+def bench_mpe2(n_agents: int = 21, seconds: float = 5.0, seed: int = 0) -> dict | None:
+    """Agent-steps/s of MPE2 ``simple_spread_v3`` (ParallelEnv, continuous actions) with ``n_agents``."""
+    try:
+        from mpe2 import simple_spread_v3
+    except ImportError as exc:
+        warnings.warn(f"mpe2 benchmark skipped: cannot import mpe2 ({exc})", stacklevel=2)
+        return None
+
+    env = simple_spread_v3.parallel_env(N=n_agents, continuous_actions=True, max_cycles=100_000)
+    env.reset(seed=seed)
+    agents = list(env.possible_agents)
+    rng = np.random.default_rng(seed)
+    per_agent = {}
+    for agent in agents:
+        space = env.action_space(agent)
+        draws = rng.uniform(space.low, space.high, size=(_ACTION_BLOCK, *space.shape))
+        per_agent[agent] = draws.astype(space.dtype)
+    blocks = [{agent: per_agent[agent][k] for agent in agents} for k in range(_ACTION_BLOCK)]
+    resets = 0
+
+    def step(i: int) -> None:
+        nonlocal resets
+        env.step(blocks[i % _ACTION_BLOCK])
+        if not env.agents:
+            env.reset()
+            resets += 1
+
+    try:
+        steps, elapsed = _timed_loop(step, seconds)
+    finally:
+        env.close()
+    return {
+        "name": "mpe2 simple_spread_v3",
+        "n_agents": n_agents,
+        "n_envs": 1,
+        "agent_steps_per_s": n_agents * steps / elapsed,
+        "steps": steps,
+        "seconds": elapsed,
+        "version": _version("mpe2"),
+        "resets": resets,
+    }
+
+
+def _make_vmas(vmas: Any, scenario: str | None, n_agents: int, num_envs: int, seed: int) -> tuple[Any, str]:
+    candidates = (scenario,) if scenario is not None else VMAS_SCENARIOS
+    errors = []
+    for name in candidates:
+        try:
+            env = vmas.make_env(
+                name, num_envs=num_envs, device="cpu", continuous_actions=True, seed=seed, n_agents=n_agents
+            )
+            env.reset()
+            env.step(env.get_random_actions())
+            if len(env.agents) != n_agents:
+                raise ValueError(f"built {len(env.agents)} agents, asked for {n_agents}")
+            env.reset()
+            return env, name
+        except Exception as exc:  # any failure means: try the next scenario
+            errors.append(f"{name}: {exc!r}")
+    raise RuntimeError(f"no VMAS scenario ran with n_agents={n_agents}: " + "; ".join(errors))
+
+
+def bench_vmas(
+    n_agents: int = 21,
+    num_envs: int = 1,
+    seconds: float = 5.0,
+    seed: int = 0,
+    *,
+    scenario: str | None = None,
+    torch_threads: int | None = None,
+) -> dict | None:
+    """Agent-steps/s of a VMAS scenario on the CPU with ``num_envs`` vectorised copies of ``n_agents``.
+
+    ``scenario=None`` picks the first of ``VMAS_SCENARIOS`` that runs.  ``torch_threads`` sets torch's
+    intra-op thread count for the measurement only (``None``: leave torch's default); it is restored after.
+    """
+    try:
+        import torch
+        import vmas
+    except ImportError as exc:
+        warnings.warn(f"vmas benchmark skipped: cannot import vmas/torch ({exc})", stacklevel=2)
+        return None
+
+    old_threads = torch.get_num_threads()
+    if torch_threads is not None:
+        torch.set_num_threads(torch_threads)
+    try:
+        torch.manual_seed(seed)
+        env, scenario = _make_vmas(vmas, scenario, n_agents, num_envs, seed)
+        gen = torch.Generator().manual_seed(seed)
+        spaces = [env.get_agent_action_space(agent) for agent in env.agents]
+        dims = [int(np.prod(space.shape)) for space in spaces]
+        block = max(1, min(_ACTION_BLOCK, _VMAS_BUFFER_FLOATS // (num_envs * sum(dims))))
+        per_agent = []
+        for space in spaces:
+            low = torch.as_tensor(space.low, dtype=torch.float32)
+            high = torch.as_tensor(space.high, dtype=torch.float32)
+            u = torch.rand((block, num_envs, *space.shape), generator=gen)
+            per_agent.append(low + (high - low) * u)
+        blocks = [[a[k] for a in per_agent] for k in range(block)]
+        resets = 0
+
+        def step(i: int) -> None:
+            nonlocal resets
+            _, _, dones, _ = env.step(blocks[i % block])
+            if dones.any():
+                for idx in dones.nonzero().flatten().tolist():
+                    env.reset_at(idx)
+                    resets += 1
+
+        steps, elapsed = _timed_loop(step, seconds)
+        threads = torch.get_num_threads()
+    finally:
+        torch.set_num_threads(old_threads)
+    return {
+        "name": f"vmas {scenario}",
+        "scenario": scenario,
+        "n_agents": n_agents,
+        "n_envs": num_envs,
+        "agent_steps_per_s": num_envs * n_agents * steps / elapsed,
+        "steps": steps,
+        "seconds": elapsed,
+        "version": _version("vmas"),
+        "torch_version": torch.__version__,
+        "torch_threads": threads,
+        "resets": resets,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n-agents", type=int, default=21)
+    parser.add_argument("--seconds", type=float, default=5.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--torch-threads", type=int, default=None, help="torch threads for VMAS (default: torch's)"
+    )
+    args = parser.parse_args()
+
+    results = [
+        bench_mpe2(args.n_agents, args.seconds, args.seed),
+        bench_vmas(args.n_agents, 1, args.seconds, args.seed, torch_threads=args.torch_threads),
+        bench_vmas(args.n_agents, 1024, args.seconds, args.seed, torch_threads=args.torch_threads),
+    ]
+    columns = [  # (header, result key, alignment and width, value format)
+        ("peer", "name", "<26", ""),
+        ("version", "version", ">8", ""),
+        ("N", "n_agents", ">4", ""),
+        ("E", "n_envs", ">5", ""),
+        ("threads", "torch_threads", ">7", ""),
+        ("steps", "steps", ">7", ""),
+        ("seconds", "seconds", ">8", ".2f"),
+        ("agent-steps/s", "agent_steps_per_s", ">14", ",.0f"),
+    ]
+    header = " ".join(f"{title:{width}}" for title, _, width, _ in columns)
+    print(header)
+    print("-" * len(header))
+    for r in results:
+        if r is None:
+            continue
+        cells = [format(r[key], fmt) if key in r else "-" for _, key, _, fmt in columns]
+        print(" ".join(f"{cell:{width}}" for cell, (_, _, width, _) in zip(cells, columns, strict=True)))
+
+
+if __name__ == "__main__":
+    main()

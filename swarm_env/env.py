@@ -1,0 +1,321 @@
+"""The PettingZoo ParallelEnv: one swarm world, one agent per robot.
+
+``swarm_env.parallel_env(**config)`` builds it, ``swarm_env.env(**config)`` gives the AEC
+view through PettingZoo's conversion; both are registered in PettingZoo's registry as
+``swarm_env/Formation-v0`` and ``swarm_env/Aggregation-v0`` (see :func:`register_envs`).
+The environment is a thin shell over :class:`swarm_env.task.BatchedSwarm` with one
+world: it owns the generator and converts dicts to arrays at its edges.
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from .core import SCENARIOS, SwarmConfig
+from .params import DPDParams, PDParams, RobotParams, SimParams, SwarmParams, from_kwargs
+from .sensing import SensorNoise
+from .task import BatchedSwarm, Randomization, RewardParams, TaskParams
+
+__all__ = ["SwarmParallelEnv", "parallel_env", "env", "raw_env", "make_task", "register_envs"]
+
+_SWARM_KEYS = {"n_robots", "delta", "sensing_range", "allow_any_range", "init_radius", "init_min_separation"}
+
+
+def make_task(
+    *,
+    scenario: str = "formation",
+    action_level: str = "torque",
+    episode_seconds: float = 30.0,
+    max_cycles: int | None = None,
+    control_period: float | None = None,
+    dt: float | None = None,
+    k_nearest: int = 6,
+    range_noise: float = 0.0,
+    bearing_noise: float = 0.0,
+    dropout: float = 0.0,
+    randomize: dict[str, Any] | Randomization | None = None,
+    reward: dict[str, float] | RewardParams | None = None,
+    robot: RobotParams | None = None,
+    dpd: DPDParams | dict[str, Any] | None = None,
+    pd: PDParams | dict[str, Any] | None = None,
+    sensing_method: str = "auto",
+    **swarm: Any,
+) -> TaskParams:
+    """Build :class:`TaskParams` from the environment's keyword options.
+
+    See :class:`SwarmParallelEnv` for every option. Unknown names raise ``TypeError``,
+    out-of-range values ``ValueError``.
+    """
+    unknown = set(swarm) - _SWARM_KEYS
+    if unknown:
+        raise TypeError(f"swarm_env: unknown option(s) {sorted(unknown)}")
+    if scenario not in SCENARIOS:
+        raise ValueError(f"scenario = {scenario!r}; allowed {sorted(SCENARIOS)}")
+    swarm_kw = {**SCENARIOS[scenario], **swarm}
+    if "delta" in swarm and "sensing_range" not in swarm and scenario == "formation":
+        swarm_kw["sensing_range"] = None
+    sim_kw = {}
+    if dt is not None:
+        sim_kw["dt"] = dt
+    if control_period is not None:
+        sim_kw["control_period"] = control_period
+    sim = SimParams(**sim_kw)
+    cfg = SwarmConfig(
+        robot=robot if robot is not None else RobotParams(),
+        dpd=dpd if isinstance(dpd, DPDParams) else from_kwargs(DPDParams, **(dpd or {})),
+        pd=pd if isinstance(pd, PDParams) else from_kwargs(PDParams, **(pd or {})),
+        swarm=from_kwargs(SwarmParams, **swarm_kw),
+        sim=sim,
+        sensing_method=sensing_method,
+    )
+    if max_cycles is None:
+        if not (np.isfinite(episode_seconds) and episode_seconds > 0):
+            raise ValueError(f"episode_seconds = {episode_seconds!r} must be positive and finite")
+        max_cycles = max(1, int(round(episode_seconds / sim.control_period)))
+    if isinstance(randomize, Randomization):
+        rand = randomize
+    else:
+        rand = from_kwargs(Randomization, owner="randomize", **(randomize or {}))
+    rew = reward if isinstance(reward, RewardParams) else from_kwargs(RewardParams, owner="reward",
+                                                                      **(reward or {}))
+    return TaskParams(
+        config=cfg,
+        action_level=action_level,
+        max_cycles=max_cycles,
+        k_nearest=k_nearest,
+        noise=SensorNoise(range_std=range_noise, bearing_std=bearing_noise, dropout=dropout),
+        randomization=rand,
+        reward=rew,
+    )
+
+
+class SwarmParallelEnv(ParallelEnv):
+    """A swarm of differential-drive robots under the paper's DPD + PD controller, where
+    a learned policy replaces one stage.
+
+    Agents are ``robot_0 … robot_{N-1}``; all act every control period.
+
+    Keyword options (units SI; defaults in brackets):
+
+    - ``scenario`` ["formation"]: preset of section 3, "formation" (N = 21, δ = 1.5 m,
+      SR = 1.2 δ, start in a 1.5 m disc) or "aggregation" (δ = 0.15 m, SR = 3 m,
+      start in a 2 m disc).
+    - ``n_robots``, ``delta`` [m], ``sensing_range`` [m], ``allow_any_range``,
+      ``init_radius`` [m], ``init_min_separation`` [m]: override the preset
+      (:class:`~swarm_env.params.SwarmParams`). Changing ``delta`` in "formation" keeps
+      ``SR = 1.2 δ`` unless ``sensing_range`` is given.
+    - ``action_level`` ["torque"]: "torque" (the action is the normalised armature
+      voltage ``V/V_max`` of both wheels, in [-1, 1]²; the DPD runs inside and the policy
+      replaces the PD) or "velocity" (the action is ``(u_v/v_max, u_β/β̇_max)`` in [-1, 1]²;
+      the policy replaces the DPD and the PD runs inside).
+    - ``episode_seconds`` [30.0 s] or ``max_cycles`` [None]: episode length; the episode
+      is truncated (never terminated) after ``max_cycles`` control periods.
+    - ``control_period`` [0.01 s], ``dt`` [0.005 s]: policy period and physics step.
+    - ``k_nearest`` [6]: neighbours in each observation.
+    - ``range_noise`` [0 m], ``bearing_noise`` [0 rad]: Gaussian sensor noise (std);
+      ``dropout`` [0]: probability of missing one neighbour in one period.
+    - ``randomize`` [None]: per-reset randomisation of each robot's dynamics, a dict of
+      ± fractions or ``(lo, hi)`` factor ranges for ``mass``, ``inertia``, ``friction``,
+      ``motor`` (:class:`~swarm_env.task.Randomization`), e.g.
+      ``{"mass": 0.3, "friction": (0.5, 2.0), "motor": 0.2}``.
+    - ``reward`` [None]: weights overriding :class:`~swarm_env.task.RewardParams`.
+    - ``robot``, ``dpd``, ``pd``: parameter objects (or dicts for ``dpd`` and ``pd``).
+    - ``sensing_method`` ["auto"]: "dense", "pairs" (KD-tree) or "auto".
+    - ``render_mode`` [None]: "rgb_array" or "human".
+
+    ``reset(seed, options)``: ``options`` may hold ``positions`` ``(N, 2)`` and
+    ``headings`` ``(N,)`` to start every policy from the same swarm.
+    """
+
+    metadata = {
+        "name": "swarm_formation_v0",
+        "render_modes": ["rgb_array", "human"],
+        "render_fps": 25,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, render_mode: str | None = None, **options: Any):
+        self.task = make_task(**options)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode = {render_mode!r}; allowed {self.metadata['render_modes']}")
+        self.metadata = dict(self.metadata)
+        self.metadata["name"] = f"swarm_{options.get('scenario', 'formation')}_v0"
+        self.render_mode = render_mode
+        self.options = dict(options)
+        self.world = BatchedSwarm(self.task, 1)
+        self.layout = self.world.layout
+        n = self.task.config.n
+        self.possible_agents = [f"robot_{i}" for i in range(n)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._obs_space = spaces.Box(self.layout.low, self.layout.high, dtype=np.float32)
+        self._act_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.state_space = spaces.Box(-np.inf, np.inf, shape=(n, len(BatchedSwarm.STATE_COLUMNS)),
+                                      dtype=np.float32)
+        self.np_random, self.np_random_seed = seeding.np_random(None)
+        self._renderer = None
+        self.last_info: dict[str, Any] = {}
+
+    @property
+    def max_cycles(self) -> int:
+        """Episode length in control periods."""
+        return self.task.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value: int) -> None:
+        import dataclasses
+
+        self.task = dataclasses.replace(self.task, max_cycles=int(value))
+        self.world.task = self.task
+
+    @functools.cache  # noqa: B019 - one space object per agent, as PettingZoo asks
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._obs_space
+
+    @functools.cache  # noqa: B019
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._act_space
+
+    # --------------------------------------------------------------- PettingZoo API
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            self.np_random, self.np_random_seed = seeding.np_random(seed)
+        positions = headings = None
+        options = options or {}
+        unknown = set(options) - {"positions", "headings"}
+        if unknown:
+            warnings.warn(f"reset: ignoring unknown option(s) {sorted(unknown)}; "
+                          "known: 'positions', 'headings'", stacklevel=2)
+        if "positions" in options:
+            positions = np.asarray(options["positions"], dtype=float)[None]
+        if "headings" in options:
+            headings = np.asarray(options["headings"], dtype=float)[None]
+        obs, info = self.world.reset([self.np_random], positions, headings)
+        self.agents = self.possible_agents[:]
+        if self._renderer is not None:
+            self._renderer.reset()
+        self._record_frame()
+        return self._obs_dict(obs[0]), self._info_dict(info)
+
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        if not isinstance(actions, dict):
+            raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
+        missing = [a for a in self.agents if a not in actions]
+        extra = [a for a in actions if a not in self._index]
+        if missing or extra:
+            raise ValueError(f"actions: missing agents {missing}, unknown agents {extra}")
+        a = np.empty((1, len(self.agents), 2))
+        for agent, act in actions.items():
+            v = np.asarray(act, dtype=np.float64)
+            if v.shape != (2,):
+                raise ValueError(f"action of {agent} must have shape (2,), got {v.shape}")
+            a[0, self._index[agent]] = v
+        res = self.world.step(a, [self.np_random])
+        obs = self._obs_dict(res.obs[0])
+        rewards = dict(zip(self.agents, res.reward[0].tolist(), strict=True))
+        trunc = bool(res.truncated[0])
+        terminations = dict.fromkeys(self.agents, False)
+        truncations = dict.fromkeys(self.agents, trunc)
+        infos = self._info_dict(res.info)
+        if trunc:
+            self.agents = []
+        self._record_frame()
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """Global state ``(N, 13)`` float32; row i begins with ``x, y, β`` of robot i.
+
+        Columns: :attr:`swarm_env.task.BatchedSwarm.STATE_COLUMNS`.
+        """
+        return self.world.global_state()[0]
+
+    def render(self):
+        if self.render_mode is None:
+            warnings.warn("render() called without a render_mode; pass render_mode='rgb_array'",
+                          stacklevel=2)
+            return None
+        frame = self._get_renderer().frame()
+        if self.render_mode == "rgb_array":
+            return frame
+        self._get_renderer().show(frame)
+        return None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ helpers
+    def _obs_dict(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        return {a: obs[i] for i, a in enumerate(self.possible_agents)}
+
+    def _info_dict(self, info: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, Any]]:
+        # NaN (not converged yet, no edges) is reported as None: comparable and JSON-ready
+        world = {k: (None if v[0] != v[0] else v[0].item()) for k, v in info["world"].items()}
+        self.last_info = world
+        robot = {k: v[0] for k, v in info["robot"].items()}
+        out = {}
+        for i, a in enumerate(self.possible_agents):
+            d = {k: v[i].item() for k, v in robot.items()}
+            d["swarm"] = world
+            out[a] = d
+        return out
+
+    def _get_renderer(self):
+        if self._renderer is None:
+            from .render import SwarmRenderer
+
+            self._renderer = SwarmRenderer(self.task.config, human=self.render_mode == "human")
+            self._renderer.record(self.world.state.pos[0], self.world.state.beta[0])
+        return self._renderer
+
+    def _record_frame(self) -> None:
+        if self.render_mode is not None:
+            self._get_renderer().record(self.world.state.pos[0], self.world.state.beta[0])
+
+
+def parallel_env(**options: Any) -> SwarmParallelEnv:
+    """The ParallelEnv; see :class:`SwarmParallelEnv` for the options."""
+    return SwarmParallelEnv(**options)
+
+
+def raw_env(**options: Any):
+    """The AEC view of :func:`parallel_env` through PettingZoo's conversion."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(**options))
+
+
+def env(**options: Any):
+    """The AEC view (as :func:`raw_env`, with PettingZoo's order-enforcing wrapper)."""
+    return raw_env(**options)
+
+
+ENV_IDS = {
+    "swarm_env/Formation-v0": {"scenario": "formation"},
+    "swarm_env/Aggregation-v0": {"scenario": "aggregation"},
+}
+
+
+def register_envs() -> None:
+    """Register the scenarios in PettingZoo's registry (both the parallel and AEC views)."""
+    try:
+        from pettingzoo.env_registry import registration as reg
+    except ImportError:  # pragma: no cover - pettingzoo < 1.27 has no registry
+        return
+    for env_id, kw in ENV_IDS.items():
+        if env_id not in reg.parallel_registry:
+            reg.register("parallel", env_id, "swarm_env.env:parallel_env", kwargs=dict(kw))
+        if env_id not in reg.aec_registry:
+            reg.register("aec", env_id, "swarm_env.env:env", kwargs=dict(kw))
