@@ -1,12 +1,14 @@
-"""Train an RL tracking controller with stable-baselines3 (one policy shared by all robots).
+"""Train an RL controller shared by all robots with stable-baselines3.
 
-Not yet implemented: the training entry point arrives with the training issue. The
-environment (``swarm_env.parallel_env``) and the paper's reference controller
-(``python -m baselines.reproduce``) are usable now.
+    python train.py --help
+    python train.py --out results/train                     # PPO, torque level, shipped config
+    python train.py --out results/train_rand --randomize-mass 0.3 \
+        --randomize-friction 0.5 2.0 --randomize-motor 0.2 --range-noise 0.01
+
+See ``baselines/training.py`` for what is written, and ``docs/training.md`` for a recorded run.
 """
 
-import sys
+from baselines.training import main
 
 if __name__ == "__main__":
-    sys.stderr.write("train.py: training is not implemented yet (see the README's roadmap)\n")
-    raise SystemExit(2)
+    raise SystemExit(main())

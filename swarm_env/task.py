@@ -339,13 +339,17 @@ class BatchedSwarm:
         cfg, state, coef = self.cfg, self.state, self.coef
         q_dot_d_prev, q_d_prev = state.q_dot_d, state.q_d
         if self.task.action_level == "torque":
-            u = a * coef.u_max[..., None] if coef.u_max.ndim else a * coef.u_max
+            u = a * coef.u_max[..., None]  # V = a V_max, u = K_M / (r_k R) V (26)
         else:
             raw = a * np.array([cfg.dpd.v_max, cfg.beta_dot_max])
             state = core.set_command(cfg, state, raw)
             q_dot_d_prev, q_d_prev = state.q_dot_d, state.q_d
             u = core.reference_torque(cfg, state)
+        # what was in force during this period (for recorders)
+        self.applied = {"q_d": q_d_prev, "q_dot_d": q_dot_d_prev, "cmd": state.cmd}
         state, u_applied, volt_clipped = core.apply_torque(cfg, state, u, coef)
+        self.applied["u"] = u_applied
+        self.applied["clipped"] = volt_clipped
         self.steps += 1
         sensed = self._sense(state, rngs)
         self.state = state

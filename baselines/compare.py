@@ -1,0 +1,248 @@
+"""Compare learned and analytic controllers on the same seeded swarms.
+
+    python -m baselines.compare --policies reference models/ppo_torque/model.zip \\
+        --seeds 8 --out results/compare [--randomized] [--n-robots 50]
+
+Every policy (the keyword ``reference`` for the paper's controller, or a ``model.zip``
+written by ``train.py``) goes through one code path, :func:`baselines.evaluation.evaluate`,
+on the same ``K`` seeded initial swarms. The environment is the one the first model was
+trained on (its saved options) unless ``--nominal``, ``--randomized`` or explicit flags say
+otherwise. Writes ``comparison.json``, ``comparison.md`` (every metric as mean ± 95 % CI
+per policy), ``metrics.png`` (bars), ``tracking_error.png`` (time series overlaid) and
+``formations.png`` (final formations side by side).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm_env.env import make_task
+
+from ._progress import Progress
+from .evaluation import EvalResult, evaluate
+from .reference import ReferencePolicy
+
+# the randomised condition of the training issue
+RANDOMIZED = {"randomize": {"mass": 0.3, "friction": [0.5, 2.0], "motor": 0.2},
+              "range_noise": 0.01, "bearing_noise": 0.01}
+
+# metrics shown in the table, in order, with their direction (lower is better: -1)
+TABLE = [
+    ("tracking_rmse_speed", "tracking RMSE q̇ [rad/s]", -1),
+    ("tracking_rmse_angle", "tracking RMSE e_t [rad]", -1),
+    ("effort", "effort ∫|u|²dt [N²m²s]", -1),
+    ("clipped_fraction", "voltage-clipped fraction", -1),
+    ("edge_error_mean", "edge error \\|l−δ\\|/δ", -1),
+    ("edge_fraction_within_10pct", "edges within 10 %", 1),
+    ("neighbours_mean", "neighbours / robot", 0),
+    ("convergence_time", "convergence time [s]", -1),
+    ("e_delta_final_mean", "final mean e_δ [m]", -1),
+    ("lyapunov_final_mean", "final mean V (9)", -1),
+    ("min_distance", "min distance [m]", 1),
+    ("collisions", "collisions", -1),
+    ("radius_of_gyration", "radius of gyration [m]", 0),
+    ("nearest_neighbour_mean", "mean nearest neighbour [m]", 0),
+]
+
+
+def ci95(values: list[float]) -> tuple[float, float, int]:
+    """Mean and half-width of the 95 % confidence interval (Student t), over finite values."""
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+    n = v.size
+    if n == 0:
+        return math.nan, math.nan, 0
+    if n == 1:
+        return float(v[0]), math.nan, 1
+    from scipy.stats import t
+
+    return float(v.mean()), float(t.ppf(0.975, n - 1) * v.std(ddof=1) / math.sqrt(n)), n
+
+
+def resolve_options(args: argparse.Namespace, metas: list[dict[str, Any]]) -> dict[str, Any]:
+    if metas:
+        opts = dict(metas[0]["env_options"])
+    else:
+        opts = {"action_level": args.action_level or "torque"}
+    if args.nominal:
+        for k in ("randomize", "range_noise", "bearing_noise", "dropout"):
+            opts.pop(k, None)
+    if args.randomized:
+        opts.update(RANDOMIZED)
+    if args.action_level is not None:
+        opts["action_level"] = args.action_level
+    if args.n_robots is not None:
+        opts["n_robots"] = args.n_robots
+        # keep the density of the start: the disc grows with sqrt(N)
+        base = make_task(**{k: v for k, v in opts.items() if k != "n_robots"}).config.swarm
+        opts.setdefault("init_radius", base.init_radius * math.sqrt(args.n_robots / base.n_robots))
+    if args.episode_seconds is not None:
+        opts["episode_seconds"] = args.episode_seconds
+    if args.scenario is not None:
+        opts["scenario"] = args.scenario
+    return opts
+
+
+def load_policies(specs: list[str], task) -> list[tuple[str, Any]]:
+    out = []
+    for spec in specs:
+        if spec == "reference":
+            out.append(("reference (paper's PD)" if task.action_level == "torque" else "reference (paper's DPD)",
+                        ReferencePolicy(task)))
+        else:
+            from .policies import load_policy
+
+            pol = load_policy(spec, task)
+            out.append((pol.name, pol))
+    return out
+
+
+def write_table(results: dict[str, EvalResult], path: Path, header: list[str]) -> str:
+    names = list(results)
+    lines = header + ["", "| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for key, label, _ in TABLE:
+        cells = []
+        for n in names:
+            m, h, k = ci95(results[n].metrics.get(key, []))
+            if k == 0:
+                cells.append("—")
+            elif math.isnan(h):
+                cells.append(f"{m:.4g} (n={k})")
+            else:
+                cells.append(f"{m:.4g} ± {h:.2g}" + ("" if k == len(results[n].seeds) else f" (n={k})"))
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    text = "\n".join(lines) + "\n"
+    path.write_text(text)
+    return text
+
+
+def figures(results: dict[str, EvalResult], out: Path) -> list[Path]:
+    from swarm_env.plotting import plot_swarm, require_matplotlib
+
+    plt = require_matplotlib()
+    names = list(results)
+    paths = []
+    # metric bars
+    keys = [k for k, _, _ in TABLE if k in results[names[0]].metrics][:8]
+    fig, axs = plt.subplots(2, 4, figsize=(14, 6))
+    for ax, key in zip(axs.flat, keys, strict=False):
+        stats = [ci95(results[n].metrics[key]) for n in names]
+        ax.bar(range(len(names)), [s[0] for s in stats], yerr=[0 if math.isnan(s[1]) else s[1] for s in stats],
+               color=[f"C{i}" for i in range(len(names))], capsize=4)
+        ax.set_xticks(range(len(names)), [n[:18] for n in names], rotation=20, fontsize=8)
+        ax.set_title(dict((k, lab) for k, lab, _ in TABLE)[key].replace("\\", ""), fontsize=9)
+        ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    paths.append(out / "metrics.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    # tracking error time series, seed 0, mean over robots and wheels
+    fig, axs = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for i, n in enumerate(names):
+        tr = results[n].trajectories[0]
+        w_err = np.sqrt(np.mean((tr.q_dot_d[:-1] - tr.q_dot[1:]) ** 2, axis=(1, 2)))
+        e_t = np.sqrt(np.mean((tr.q_d[:-1] - tr.q[1:]) ** 2, axis=(1, 2)))
+        axs[0].plot(tr.t[1:], w_err, color=f"C{i}", lw=0.9, label=n)
+        axs[1].plot(tr.t[1:], e_t, color=f"C{i}", lw=0.9, label=n)
+    axs[0].set_ylabel("RMS q̇_d − q̇ [rad/s]")
+    axs[1].set_ylabel("RMS e_t [rad]")
+    axs[1].set_xlabel("t [s]")
+    axs[0].legend(fontsize=8)
+    for ax in axs:
+        ax.grid(alpha=0.3)
+    axs[0].set_title(f"tracking error over the swarm, seed {results[names[0]].seeds[0]}")
+    fig.tight_layout()
+    paths.append(out / "tracking_error.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    # final formations side by side
+    fig, axs = plt.subplots(1, len(names), figsize=(5.2 * len(names), 5.2), squeeze=False)
+    for ax, n in zip(axs[0], names, strict=True):
+        plot_swarm(results[n].trajectories[0], ax, title=n)
+    fig.tight_layout()
+    paths.append(out / "formations.png")
+    fig.savefig(paths[-1], dpi=100)
+    plt.close(fig)
+    return paths
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m baselines.compare",
+                                 description="Evaluate policies on the same seeded swarms and compare them.",
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--policies", nargs="+", default=["reference"],
+                    help="'reference' and/or paths to model.zip files written by train.py")
+    ap.add_argument("--seeds", type=int, default=8, help="number of seeded swarms K (seeds first-seed .. +K-1)")
+    ap.add_argument("--first-seed", type=int, default=1000, help="first seed (kept apart from training seeds)")
+    ap.add_argument("--out", type=Path, required=True, help="output directory")
+    cond = ap.add_mutually_exclusive_group()
+    cond.add_argument("--nominal", action="store_true", help="nominal dynamics, no noise")
+    cond.add_argument("--randomized", action="store_true",
+                      help="randomised dynamics and noise: mass ±30 %%, friction ×0.5–2, motor ±20 %%, "
+                           "range and bearing noise 0.01")
+    ap.add_argument("--action-level", default=None, choices=["torque", "velocity"],
+                    help="override the action level (default: the first model's, else torque)")
+    ap.add_argument("--n-robots", type=int, default=None,
+                    help="evaluate on a swarm of another size (the start disc keeps its density)")
+    ap.add_argument("--episode-seconds", type=float, default=None, help="episode length [s]")
+    ap.add_argument("--scenario", default=None, choices=["formation", "aggregation"], help="scenario")
+    ap.add_argument("--no-figures", action="store_true", help="skip the figures")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.seeds < 1:
+        raise SystemExit("--seeds must be at least 1")
+    metas = []
+    for spec in args.policies:
+        if spec != "reference":
+            from .policies import load_policy
+
+            metas.append(load_policy(spec).meta)
+    options = resolve_options(args, metas)
+    task = make_task(**options)
+    policies = load_policies(args.policies, task)
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    args.out.mkdir(parents=True, exist_ok=True)
+    results: dict[str, EvalResult] = {}
+    timing = {}
+    for name, pol in policies:
+        t0 = time.time()
+        with Progress(task.max_cycles, desc=f"{name[:24]:24s}") as bar:
+            results[name] = evaluate(pol, task, seeds, progress=lambda k, n: bar.update(1))
+        timing[name] = time.time() - t0
+    summary = {
+        "env_options": options,
+        "seeds": seeds,
+        "policies": {n: {"spec": s, "wall_seconds": timing[n],
+                         "metrics": {k: dict(zip(("mean", "ci95", "n"), ci95(v), strict=True)) | {"values": v}
+                                     for k, v in results[n].metrics.items()}}
+                     for (n, _), s in zip(policies, args.policies, strict=True)},
+    }
+    (args.out / "comparison.json").write_text(json.dumps(summary, indent=1, default=float))
+    header = [
+        f"# Comparison on {len(seeds)} seeded swarms (seeds {seeds[0]}–{seeds[-1]})",
+        "",
+        f"Environment options: `{json.dumps(options)}`; {task.config.n} robots, "
+        f"{task.episode_seconds:g} s episodes, action level `{task.action_level}`.",
+        "Every cell is the mean ± the half-width of its 95 % confidence interval over the seeds "
+        "(Student t); `n=` marks metrics that are undefined for some seeds (e.g. never converged).",
+        f"Command: `python -m baselines.compare {' '.join(argv if argv is not None else sys.argv[1:])}`",
+    ]
+    text = write_table(results, args.out / "comparison.md", header)
+    if not args.no_figures:
+        figures(results, args.out)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

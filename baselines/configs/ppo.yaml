@@ -1,0 +1,38 @@
+# PPO hyperparameters per action level, in the rl-zoo3 style: every key but the ones
+# listed under "swarm_env keys" in train.py goes to the SB3 algorithm's constructor;
+# policy_kwargs is a Python expression, as in rl-zoo3.
+torque:
+  n_timesteps: !!float 2e7      # about 6 minutes on 2 cores
+  n_worlds: 32
+  env:                      # environment options (see swarm_env.parallel_env)
+    episode_seconds: 10.0
+  normalize: true           # VecNormalize on observations (rewards are already scaled)
+  policy: MlpPolicy
+  n_steps: 64               # per sub-env: 64 x 32 worlds x 21 robots = 43,008 samples per update
+  batch_size: 10752
+  n_epochs: 5
+  learning_rate: !!float 1e-3
+  gamma: 0.95
+  gae_lambda: 0.9
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-1.5)"
+
+velocity:
+  n_timesteps: !!float 4e6
+  n_worlds: 32
+  env:
+    episode_seconds: 20.0
+  normalize: true
+  policy: MlpPolicy
+  n_steps: 64
+  batch_size: 10752
+  n_epochs: 5
+  learning_rate: !!float 3e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-1.0)"

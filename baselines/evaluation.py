@@ -1,0 +1,84 @@
+"""One evaluation path for every policy: seeded swarms in one batch, recorded and scored.
+
+:func:`evaluate` runs a policy (anything with ``predict(obs) -> (actions, state)``: the
+reference, a loaded SB3 model) on ``K`` worlds at once, world ``k`` seeded with
+``seeds[k]`` exactly as ``parallel_env(...).reset(seed=seeds[k])`` would be, so every
+policy starts from identical swarms. Each world is recorded as a
+:class:`swarm_env.sim.Trajectory` and scored with :func:`swarm_env.metrics.trajectory_metrics`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+
+from swarm_env.metrics import trajectory_metrics
+from swarm_env.sim import Trajectory
+from swarm_env.task import BatchedSwarm, TaskParams
+
+__all__ = ["EvalResult", "evaluate"]
+
+
+@dataclass
+class EvalResult:
+    """Trajectories and metrics of one policy on ``K`` seeded worlds."""
+
+    seeds: list[int]
+    trajectories: list[Trajectory]
+    metrics: dict[str, list[float]]  # metric -> one value per seed
+
+
+def evaluate(policy: Any, task: TaskParams, seeds: list[int], *, progress=None) -> EvalResult:
+    """Roll ``policy`` out on ``len(seeds)`` worlds of ``task`` for one episode each."""
+    E = len(seeds)
+    world = BatchedSwarm(task, E)
+    rngs = [seeding.np_random(int(s))[0] for s in seeds]
+    obs, _ = world.reset(rngs)
+    T = task.max_cycles + 1
+    N = task.config.n
+    rec = {name: np.zeros((T, E, N) + tail, dtype=dt) for name, tail, dt in [
+        ("s", (7,), float), ("q_d", (2,), float), ("q_dot_d", (2,), float), ("cmd", (2,), float),
+        ("u", (2,), float), ("e_delta", (), float), ("psi", (), float), ("n_neighbours", (), int),
+        ("clipped", (), bool)]}
+
+    def snapshot_state(k):
+        rec["s"][k] = world.state.s
+        rec["e_delta"][k] = world.e_delta
+        rec["psi"][k] = world.psi
+        rec["n_neighbours"][k] = world.sensed.true_count
+
+    def snapshot_command(k, applied):
+        rec["q_d"][k], rec["q_dot_d"][k], rec["cmd"][k] = applied["q_d"], applied["q_dot_d"], applied["cmd"]
+        rec["u"][k], rec["clipped"][k] = applied["u"], applied["clipped"]
+
+    snapshot_state(0)
+    for k in range(T - 1):
+        act, _ = policy.predict(obs.reshape(E * N, -1), deterministic=True)
+        res = world.step(np.asarray(act, dtype=np.float64).reshape(E, N, 2), rngs)
+        snapshot_command(k, world.applied)
+        obs = res.obs
+        snapshot_state(k + 1)
+        if progress is not None:
+            progress(k, T - 1)
+    # the last sample: the command now in force (torque level) or the last one (velocity)
+    last = {"q_d": world.state.q_d, "q_dot_d": world.state.q_dot_d, "cmd": world.state.cmd,
+            "u": world.applied["u"], "clipped": np.zeros((E, N), dtype=bool)}
+    snapshot_command(T - 1, last)
+    cfg = task.config.to_dict()
+    t = np.arange(T) * task.config.sim.control_period
+    trajs = []
+    for e in range(E):
+        s = rec["s"][:, e]
+        trajs.append(Trajectory(
+            t=t, x=s[..., 0].copy(), y=s[..., 1].copy(), beta=s[..., 2].copy(), q=s[..., 3:5].copy(),
+            q_dot=s[..., 5:7].copy(), q_d=rec["q_d"][:, e].copy(), q_dot_d=rec["q_dot_d"][:, e].copy(),
+            cmd=rec["cmd"][:, e].copy(), u=rec["u"][:, e].copy(), e_delta=rec["e_delta"][:, e].copy(),
+            psi=rec["psi"][:, e].copy(), n_neighbours=rec["n_neighbours"][:, e].copy(),
+            clipped=rec["clipped"][:, e].copy(), config=cfg))
+    per_seed = [trajectory_metrics(tr) for tr in trajs]
+    keys = [k for k, v in per_seed[0].items() if isinstance(v, (int, float))]
+    metrics = {k: [float(m[k]) for m in per_seed] for k in keys}
+    return EvalResult(list(seeds), trajs, metrics)

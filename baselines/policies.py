@@ -1,0 +1,109 @@
+"""Loading trained SB3 models as policies with the same interface as the reference.
+
+A model saved by ``train.py`` carries, in its attribute ``swarm_env_meta``, the environment
+options it was trained on, the observation layout, the action level and the observation
+normalisation statistics. :func:`load_policy` restores all of it and refuses a model whose
+layout or action level does not match the task it is asked to act in.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm_env.task import ObsLayout, TaskParams
+
+__all__ = ["META_KEY", "SB3Policy", "load_policy", "layout_of", "obs_rms_dict", "check_compatible"]
+
+META_KEY = "swarm_env_meta"
+
+
+def layout_of(task: TaskParams) -> dict[str, Any]:
+    """The parts of the observation layout a trained policy depends on."""
+    d = ObsLayout(task).describe()
+    return {"size": d["size"], "slices": d["slices"], "scales": d["scales"]}
+
+
+def obs_rms_dict(vec_normalize: Any) -> dict[str, Any]:
+    rms = vec_normalize.obs_rms
+    return {"mean": rms.mean.tolist(), "var": rms.var.tolist(), "count": float(rms.count),
+            "clip_obs": float(vec_normalize.clip_obs), "epsilon": float(vec_normalize.epsilon)}
+
+
+def check_compatible(meta: dict[str, Any], task: TaskParams, name: str = "model") -> None:
+    """Raise ``ValueError`` unless ``meta``'s layout and action level match ``task``."""
+    if meta.get("action_level") != task.action_level:
+        raise ValueError(f"{name} was trained at action level {meta.get('action_level')!r} but the "
+                         f"environment's is {task.action_level!r}")
+    want = layout_of(task)
+    have = meta.get("layout")
+    if have != want:
+        diff = sorted(k for k in want["slices"] if (have or {}).get("slices", {}).get(k) != want["slices"][k])
+        raise ValueError(f"{name} has an observation layout that differs from the environment's "
+                         f"(size {None if have is None else have.get('size')} vs {want['size']}; "
+                         f"slices differing: {diff or 'scales'})")
+
+
+class SB3Policy:
+    """A trained SB3 model acting on raw environment observations.
+
+    ``predict`` normalises the observations with the saved statistics (as the
+    ``VecNormalize`` wrapper did in training) and returns deterministic actions.
+    """
+
+    def __init__(self, model: Any, meta: dict[str, Any], name: str = "model"):
+        self.model = model
+        self.meta = meta
+        self.name = name
+        self.action_level = meta["action_level"]
+        rms = meta.get("obs_rms")
+        if rms is not None:
+            self._mean = np.asarray(rms["mean"], dtype=np.float64)
+            self._std = np.sqrt(np.asarray(rms["var"], dtype=np.float64) + rms["epsilon"])
+            self._clip = rms["clip_obs"]
+        else:
+            self._mean = None
+
+    def normalise(self, obs: np.ndarray) -> np.ndarray:
+        if self._mean is None:
+            return obs
+        return np.clip((obs - self._mean) / self._std, -self._clip, self._clip).astype(np.float32)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        a, _ = self.model.predict(self.normalise(np.asarray(obs)), deterministic=True)
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return self.act(observation), None
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        agents = list(observations)
+        acts = self.act(np.stack([observations[a] for a in agents]))
+        return {a: acts[i] for i, a in enumerate(agents)}
+
+
+def load_policy(path: str | Path, task: TaskParams | None = None) -> SB3Policy:
+    """Load a ``model.zip`` written by ``train.py``; check it against ``task`` if given."""
+    from stable_baselines3 import PPO, SAC
+
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no model at {path}")
+    model = None
+    for cls in (PPO, SAC):
+        try:
+            model = cls.load(path, device="cpu")
+            break
+        except (ValueError, KeyError, TypeError):
+            continue
+    if model is None:
+        raise ValueError(f"{path} is not a PPO or SAC model")
+    meta = getattr(model, META_KEY, None)
+    if meta is None:
+        raise ValueError(f"{path} carries no swarm_env metadata (was it saved by train.py?)")
+    name = path.parent.name if path.name == "model.zip" else path.stem
+    if task is not None:
+        check_compatible(meta, task, str(path))
+    return SB3Policy(model, meta, name=name)
