@@ -94,8 +94,8 @@ def load_policies(specs: list[str], task) -> list[tuple[str, Any]]:
     out = []
     for spec in specs:
         if spec == "reference":
-            out.append(("reference (paper's PD)" if task.action_level == "torque" else "reference (paper's DPD)",
-                        ReferencePolicy(task)))
+            stage = "PD" if task.action_level == "torque" else "DPD"
+            out.append((f"reference (paper's {stage})", ReferencePolicy(task)))
         else:
             from .policies import load_policy
 
@@ -134,7 +134,8 @@ def figures(results: dict[str, EvalResult], out: Path) -> list[Path]:
     fig, axs = plt.subplots(2, 4, figsize=(14, 6))
     for ax, key in zip(axs.flat, keys, strict=False):
         stats = [ci95(results[n].metrics[key]) for n in names]
-        ax.bar(range(len(names)), [s[0] for s in stats], yerr=[0 if math.isnan(s[1]) else s[1] for s in stats],
+        err = [0 if math.isnan(s[1]) else s[1] for s in stats]
+        ax.bar(range(len(names)), [s[0] for s in stats], yerr=err,
                color=[f"C{i}" for i in range(len(names))], capsize=4)
         ax.set_xticks(range(len(names)), [n[:18] for n in names], rotation=20, fontsize=8)
         ax.set_title(dict((k, lab) for k, lab, _ in TABLE)[key].replace("\\", ""), fontsize=9)
@@ -179,8 +180,10 @@ def build_parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--policies", nargs="+", default=["reference"],
                     help="'reference' and/or paths to model.zip files written by train.py")
-    ap.add_argument("--seeds", type=int, default=8, help="number of seeded swarms K (seeds first-seed .. +K-1)")
-    ap.add_argument("--first-seed", type=int, default=1000, help="first seed (kept apart from training seeds)")
+    ap.add_argument("--seeds", type=int, default=8,
+                    help="number of seeded swarms K (seeds first-seed .. first-seed + K - 1)")
+    ap.add_argument("--first-seed", type=int, default=1000,
+                    help="first seed (kept apart from the training seeds)")
     ap.add_argument("--out", type=Path, required=True, help="output directory")
     cond = ap.add_mutually_exclusive_group()
     cond.add_argument("--nominal", action="store_true", help="nominal dynamics, no noise")

@@ -26,13 +26,14 @@ def test_vec_env_reproduces_the_parallel_env_step_for_step(level):
     envs = [se.parallel_env(action_level=level, **OPTS) for _ in range(E)]
     obs_p = [e.reset(seed=100 + w)[0] for w, e in enumerate(envs)]
     rng = np.random.default_rng(0)
-    for step in range(OPTS["max_cycles"]):
+    for _ in range(OPTS["max_cycles"]):
         for w in range(E):
             np.testing.assert_array_equal(obs_v[w * N:(w + 1) * N], np.stack(list(obs_p[w].values())))
         act = _actions(rng, (E * N, 2))
         obs_v, rew_v, done_v, info_v = venv.step(act)
         for w, e in enumerate(envs):
-            obs_p[w], rew_p, _, trunc_p, _ = e.step({a: act[w * N + i] for i, a in enumerate(e.possible_agents)})
+            act_w = {a: act[w * N + i] for i, a in enumerate(e.possible_agents)}
+            obs_p[w], rew_p, _, trunc_p, _ = e.step(act_w)
             np.testing.assert_array_equal(rew_v[w * N:(w + 1) * N], np.float32(list(rew_p.values())))
             assert done_v[w * N] == trunc_p["robot_0"]
     # at the end, the terminal observation is the ParallelEnv's last one
