@@ -57,7 +57,7 @@ def evaluate(policy: Any, task: TaskParams, seeds: list[int], *, progress=None) 
     snapshot_state(0)
     for k in range(T - 1):
         act, _ = policy.predict(obs.reshape(E * N, -1), deterministic=True)
-        res = world.step(np.asarray(act, dtype=np.float64).reshape(E, N, 2), rngs)
+        res = world.step(np.asarray(act, dtype=np.float64).reshape(E, N, 2), rngs, info=False)
         snapshot_command(k, world.applied)
         obs = res.obs
         snapshot_state(k + 1)

@@ -48,6 +48,7 @@ __all__ = [
     "wheel_acceleration",
     "derivative",
     "rk4",
+    "rk4_reference",
     "stiffness",
     "check_step",
     "clip_input",
@@ -116,7 +117,50 @@ def derivative(s: np.ndarray, u: np.ndarray, coef: Coefficients) -> np.ndarray:
 
 
 def rk4(s: np.ndarray, u: np.ndarray, coef: Coefficients, dt: float, n_steps: int) -> np.ndarray:
-    """Advance ``s`` by ``n_steps`` classical RK4 steps of ``dt`` [s] with ``u`` held."""
+    """Advance ``s`` by ``n_steps`` classical RK4 steps of ``dt`` [s] with ``u`` held.
+
+    This is RK4 on :func:`derivative`, arranged for speed: the wheel subsystem (26) does
+    not depend on the pose, so its four stages are computed first on ``(..., N, 2)``
+    arrays, and the pose and wheel angles are then integrated with the same stage
+    values (the kinematics is linear in ``q̇`` given ``β``). The arithmetic is that of
+    ``s + dt/6 (k1 + 2 k2 + 2 k3 + k4)`` with ``k_i = derivative(stage_i)``.
+    """
+    half = 0.5 * dt
+    sixth = dt / 6.0
+    kv = 0.5 * coef.r
+    kb = coef.r / (2.0 * coef.l)
+    for _ in range(n_steps):
+        w1 = s[..., QDOT]
+        a1 = wheel_acceleration(w1, u, coef)
+        w2 = w1 + half * a1
+        a2 = wheel_acceleration(w2, u, coef)
+        w3 = w1 + half * a2
+        a3 = wheel_acceleration(w3, u, coef)
+        w4 = w1 + dt * a3
+        a4 = wheel_acceleration(w4, u, coef)
+        # body rates at the four stages: (v_A, β̇) = kinematics(q̇_i)
+        ws = np.stack([w1, w2, w3, w4])  # (4, ..., N, 2)
+        v = kv * (ws[..., 0] + ws[..., 1])
+        bd = kb * (ws[..., 0] - ws[..., 1])
+        beta = s[..., BETA]
+        b2 = beta + half * bd[0]
+        b3 = beta + half * bd[1]
+        b4 = beta + dt * bd[2]
+        betas = np.stack([beta, b2, b3, b4])
+        weights = np.array([1.0, 2.0, 2.0, 1.0]).reshape((4,) + (1,) * beta.ndim)
+        vw = v * weights
+        out = np.empty_like(s)
+        out[..., X] = s[..., X] + sixth * np.sum(vw * np.cos(betas), axis=0)
+        out[..., Y] = s[..., Y] + sixth * np.sum(vw * np.sin(betas), axis=0)
+        out[..., BETA] = beta + sixth * np.sum(bd * weights, axis=0)
+        out[..., Q] = s[..., Q] + sixth * (w1 + 2.0 * (w2 + w3) + w4)
+        out[..., QDOT] = w1 + sixth * (a1 + 2.0 * (a2 + a3) + a4)
+        s = out
+    return s
+
+
+def rk4_reference(s: np.ndarray, u: np.ndarray, coef: Coefficients, dt: float, n_steps: int) -> np.ndarray:
+    """Textbook RK4 on :func:`derivative` (the plain path that :func:`rk4` must equal)."""
     half = 0.5 * dt
     sixth = dt / 6.0
     for _ in range(n_steps):

@@ -264,10 +264,13 @@ class SwarmParallelEnv(ParallelEnv):
         # NaN (not converged yet, no edges) is reported as None: comparable and JSON-ready
         world = {k: (None if v[0] != v[0] else v[0].item()) for k, v in info["world"].items()}
         self.last_info = world
-        robot = {k: v[0] for k, v in info["robot"].items()}
+        robot = info["robot"]
+        keys = list(robot)
+        # one tolist() per quantity, then plain Python: no per-element numpy scalars
+        columns = [robot[k][0].tolist() for k in keys]
         out = {}
-        for i, a in enumerate(self.possible_agents):
-            d = {k: v[i].item() for k, v in robot.items()}
+        for a, row in zip(self.possible_agents, zip(*columns, strict=True), strict=True):
+            d = dict(zip(keys, row, strict=True))
             d["swarm"] = world
             out[a] = d
         return out

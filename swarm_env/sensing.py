@@ -99,15 +99,16 @@ def _draw(rng, sizes: Sequence[int], fn) -> np.ndarray:
 
 
 def _measure(
-    rel: np.ndarray, dist: np.ndarray, noise: SensorNoise | None, rng, sizes: Sequence[int]
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    dx: np.ndarray, dy: np.ndarray, dist: np.ndarray, noise: SensorNoise | None, rng, sizes: Sequence[int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """Apply dropout, range and bearing noise to flat-ordered measurements.
 
+    ``dx, dy`` are the relative positions and ``dist`` the distances, all of one shape;
     ``sizes`` splits the measurements, in C order, into worlds (for per-world generators).
-    Returns the measured relative position, the measured distance and the kept mask.
+    Returns the measured ``dx, dy``, the measured distance and the kept mask.
     """
     if noise is None or not noise.active:
-        return rel, dist, None
+        return dx, dy, dist, None
     if rng is None:
         raise ValueError("sense: noise is active but no numpy.random.Generator was given")
     shape = dist.shape
@@ -118,12 +119,15 @@ def _measure(
     if noise.range_std > 0:
         n_r = _draw(rng, sizes, lambda g, k: g.standard_normal(k)).reshape(shape)
         m_dist = np.maximum(dist + noise.range_std * n_r, 0.0)
-    unit = np.divide(rel, dist[..., None], out=np.zeros_like(rel), where=dist[..., None] > 0)
+    finite = np.isfinite(dist) & (dist > 0)
+    ux = np.divide(dx, dist, out=np.zeros_like(dx), where=finite)
+    uy = np.divide(dy, dist, out=np.zeros_like(dy), where=finite)
     if noise.bearing_std > 0:
         ang = noise.bearing_std * _draw(rng, sizes, lambda g, k: g.standard_normal(k)).reshape(shape)
         c, s = np.cos(ang), np.sin(ang)
-        unit = np.stack([c * unit[..., 0] - s * unit[..., 1], s * unit[..., 0] + c * unit[..., 1]], -1)
-    return unit * m_dist[..., None], m_dist, keep
+        ux, uy = c * ux - s * uy, s * ux + c * uy
+    m_fin = np.where(np.isfinite(m_dist), m_dist, 0.0)
+    return ux * m_fin, uy * m_fin, m_dist, keep
 
 
 def _spring_weight(m_dist: np.ndarray, delta: float, valid: np.ndarray) -> np.ndarray:
@@ -137,40 +141,50 @@ def _spring_weight(m_dist: np.ndarray, delta: float, valid: np.ndarray) -> np.nd
 
 def _dense(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
     n = pos.shape[-2]
-    rel = pos[..., None, :, :] - pos[..., :, None, :]  # rel[..., i, j] = p_j − p_i
-    dist = np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2)
-    eye = np.eye(n, dtype=bool)
-    other = ~eye
-    true_valid = (dist < sr) & other
+    x, y = pos[..., 0], pos[..., 1]
+    dx = x[..., None, :] - x[..., :, None]  # dx[..., i, j] = x_j − x_i (component-wise: fast)
+    dy = y[..., None, :] - y[..., :, None]
+    dist = np.sqrt(dx * dx + dy * dy)
+    diag = np.arange(n)
+    dist[..., diag, diag] = np.inf  # a robot does not sense itself
+    true_valid = dist < sr
+    true_count = true_valid.sum(axis=-1)
     n_worlds = int(np.prod(pos.shape[:-2])) if pos.ndim > 2 else 1
-    m_rel, m_dist, keep = _measure(rel, dist, noise, rng, [n * n] * n_worlds)
-    valid = true_valid if keep is None else true_valid & keep
-    w = _spring_weight(m_dist, delta, valid)
-    e_vec = np.einsum("...ij,...ijk->...ik", w, m_rel)
-    count = valid.sum(axis=-1)
-    near_d = np.where(other & (dist < max(sr, diameter)), dist, np.inf)
-    min_dist = near_d.min(axis=-1) if n > 1 else np.full(pos.shape[:-1], np.inf)
-    contacts = ((dist < diameter) & other).sum(axis=-1)
-    err = np.abs(dist - delta)
-    stats = (
-        true_valid.sum(axis=-1),
-        np.where(true_valid, err, 0.0).sum(axis=-1),
-        (true_valid & (err < 0.1 * delta)).sum(axis=-1),
-    )
-    if k > 0:
-        key = np.where(valid, m_dist, np.inf)
-        kk = min(k, n)
-        idx = np.argsort(key, axis=-1, kind="stable")[..., :kk]
-        sel_d = np.take_along_axis(key, idx, axis=-1)
-        sel_rel = np.take_along_axis(m_rel, idx[..., None], axis=-2)
-        mask = np.isfinite(sel_d)
-        nearest = np.zeros(pos.shape[:-1] + (k, 2))
-        nearest_mask = np.zeros(pos.shape[:-1] + (k,), dtype=bool)
-        nearest[..., :kk, :] = np.where(mask[..., None], sel_rel, 0.0)
-        nearest_mask[..., :kk] = mask
+    m_dx, m_dy, m_dist, keep = _measure(dx, dy, dist, noise, rng, [n * n] * n_worlds)
+    if keep is None:
+        valid, count = true_valid, true_count
     else:
-        nearest = np.zeros(pos.shape[:-1] + (0, 2))
-        nearest_mask = np.zeros(pos.shape[:-1] + (0,), dtype=bool)
+        valid = true_valid & keep
+        count = valid.sum(axis=-1)
+    w = _spring_weight(m_dist, delta, valid)
+    e_vec = np.stack([(w * m_dx).sum(axis=-1), (w * m_dy).sum(axis=-1)], axis=-1)
+    d_min = dist.min(axis=-1)
+    min_dist = np.where(d_min < max(sr, diameter), d_min, np.inf)
+    contacts = (dist < diameter).sum(axis=-1)
+    err = np.where(true_valid, np.abs(dist - delta), np.inf)
+    stats = (
+        true_count,
+        np.where(true_valid, err, 0.0).sum(axis=-1),
+        (err < 0.1 * delta).sum(axis=-1),
+    )
+    nearest = np.zeros(pos.shape[:-1] + (k, 2))
+    nearest_mask = np.zeros(pos.shape[:-1] + (k,), dtype=bool)
+    if k > 0 and n > 1:
+        key = np.where(valid, m_dist, np.inf)
+        kk = min(k, n - 1)
+        if kk < n - 1:  # the kk smallest, then sorted: cheaper than sorting every row
+            idx = np.argpartition(key, kk - 1, axis=-1)[..., :kk]
+            sel_d = np.take_along_axis(key, idx, axis=-1)
+            order = np.argsort(sel_d, axis=-1)
+            idx = np.take_along_axis(idx, order, axis=-1)
+            sel_d = np.take_along_axis(sel_d, order, axis=-1)
+        else:
+            idx = np.argsort(key, axis=-1)[..., :kk]
+            sel_d = np.take_along_axis(key, idx, axis=-1)
+        mask = np.isfinite(sel_d)
+        nearest[..., :kk, 0] = np.where(mask, np.take_along_axis(m_dx, idx, axis=-1), 0.0)
+        nearest[..., :kk, 1] = np.where(mask, np.take_along_axis(m_dy, idx, axis=-1), 0.0)
+        nearest_mask[..., :kk] = mask
     return Sensed(e_vec, count, nearest, nearest_mask, min_dist, contacts, *stats)
 
 
@@ -214,7 +228,8 @@ def _pairs(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
     )
     n_worlds = n_tot // n
     sizes = np.bincount(i // n, minlength=n_worlds)  # pairs are sorted by i, hence by world
-    m_rel, m_dist, keep = _measure(rel, dist, noise, rng, sizes)
+    m_dx, m_dy, m_dist, keep = _measure(rel[:, 0], rel[:, 1], dist, noise, rng, sizes)
+    m_rel = np.stack([m_dx, m_dy], axis=-1)
     valid = np.ones(i.shape, dtype=bool) if keep is None else keep
     w = _spring_weight(m_dist, delta, valid)
     e_vec = np.stack(

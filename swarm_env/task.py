@@ -256,7 +256,7 @@ class StepResult:
     obs: np.ndarray
     reward: np.ndarray
     truncated: np.ndarray  # (E,) all robots of a world truncate together
-    info: dict[str, np.ndarray]
+    info: dict[str, dict[str, np.ndarray]] | None
 
 
 class BatchedSwarm:
@@ -319,10 +319,13 @@ class BatchedSwarm:
         return obs, info
 
     # ------------------------------------------------------------------- step
-    def step(self, action: np.ndarray, rngs: list[np.random.Generator]) -> StepResult:
+    def step(self, action: np.ndarray, rngs: list[np.random.Generator], info: bool = True) -> StepResult:
         """Advance every world by one control period under ``action`` ``(E, N, 2)``.
 
-        Actions must be finite; values outside ``[-1, 1]`` are clipped and counted.
+        Actions must be finite; values outside ``[-1, 1]`` are clipped and counted. With
+        ``info=False`` the per-step metric dicts are skipped (``StepResult.info`` is
+        ``None``; the running metrics are still accumulated and :meth:`world_info` gives
+        them at any time).
         """
         if self.state is None:
             raise RuntimeError("step() called before reset()")
@@ -380,9 +383,9 @@ class BatchedSwarm:
         acc["effort"] += np.mean(np.sum(u_applied**2, axis=-1), axis=-1) * cfg.sim.control_period
         acc["clipped_actions"] += act_clipped.sum(axis=-1)
         acc["clipped_voltage"] += volt_clipped.sum(axis=-1)
-        info = self._info(reward, terms, act_clipped, volt_clipped)
+        out_info = self._info(reward, terms, act_clipped, volt_clipped) if info else None
         truncated = self.steps >= self.task.max_cycles
-        return StepResult(self.observe(), reward, truncated, info)
+        return StepResult(self.observe(), reward, truncated, out_info)
 
     # -------------------------------------------------------------- internals
     def _sense(self, state: SwarmState, rngs) -> Sensed:
@@ -449,17 +452,9 @@ class BatchedSwarm:
     STATE_COLUMNS = ("x", "y", "beta", "alpha1_dot", "alpha2_dot", "e_t1", "e_t2",
                      "alpha1_dot_d", "alpha2_dot_d", "u_v", "u_beta", "e_delta", "psi")
 
-    def _info(self, reward, terms, act_clipped, volt_clipped) -> dict[str, np.ndarray]:
+    def _info(self, reward, terms, act_clipped, volt_clipped) -> dict[str, dict[str, np.ndarray]]:
         """Per-robot ``(E, N)`` and per-world ``(E,)`` metrics (``docs/env.md``)."""
-        st, sn, acc = self.state, self.sensed, self._acc
-        cfg = self.cfg
-        n_steps = np.maximum(self.steps, 1)
-        pos = st.pos
-        centre = pos.mean(axis=-2, keepdims=True)
-        n_edges = sn.true_count.sum(axis=-1)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            edge_err = sn.edge_err_sum.sum(axis=-1) / n_edges / (cfg.swarm.delta or 1.0)
-            edge_frac = sn.edge_ok.sum(axis=-1) / n_edges
+        st, sn, cfg = self.state, self.sensed, self.cfg
         v_a, beta_dot = wheel_to_body(st.q_dot, cfg.robot.r, cfg.robot.l)
         robot = {
             "e_delta": self.e_delta,
@@ -476,7 +471,19 @@ class BatchedSwarm:
         }
         for k, v in terms.items():
             robot[f"reward_{k}"] = v
-        world = {
+        return {"robot": robot, "world": self.world_info()}
+
+    def world_info(self) -> dict[str, np.ndarray]:
+        """The running swarm metrics of each world ``(E,)`` (``docs/env.md``)."""
+        st, sn, acc, cfg = self.state, self.sensed, self._acc, self.cfg
+        n_steps = np.maximum(self.steps, 1)
+        pos = st.pos
+        centre = pos.mean(axis=-2, keepdims=True)
+        n_edges = sn.true_count.sum(axis=-1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            edge_err = sn.edge_err_sum.sum(axis=-1) / n_edges / (cfg.swarm.delta or 1.0)
+            edge_frac = sn.edge_ok.sum(axis=-1) / n_edges
+        return {
             "time": self.steps * cfg.sim.control_period,
             "edge_error_mean": np.where(n_edges > 0, edge_err, np.nan),
             "edge_fraction_within_10pct": np.where(n_edges > 0, edge_frac, 0.0),
@@ -493,4 +500,3 @@ class BatchedSwarm:
             "clipped_voltage": acc["clipped_voltage"].copy(),
             "radius_of_gyration": np.sqrt(np.mean(np.sum((pos - centre) ** 2, axis=-1), axis=-1)),
         }
-        return {"robot": robot, "world": world}

@@ -115,20 +115,20 @@ class SwarmVecEnv(VecEnv):
         if a.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
         self._actions = None
-        res = self.world.step(a.reshape(self.n_worlds, self.n_robots, 2), self.rngs)
+        res = self.world.step(a.reshape(self.n_worlds, self.n_robots, 2), self.rngs, info=False)
         obs = res.obs.reshape(self.num_envs, -1)
         rewards = res.reward.reshape(-1).astype(np.float32)
         done_w = res.truncated
         dones = np.repeat(done_w, self.n_robots)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        self.last_world_info = res.info["world"]
         if done_w.any():
+            self.last_world_info = self.world.world_info()
             if not done_w.all():  # pragma: no cover - all worlds share the episode length
                 raise RuntimeError("worlds truncated at different steps")
             for k in range(self.num_envs):
                 infos[k]["terminal_observation"] = obs[k]
                 infos[k]["TimeLimit.truncated"] = True
-            world = res.info["world"]
+            world = self.last_world_info
             for w in range(self.n_worlds):
                 summary = {key: float(v[w]) for key, v in world.items()}
                 for i in range(self.n_robots):
