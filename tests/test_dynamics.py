@@ -262,3 +262,15 @@ def test_control_period_reproduces_the_continuous_loop():
     # interactions amplify any difference (both runs still reach the same formation metrics)
     n2 = int(2.0 / sim.control_period)
     assert np.abs(tr1.pos[:n2] - tr2.pos[: 4 * n2 : 4]).max() < 0.02
+
+
+def test_fast_rk4_equals_the_textbook_rk4():
+    """The stage-ordered RK4 of the hot path equals RK4 on derivative() to rounding."""
+    from swarm_env.dynamics import rk4_reference
+
+    rng = np.random.default_rng(9)
+    s = rng.normal(size=(4, 30, 7))
+    s[..., QDOT] *= 15.0
+    u = rng.normal(size=(4, 30, 2))
+    c = P.coefficients(mass=rng.uniform(0.7, 1.3, (4, 30)), friction=rng.uniform(0.5, 2, (4, 30)))
+    np.testing.assert_allclose(rk4(s, u, c, 0.005, 3), rk4_reference(s, u, c, 0.005, 3), rtol=1e-13, atol=1e-13)
