@@ -167,8 +167,8 @@ def main(argv=None) -> int:
     print(f"\n| {'what':52s} | {'N':>6s} | {'E':>5s} | {'agent-steps/s':>14s} | {'ms/step':>8s} | peak MB |")
     print(f"|{'-' * 54}|{'-' * 8}|{'-' * 7}|{'-' * 16}|{'-' * 10}|---------|")
     for r in rows:
-        print(f"| {r['name']:52s} | {r['n_robots']:6d} | {r['n_worlds']:5d} | {r['agent_steps_per_s']:14,.0f} "
-              f"| {r['ms_per_step']:8.3f} | {r['peak_mb']:7.1f} |")
+        print(f"| {r['name']:52s} | {r['n_robots']:6d} | {r['n_worlds']:5d} "
+              f"| {r['agent_steps_per_s']:14,.0f} | {r['ms_per_step']:8.3f} | {r['peak_mb']:7.1f} |")
 
     def find(name, n, e):
         for r in rows:

@@ -188,6 +188,40 @@ def _dense(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
     return Sensed(e_vec, count, nearest, nearest_mask, min_dist, contacts, *stats)
 
 
+def _directed_sums(flat, pr, n, delta, sr, diameter, noise, rng):
+    """Sums over directed measurements (with noise: i's view of j differs from j's of i)."""
+    n_tot = flat.shape[0]
+    reach = max(sr, diameter)
+    # Order by (i, j) so that noise draws do not depend on the tree's order.
+    i = np.concatenate([pr[:, 0], pr[:, 1]])
+    j = np.concatenate([pr[:, 1], pr[:, 0]])
+    order = np.argsort(i * n_tot + j, kind="stable")
+    i, j = i[order], j[order]
+    dx = flat[j, 0] - flat[i, 0]
+    dy = flat[j, 1] - flat[i, 1]
+    dist = np.sqrt(dx * dx + dy * dy)
+    near = dist < reach
+    i, j, dx, dy, dist = i[near], j[near], dx[near], dy[near], dist[near]
+    contacts = np.bincount(i, weights=(dist < diameter), minlength=n_tot).astype(int)
+    in_range = dist < sr
+    i, dx, dy, dist = i[in_range], dx[in_range], dy[in_range], dist[in_range]
+    err = np.abs(dist - delta)
+    true_count = np.bincount(i, minlength=n_tot)
+    stats = (
+        true_count,
+        np.bincount(i, weights=err, minlength=n_tot),
+        np.bincount(i, weights=err < 0.1 * delta, minlength=n_tot).astype(int),
+    )
+    sizes = np.bincount(i // n, minlength=n_tot // n)  # the pairs are sorted by i, hence by world
+    m_dx, m_dy, m_dist, keep = _measure(dx, dy, dist, noise, rng, sizes)
+    valid = np.ones(i.shape, dtype=bool) if keep is None else keep
+    w = _spring_weight(m_dist, delta, valid)
+    e_vec = np.stack([np.bincount(i, weights=w * m_dx, minlength=n_tot),
+                      np.bincount(i, weights=w * m_dy, minlength=n_tot)], axis=-1)
+    count = true_count if keep is None else np.bincount(i, weights=valid, minlength=n_tot).astype(int)
+    return e_vec, count, contacts, stats, i, m_dx, m_dy, m_dist, valid
+
+
 def _pairs(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
     from scipy.spatial import cKDTree
 
@@ -196,6 +230,7 @@ def _pairs(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
     flat = pos.reshape(-1, 2)
     n_tot = flat.shape[0]
     reach = max(sr, diameter)
+    pad = reach * (1.0 + 1e-9) + 1e-12  # the tree's radius; the exact test is done below
     if batch:
         # One tree for all worlds: world w is shifted by w * gap along x.
         lo, hi = flat.min(axis=0), flat.max(axis=0)
@@ -205,51 +240,74 @@ def _pairs(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
     else:
         tree_pts = flat
     tree = cKDTree(tree_pts)
-    pr = tree.query_pairs(reach * (1.0 + 1e-9) + 1e-12, output_type="ndarray")
-    i = np.concatenate([pr[:, 0], pr[:, 1]])
-    j = np.concatenate([pr[:, 1], pr[:, 0]])
-    rel = flat[j] - flat[i]
-    dist = np.sqrt(rel[:, 0] ** 2 + rel[:, 1] ** 2)
-    near = dist < reach  # exact filter; the tree used a padded radius
-    i, j, rel, dist = i[near], j[near], rel[near], dist[near]
-    # Order the directed pairs by (i, j) so that noise draws do not depend on the tree.
-    order = np.lexsort((j, i))
-    i, j, rel, dist = i[order], j[order], rel[order], dist[order]
-    min_dist = np.full(n_tot, np.inf)
-    np.minimum.at(min_dist, i, dist)
-    contacts = np.bincount(i, weights=(dist < diameter), minlength=n_tot).astype(int)
-    in_range = dist < sr
-    i, j, rel, dist = i[in_range], j[in_range], rel[in_range], dist[in_range]
-    err = np.abs(dist - delta)
-    stats = (
-        np.bincount(i, minlength=n_tot),
-        np.bincount(i, weights=err, minlength=n_tot),
-        np.bincount(i, weights=err < 0.1 * delta, minlength=n_tot).astype(int),
-    )
-    n_worlds = n_tot // n
-    sizes = np.bincount(i // n, minlength=n_worlds)  # pairs are sorted by i, hence by world
-    m_dx, m_dy, m_dist, keep = _measure(rel[:, 0], rel[:, 1], dist, noise, rng, sizes)
-    m_rel = np.stack([m_dx, m_dy], axis=-1)
-    valid = np.ones(i.shape, dtype=bool) if keep is None else keep
-    w = _spring_weight(m_dist, delta, valid)
-    e_vec = np.stack(
-        [
-            np.bincount(i, weights=w * m_rel[:, 0], minlength=n_tot),
-            np.bincount(i, weights=w * m_rel[:, 1], minlength=n_tot),
-        ],
-        axis=-1,
-    )
-    count = np.bincount(i, weights=valid, minlength=n_tot).astype(int)
+    pr = tree.query_pairs(pad, output_type="ndarray")
+    noisy = noise is not None and noise.active
+    if noisy:
+        e_vec, count, contacts, stats, i, m_dx, m_dy, m_dist, valid = _directed_sums(
+            flat, pr, n, delta, sr, diameter, noise, rng)
+    else:
+        # noise-free: each unordered pair once; robot j gets the opposite contribution
+        a, b = pr[:, 0], pr[:, 1]
+        dx = flat[b, 0] - flat[a, 0]
+        dy = flat[b, 1] - flat[a, 1]
+        dist = np.sqrt(dx * dx + dy * dy)
+        near = dist < reach
+        a, b, dx, dy, dist = a[near], b[near], dx[near], dy[near], dist[near]
+        touch = (dist < diameter).astype(float)
+        contacts = (np.bincount(a, weights=touch, minlength=n_tot)
+                    + np.bincount(b, weights=touch, minlength=n_tot)).astype(int)
+        ok = dist < sr
+        a, b, dx, dy, dist = a[ok], b[ok], dx[ok], dy[ok], dist[ok]
+        err = np.abs(dist - delta)
+        good = (err < 0.1 * delta).astype(float)
+
+        def both(weights=None):
+            return np.bincount(a, weights=weights, minlength=n_tot) + np.bincount(b, weights=weights,
+                                                                                  minlength=n_tot)
+
+        count = both().astype(int)
+        stats = (count, both(err), both(good).astype(int))
+        w = _spring_weight(dist, delta, np.ones(dist.shape, dtype=bool))
+
+        def opposite(weights):
+            return np.bincount(a, weights=weights, minlength=n_tot) - np.bincount(b, weights=weights,
+                                                                                  minlength=n_tot)
+
+        e_vec = np.stack([opposite(w * dx), opposite(w * dy)], axis=-1)
     nearest = np.zeros((n_tot, k, 2))
     nearest_mask = np.zeros((n_tot, k), dtype=bool)
-    if k > 0:
-        vi, vrel, vd = i[valid], m_rel[valid], m_dist[valid]
+    # nearest other robot (true distance): the tree's k-nearest query, self removed
+    kq = max(k, 1) + 1
+    dd, ii = tree.query(tree_pts, k=min(kq, n_tot), distance_upper_bound=pad)
+    dd = np.atleast_2d(dd.T).T if dd.ndim == 1 else dd
+    ii = np.atleast_2d(ii.T).T if ii.ndim == 1 else ii
+    own = np.arange(n_tot)[:, None]
+    dd = np.where(ii == own, np.inf, dd)
+    order = np.argsort(dd, axis=1, kind="stable")
+    dd = np.take_along_axis(dd, order, axis=1)
+    ii = np.take_along_axis(ii, order, axis=1)
+    min_dist = np.where(dd[:, 0] < reach, dd[:, 0], np.inf)
+    if k > 0 and not noisy:
+        # exact distances from the unshifted coordinates; the K nearest within SR
+        cols = min(k, dd.shape[1])
+        ii_k = np.where(np.isfinite(dd[:, :cols]), ii[:, :cols], own)
+        ndx = flat[ii_k, 0] - flat[:, None, 0]
+        ndy = flat[ii_k, 1] - flat[:, None, 1]
+        mask = np.isfinite(dd[:, :cols]) & (np.sqrt(ndx * ndx + ndy * ndy) < sr)
+        nearest[:, :cols, 0] = np.where(mask, ndx, 0.0)
+        nearest[:, :cols, 1] = np.where(mask, ndy, 0.0)
+        nearest_mask[:, :cols] = mask
+    elif k > 0:
+        # with noise: the K nearest by measured distance among the measurements kept
+        vi, vd = i[valid], m_dist[valid]
+        vdx, vdy = m_dx[valid], m_dy[valid]
         order = np.lexsort((vd, vi))
-        vi, vrel = vi[order], vrel[order]
+        vi, vdx, vdy = vi[order], vdx[order], vdy[order]
         starts = np.searchsorted(vi, vi, side="left")
         rank = np.arange(vi.size) - starts
         take = rank < k
-        nearest[vi[take], rank[take]] = vrel[take]
+        nearest[vi[take], rank[take], 0] = vdx[take]
+        nearest[vi[take], rank[take], 1] = vdy[take]
         nearest_mask[vi[take], rank[take]] = True
     shp = batch + (n,)
     return Sensed(

@@ -273,4 +273,5 @@ def test_fast_rk4_equals_the_textbook_rk4():
     s[..., QDOT] *= 15.0
     u = rng.normal(size=(4, 30, 2))
     c = P.coefficients(mass=rng.uniform(0.7, 1.3, (4, 30)), friction=rng.uniform(0.5, 2, (4, 30)))
-    np.testing.assert_allclose(rk4(s, u, c, 0.005, 3), rk4_reference(s, u, c, 0.005, 3), rtol=1e-13, atol=1e-13)
+    fast, plain = rk4(s, u, c, 0.005, 3), rk4_reference(s, u, c, 0.005, 3)
+    np.testing.assert_allclose(fast, plain, rtol=1e-13, atol=1e-13)
