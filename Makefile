@@ -9,7 +9,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 
-.PHONY: setup setup-train reproduce train test lint bench clean
+.PHONY: setup setup-train reproduce train compare test lint bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,13 @@ reproduce: setup
 train: setup-train
 	$(BIN)/python train.py --out results/train
 
+COMPARE_POLICIES := reference models/ppo_torque/model.zip models/ppo_torque_randomized/model.zip
+compare: setup-train
+	$(BIN)/python -m baselines.compare --policies $(COMPARE_POLICIES) --seeds 8 --episode-seconds 30 \
+		--nominal --out docs/results/compare_nominal
+	$(BIN)/python -m baselines.compare --policies $(COMPARE_POLICIES) --seeds 8 --episode-seconds 30 \
+		--randomized --out docs/results/compare_randomized
+
 test: setup-train
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
@@ -41,6 +48,7 @@ lint: setup
 	$(BIN)/ruff check .
 
 bench: setup-train
+	$(BIN)/pip install -q mpe2 vmas
 	$(BIN)/python benchmarks/bench_step.py
 
 clean:

@@ -5,7 +5,8 @@ substeps (RK4 of eq. 26), sensing and the reference controller. Measured here:
 
 * ``core``: :class:`swarm_env.task.BatchedSwarm` stepping ``E`` worlds of ``N`` robots at
   action level "torque" (the DPD runs inside, the reference PD acts on the observations),
-  per-step infos off, for N ∈ {21, 100, 1000, 10000} at E = 1 and E ∈ {1, 64, 1024} at N = 21;
+  per-step infos off, for N ∈ {21, 100, 1000, 10000} at E = 1 and E ∈ {1, 64, 256, 1024} at
+  N = 21, with the cost exponents fitted on a log-log scale;
 * ``parallel_env``: the PettingZoo ParallelEnv with N = 21 and random actions, stepped
   through the dict API exactly as a user calls it (infos on);
 * ``sb3 rollout``: stable-baselines3 PPO's ``collect_rollouts`` through
@@ -143,7 +144,7 @@ def main(argv=None) -> int:
     sizes = [21, 100, 1000] + ([] if args.quick else [10000])
     for n in sizes:
         rows.append(bench_core(n, 1, args.seconds))
-    for e in [64] + ([] if args.quick else [1024]):
+    for e in [64, 256] + ([] if args.quick else [1024]):
         rows.append(bench_core(21, e, args.seconds))
     rows.append(bench_parallel_env(args.seconds))
     r = bench_sb3_rollout(args.seconds)
@@ -176,6 +177,17 @@ def main(argv=None) -> int:
                 return r["agent_steps_per_s"]
         return None
 
+    core = [r for r in rows if r["name"].startswith("swarm_env core")]
+    for label, pick, size in [("N (E = 1)", lambda r: r["n_worlds"] == 1, "n_robots"),
+                              ("E (N = 21)", lambda r: r["n_robots"] == 21, "n_worlds")]:
+        pts = sorted({r[size]: r for r in core if pick(r)}.values(), key=lambda r: r[size])
+        if len(pts) >= 3:
+            x = np.log([r[size] for r in pts])
+            y = np.log([r["ms_per_step"] for r in pts])
+            slope = np.polyfit(x, y, 1)[0]
+            tail = np.polyfit(x[-3:], y[-3:], 1)[0]
+            print(f"cost per step ~ {label.split()[0]}^{slope:.2f} over {label} = "
+                  f"{[r[size] for r in pts]} (largest three: ^{tail:.2f})")
     print("\ntargets (ratios on this machine, same process run):")
     pe = find("swarm_env ParallelEnv", 21, 1)
     if peers.get("mpe2"):
