@@ -29,6 +29,7 @@ from swarm_env.env import make_task
 from ._progress import Progress
 from .evaluation import EvalResult, evaluate
 from .reference import ReferencePolicy
+from .training import DefaultsHelp
 
 # the randomised condition of the training issue
 RANDOMIZED = {"randomize": {"mass": 0.3, "friction": [0.5, 2.0], "motor": 0.2},
@@ -177,7 +178,7 @@ def figures(results: dict[str, EvalResult], out: Path) -> list[Path]:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m baselines.compare",
                                  description="Evaluate policies on the same seeded swarms and compare them.",
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                 formatter_class=DefaultsHelp)
     ap.add_argument("--policies", nargs="+", default=["reference"],
                     help="'reference' and/or paths to model.zip files written by train.py")
     ap.add_argument("--seeds", type=int, default=8,

@@ -175,6 +175,15 @@ def plot_learning_curve(rows: list[dict[str, float]], path: Path, reference: dic
     return path
 
 
+class DefaultsHelp(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows a flag's default unless it is None or the help already says it."""
+
+    def _get_help_string(self, action):
+        if action.default is None or action.required or "default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="python train.py",
@@ -183,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
             "'torque' the policy replaces the paper's PD tracking stage (it outputs both wheels' "
             "normalised voltages); at 'velocity' it replaces the DPD stage (it outputs u_v, u_beta)."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelp,
     )
     ap.add_argument("--algo", default="ppo", choices=["ppo", "sac"], help="RL algorithm")
     ap.add_argument("--action-level", default="torque", choices=["torque", "velocity"],
@@ -201,7 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="continue training a saved model.zip (its env options are reused)")
     ap.add_argument("--progress-bar", action="store_true", help="show SB3's progress bar (tqdm + rich)")
     ap.add_argument("--tensorboard", action="store_true", help="log to OUT/tb for TensorBoard")
-    ap.add_argument("--checkpoint-every", type=float, default=5e5,
+    ap.add_argument("--checkpoint-every", type=int, default=500_000,
                     help="save a checkpoint every this many robot-steps")
     env = ap.add_argument_group("environment options (override the config's env section)")
     env.add_argument("--scenario", default=None, choices=["formation", "aggregation"], help="scenario")
@@ -264,8 +273,14 @@ def main(argv: list[str] | None = None) -> int:
             env.obs_rms.var = np.asarray(rms["var"])
             env.obs_rms.count = rms["count"]
     else:
+        kw = algo_kwargs(cfg)
+        rollout = kw.get("n_steps", 0) * venv.num_envs
+        if args.algo == "ppo" and kw.get("batch_size", 0) > rollout > 0:
+            # the shipped batch size assumes 32 worlds x 21 robots; keep whole minibatches
+            sys.stderr.write(f"batch_size {kw['batch_size']} > rollout {rollout}: using {rollout}\n")
+            kw["batch_size"] = rollout
         model = algo_cls(cfg.get("policy", "MlpPolicy"), env, seed=args.seed, device="cpu",
-                         tensorboard_log=tb, verbose=0, **algo_kwargs(cfg))
+                         tensorboard_log=tb, verbose=0, **kw)
     resolved = {
         "algo": args.algo,
         "hyperparameters": cfg,

@@ -19,7 +19,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from .core import SCENARIOS, SwarmConfig
-from .params import DPDParams, PDParams, RobotParams, SimParams, SwarmParams, from_kwargs
+from .params import DPDParams, PDParams, RobotParams, SimParams, SwarmParams, check_range, from_kwargs
 from .sensing import SensorNoise
 from .task import BatchedSwarm, Randomization, RewardParams, TaskParams
 
@@ -79,6 +79,9 @@ def make_task(
         if not (np.isfinite(episode_seconds) and episode_seconds > 0):
             raise ValueError(f"episode_seconds = {episode_seconds!r} must be positive and finite")
         max_cycles = max(1, int(round(episode_seconds / sim.control_period)))
+    for name, value, hi in [("range_noise", range_noise, np.inf), ("bearing_noise", bearing_noise, np.inf),
+                            ("dropout", dropout, 1.0)]:
+        check_range("swarm_env", name, value, 0.0, hi, hi_open=name == "dropout")
     if isinstance(randomize, Randomization):
         rand = randomize
     else:

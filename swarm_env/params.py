@@ -6,8 +6,8 @@ allowed range. Derived quantities (the ``a1 .. a6`` of the wheel-space dynamics,
 reflected motor inertia and damping, the input limit) are properties, computed from the
 fields and never stored twice.
 
-Equation numbers refer to the paper (``shared/paper.md``); the model itself is fixed in
-``docs/model.md``.
+Equation numbers refer to the paper (*Robotic swarm self-organisation control*); the model
+and our readings of it are fixed in ``docs/model.md``.
 """
 
 from __future__ import annotations

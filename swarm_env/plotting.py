@@ -76,6 +76,11 @@ def plot_swarm(traj: Any, ax=None, *, links: bool = True, title: str | None = No
     for k, color in [(0, "tab:red"), (-1, "tab:blue")]:
         tri = triangle_vertices(x[k], y[k], traj.beta[k], size)
         ax.add_collection(PolyCollection(tri, facecolors=color, edgecolors="k", lw=0.4, zorder=3))
+    from matplotlib.patches import Patch
+
+    ax.legend(handles=[Patch(color="tab:red", label=f"start, t = {traj.t[0]:.0f} s"),
+                       Patch(color="tab:blue", label=f"end, t = {traj.t[-1]:.0f} s")],
+              loc="upper right", fontsize=8, framealpha=0.8)
     idx = 4 if traj.n_robots > 4 else 0
     ax.annotate(f"{idx + 1}", (x[-1, idx], y[-1, idx]), xytext=(4, 4), textcoords="offset points",
                 fontsize=8, zorder=4)

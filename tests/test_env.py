@@ -259,7 +259,7 @@ def test_out_of_range_actions_are_clipped_and_counted():
         ({"control_period": 0.007}, ValueError, "control_period"),
         ({"dt": 0.02}, ValueError, "dt"),
         ({"k_nearest": -1}, ValueError, "k_nearest"),
-        ({"range_noise": -0.1}, ValueError, "range_std"),
+        ({"range_noise": -0.1}, ValueError, "range_noise"),
         ({"dropout": 1.5}, ValueError, "dropout"),
         ({"randomize": {"mass": 1.5}}, ValueError, "mass"),
         ({"randomize": {"friction": (2.0, 0.5)}}, ValueError, "friction"),
