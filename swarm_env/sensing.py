@@ -21,6 +21,7 @@ measurement lost with a probability) draw from an explicit ``numpy.random.Genera
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -29,6 +30,7 @@ import numpy as np
 __all__ = ["SensorNoise", "Sensed", "sense", "DENSE_MAX_N"]
 
 DENSE_MAX_N = 128  # "auto" uses the dense path up to this many robots per world
+DENSE_CHUNK = 128  # worlds per block in the dense path (measured: blocks of 64-256 are fastest)
 
 
 @dataclass(frozen=True)
@@ -357,6 +359,14 @@ def sense(
     if method == "auto":
         method = "dense" if pos.shape[-2] <= DENSE_MAX_N else "pairs"
     if method == "dense":
+        if pos.ndim == 3 and pos.shape[0] > DENSE_CHUNK:
+            # many worlds: blocks of DENSE_CHUNK worlds keep the (E, N, N) temporaries in cache
+            parts = []
+            for lo in range(0, pos.shape[0], DENSE_CHUNK):
+                g = rng if rng is None or isinstance(rng, np.random.Generator) else rng[lo:lo + DENSE_CHUNK]
+                parts.append(_dense(pos[lo:lo + DENSE_CHUNK], delta, sr, k, diameter, noise, g))
+            return Sensed(*(np.concatenate([getattr(p, f.name) for p in parts])
+                            for f in dataclasses.fields(Sensed)))
         return _dense(pos, delta, sr, k, diameter, noise, rng)
     if method == "pairs":
         return _pairs(pos, delta, sr, k, diameter, noise, rng)

@@ -161,3 +161,22 @@ def test_true_edge_statistics():
         assert s.true_count.tolist() == [2, 1, 1, 0]
         np.testing.assert_allclose(s.edge_err_sum, [0.2, 0.0, 0.2, 0.0], atol=1e-12)
         assert s.edge_ok.tolist() == [1, 1, 0, 0]
+
+
+def test_chunked_dense_path_equals_one_block(monkeypatch):
+    """Many worlds are sensed in blocks; the result equals one block, noise included."""
+    import swarm_env.sensing as sensing
+
+    rng = np.random.default_rng(11)
+    pos = rng.uniform(-3, 3, size=(7, 12, 2))
+    noise = SensorNoise(range_std=0.05, dropout=0.2)
+    gens = lambda: [np.random.default_rng(s) for s in range(7)]  # noqa: E731
+    whole = sense(pos, 1.0, 1.5, k=3, diameter=0.15, noise=noise, rng=gens())
+    monkeypatch.setattr(sensing, "DENSE_CHUNK", 3)
+    blocks = sense(pos, 1.0, 1.5, k=3, diameter=0.15, noise=noise, rng=gens())
+    single = sense(pos, 1.0, 1.5, k=3, diameter=0.15, noise=noise, rng=np.random.default_rng(0))
+    monkeypatch.setattr(sensing, "DENSE_CHUNK", 100)
+    single_whole = sense(pos, 1.0, 1.5, k=3, diameter=0.15, noise=noise, rng=np.random.default_rng(0))
+    for f in ["e_vec", "count", "nearest", "nearest_mask", "min_dist", "contacts", "edge_err_sum"]:
+        np.testing.assert_array_equal(getattr(blocks, f), getattr(whole, f), err_msg=f)
+        np.testing.assert_array_equal(getattr(single, f), getattr(single_whole, f), err_msg=f)
