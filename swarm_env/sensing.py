@@ -359,11 +359,14 @@ def sense(
     if method == "auto":
         method = "dense" if pos.shape[-2] <= DENSE_MAX_N else "pairs"
     if method == "dense":
-        if pos.ndim == 3 and pos.shape[0] > DENSE_CHUNK:
+        active = noise is not None and noise.active
+        shared_rng = active and isinstance(rng, np.random.Generator)
+        if pos.ndim == 3 and pos.shape[0] > DENSE_CHUNK and not shared_rng:
             # many worlds: blocks of DENSE_CHUNK worlds keep the (E, N, N) temporaries in cache
+            # (not with one shared generator and noise: the draws would come in another order)
             parts = []
             for lo in range(0, pos.shape[0], DENSE_CHUNK):
-                g = rng if rng is None or isinstance(rng, np.random.Generator) else rng[lo:lo + DENSE_CHUNK]
+                g = rng[lo:lo + DENSE_CHUNK] if active else None
                 parts.append(_dense(pos[lo:lo + DENSE_CHUNK], delta, sr, k, diameter, noise, g))
             return Sensed(*(np.concatenate([getattr(p, f.name) for p in parts])
                             for f in dataclasses.fields(Sensed)))
