@@ -101,3 +101,31 @@ def test_shipped_configs_load_for_both_algorithms_and_levels():
             assert cfg["n_timesteps"] > 0
     with pytest.raises(ValueError, match="section"):
         training.load_config("ppo", "flying")
+
+
+@pytest.mark.slow
+def test_sac_progress_bar_and_tensorboard_paths_run(tmp_path):
+    pytest.importorskip("tensorboard")
+    pytest.importorskip("rich")
+    rc = training.main(["--algo", "sac", "--timesteps", "300", "--n-worlds", "1", "--n-robots", "3",
+                        "--episode-seconds", "0.1", "--progress-bar", "--tensorboard", "--out", str(tmp_path)])
+    assert rc == 0
+    pol = load_policy(tmp_path / "model.zip")
+    assert pol.meta["algo"] == "sac"
+    assert any((tmp_path / "tb").rglob("events.out.tfevents.*"))
+
+
+@pytest.mark.slow
+def test_interrupt_saves_a_checkpoint(tmp_path, monkeypatch):
+    """Ctrl-C during learn() saves interrupted.zip and returns 130."""
+    from stable_baselines3 import PPO
+
+    def interrupted_learn(self, *args, **kwargs):
+        self.num_timesteps = 123
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(PPO, "learn", interrupted_learn)
+    rc = training.main(["--timesteps", "1000", "--n-worlds", "1", "--n-robots", "3", "--out", str(tmp_path)])
+    assert rc == 130
+    assert (tmp_path / "interrupted.zip").exists()
+    assert json.loads((tmp_path / "config.json").read_text())["interrupted"] is True
