@@ -108,7 +108,8 @@ def test_sac_progress_bar_and_tensorboard_paths_run(tmp_path):
     pytest.importorskip("tensorboard")
     pytest.importorskip("rich")
     rc = training.main(["--algo", "sac", "--timesteps", "300", "--n-worlds", "1", "--n-robots", "3",
-                        "--episode-seconds", "0.1", "--progress-bar", "--tensorboard", "--out", str(tmp_path)])
+                        "--episode-seconds", "0.1", "--progress-bar", "--tensorboard",
+                        "--out", str(tmp_path)])
     assert rc == 0
     pol = load_policy(tmp_path / "model.zip")
     assert pol.meta["algo"] == "sac"
@@ -129,3 +130,12 @@ def test_interrupt_saves_a_checkpoint(tmp_path, monkeypatch):
     assert rc == 130
     assert (tmp_path / "interrupted.zip").exists()
     assert json.loads((tmp_path / "config.json").read_text())["interrupted"] is True
+
+
+@pytest.mark.slow
+def test_velocity_level_trains_and_loads(tmp_path):
+    rc = training.main(["--action-level", "velocity", "--timesteps", "1500", "--n-worlds", "1",
+                        "--n-robots", "4", "--episode-seconds", "0.3", "--out", str(tmp_path)])
+    assert rc == 0
+    pol = load_policy(tmp_path / "model.zip", se.make_task(action_level="velocity", n_robots=4))
+    assert pol.action_level == "velocity"
