@@ -48,7 +48,7 @@ def evaluate(policy: Any, task: TaskParams, seeds: list[int], *, progress=None) 
         rec["s"][k] = world.state.s
         rec["e_delta"][k] = world.e_delta
         rec["psi"][k] = world.psi
-        rec["n_neighbours"][k] = world.sensed.true_count
+        rec["n_neighbours"][k] = world.sensed.count  # what the robots sensed, as simulate() records
 
     def snapshot_command(k, applied):
         rec["q_d"][k], rec["q_dot_d"][k], rec["cmd"][k] = applied["q_d"], applied["q_dot_d"], applied["cmd"]

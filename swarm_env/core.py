@@ -201,7 +201,7 @@ def sample_positions(
     if n * (0.5 * sep) ** 2 > 0.5 * radius**2:
         raise ValueError(
             f"SwarmParams.init_radius = {radius!r} is too small for n_robots = {n} at a minimum "
-            f"separation of {sep} m; allowed init_radius >= {sep * np.sqrt(n / 2) / 2:.4g}"
+            f"separation of {sep} m; allowed init_radius >= {sep * np.sqrt(n / 2):.4g}"
         )
     n_worlds = int(np.prod(batch)) if batch else 1
     out = np.empty((n_worlds, n, 2))

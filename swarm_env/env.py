@@ -9,7 +9,7 @@ world: it owns the generator and converts dicts to arrays at its edges.
 
 from __future__ import annotations
 
-import functools
+import math
 import warnings
 from typing import Any
 
@@ -178,12 +178,12 @@ class SwarmParallelEnv(ParallelEnv):
         self.task = dataclasses.replace(self.task, max_cycles=int(value))
         self.world.task = self.task
 
-    @functools.cache  # noqa: B019 - one space object per agent, as PettingZoo asks
     def observation_space(self, agent: str) -> spaces.Box:
+        """The same Box object for every robot and every call (PettingZoo checks ``is``)."""
         return self._obs_space
 
-    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box:
+        """The same Box object for every robot and every call."""
         return self._act_space
 
     # --------------------------------------------------------------- PettingZoo API
@@ -264,8 +264,9 @@ class SwarmParallelEnv(ParallelEnv):
         return {a: obs[i] for i, a in enumerate(self.possible_agents)}
 
     def _info_dict(self, info: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, Any]]:
-        # NaN (not converged yet, no edges) is reported as None: comparable and JSON-ready
-        world = {k: (None if v[0] != v[0] else v[0].item()) for k, v in info["world"].items()}
+        # NaN (not converged yet, no edges) and inf (no robot within reach) are reported as
+        # None: comparable by PettingZoo's seed test and JSON-ready
+        world = {k: (v[0].item() if math.isfinite(v[0]) else None) for k, v in info["world"].items()}
         self.last_info = world
         robot = info["robot"]
         keys = list(robot)

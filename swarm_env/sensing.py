@@ -76,6 +76,8 @@ class Sensed:
         true_count: robots truly within ``SR`` (before dropout) ``(..., N)``.
         edge_err_sum: ``Σ_j |l_j − δ|`` over the robots truly within ``SR`` ``(..., N)`` [m].
         edge_ok: how many of those have ``|l_j − δ| < 0.1 δ`` ``(..., N)``.
+        contact_keys: sorted keys ``w·N² + i·N + j`` (``i < j``, ``w`` the flat world index)
+            of the pairs closer than ``diameter``, 1-D int64.
     """
 
     e_vec: np.ndarray
@@ -87,6 +89,7 @@ class Sensed:
     true_count: np.ndarray
     edge_err_sum: np.ndarray
     edge_ok: np.ndarray
+    contact_keys: np.ndarray
 
 
 
@@ -162,7 +165,11 @@ def _dense(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
     e_vec = np.stack([(w * m_dx).sum(axis=-1), (w * m_dy).sum(axis=-1)], axis=-1)
     d_min = dist.min(axis=-1)
     min_dist = np.where(d_min < max(sr, diameter), d_min, np.inf)
-    contacts = (dist < diameter).sum(axis=-1)
+    touching = dist < diameter
+    contacts = touching.sum(axis=-1)
+    flat_touch = np.triu(touching.reshape((-1, n, n)), k=1)
+    w_, i_, j_ = np.nonzero(flat_touch)
+    contact_keys = (w_ * n * n + i_ * n + j_).astype(np.int64)
     err = np.where(true_valid, np.abs(dist - delta), np.inf)
     stats = (
         true_count,
@@ -187,7 +194,13 @@ def _dense(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
         nearest[..., :kk, 0] = np.where(mask, np.take_along_axis(m_dx, idx, axis=-1), 0.0)
         nearest[..., :kk, 1] = np.where(mask, np.take_along_axis(m_dy, idx, axis=-1), 0.0)
         nearest_mask[..., :kk] = mask
-    return Sensed(e_vec, count, nearest, nearest_mask, min_dist, contacts, *stats)
+    return Sensed(e_vec, count, nearest, nearest_mask, min_dist, contacts, *stats, contact_keys)
+
+
+def _pair_keys(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
+    """Sorted keys ``w·N² + i·N + j`` (``i < j``) for flat robot indices ``a, b`` of one world."""
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    return np.sort((lo // n) * n * n + (lo % n) * n + (hi % n)).astype(np.int64)
 
 
 def _directed_sums(flat, pr, n, delta, sr, diameter, noise, rng):
@@ -247,6 +260,9 @@ def _pairs(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
     if noisy:
         e_vec, count, contacts, stats, i, m_dx, m_dy, m_dist, valid = _directed_sums(
             flat, pr, n, delta, sr, diameter, noise, rng)
+        dxp = flat[pr[:, 1]] - flat[pr[:, 0]]
+        touch = np.hypot(dxp[:, 0], dxp[:, 1]) < diameter
+        contact_keys = _pair_keys(pr[touch, 0], pr[touch, 1], n)
     else:
         # noise-free: each unordered pair once; robot j gets the opposite contribution
         a, b = pr[:, 0], pr[:, 1]
@@ -258,6 +274,7 @@ def _pairs(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
         touch = (dist < diameter).astype(float)
         contacts = (np.bincount(a, weights=touch, minlength=n_tot)
                     + np.bincount(b, weights=touch, minlength=n_tot)).astype(int)
+        contact_keys = _pair_keys(a[touch > 0], b[touch > 0], n)
         ok = dist < sr
         a, b, dx, dy, dist = a[ok], b[ok], dx[ok], dy[ok], dist[ok]
         err = np.abs(dist - delta)
@@ -320,6 +337,7 @@ def _pairs(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
         min_dist.reshape(shp),
         contacts.reshape(shp),
         *(a.reshape(shp) for a in stats),
+        contact_keys,
     )
 
 
@@ -365,9 +383,11 @@ def sense(
             # many worlds: blocks of DENSE_CHUNK worlds keep the (E, N, N) temporaries in cache
             # (not with one shared generator and noise: the draws would come in another order)
             parts = []
+            n = pos.shape[1]
             for lo in range(0, pos.shape[0], DENSE_CHUNK):
                 g = rng[lo:lo + DENSE_CHUNK] if active else None
-                parts.append(_dense(pos[lo:lo + DENSE_CHUNK], delta, sr, k, diameter, noise, g))
+                part = _dense(pos[lo:lo + DENSE_CHUNK], delta, sr, k, diameter, noise, g)
+                parts.append(dataclasses.replace(part, contact_keys=part.contact_keys + lo * n * n))
             return Sensed(*(np.concatenate([getattr(p, f.name) for p in parts])
                             for f in dataclasses.fields(Sensed)))
         return _dense(pos, delta, sr, k, diameter, noise, rng)

@@ -89,14 +89,18 @@ class Randomization:
     def active(self) -> bool:
         return any(self.bounds(f.name) != (1.0, 1.0) for f in dataclasses.fields(self))
 
-    def worst_case(self) -> dict[str, float]:
-        """The factors that make the wheel dynamics stiffest (for the RK4 step check)."""
-        return {
-            "mass": self.bounds("mass")[0],
-            "inertia": self.bounds("inertia")[0],
-            "friction": self.bounds("friction")[1],
-            "motor": self.bounds("motor")[1],
-        }
+    def corners(self) -> list[dict[str, float]]:
+        """Every combination of the factor bounds (the extremes of the randomised robots).
+
+        The wheel dynamics' stiffness is monotone in each factor, so its largest value over
+        the ranges is reached at one of these corners (mass enters both the damping side,
+        through the rolling load, and the inertia side, so either bound can be the worst).
+        """
+        import itertools
+
+        names = [f.name for f in dataclasses.fields(self)]
+        bounds = [sorted(set(self.bounds(n))) for n in names]
+        return [dict(zip(names, combo, strict=True)) for combo in itertools.product(*bounds)]
 
     def sample(self, rng: np.random.Generator, n: int) -> dict[str, np.ndarray]:
         """Draw the factors of ``n`` robots, field by field in declaration order."""
@@ -172,7 +176,8 @@ class TaskParams:
         check_range("TaskParams", "max_cycles", self.max_cycles, 1)
         check_range("TaskParams", "k_nearest", self.k_nearest, 0, 64)
         # RK4 must be stable for the stiffest robot the randomisation can draw.
-        check_step(self.config.robot.coefficients(**self.randomization.worst_case()), self.config.sim.dt)
+        for corner in self.randomization.corners():
+            check_step(self.config.robot.coefficients(**corner), self.config.sim.dt)
 
     @property
     def episode_seconds(self) -> float:
@@ -295,6 +300,7 @@ class BatchedSwarm:
             self.coef = self.cfg.robot.coefficients(**stacked)
         else:
             self.coef = self.cfg.robot.coefficients()
+        check_step(self.coef, self.cfg.sim.dt)  # the robots actually drawn
         self.scale_factors = scales
         self.steps = np.zeros(self.E, dtype=np.int64)
         self._acc = {
@@ -312,7 +318,7 @@ class BatchedSwarm:
         if self.task.action_level == "torque":
             raw, e_delta, psi = core.reference_command(self.cfg, state, sensed)
             self.state = core.set_command(self.cfg, state, raw)
-        self._post(sensed, np.zeros((self.E, self.N), dtype=np.int64))
+        self._post(sensed, np.zeros(0, dtype=np.int64))
         obs = self.observe()
         info = self._info(np.zeros((self.E, self.N)), {}, np.zeros((self.E, self.N), dtype=bool),
                           np.zeros((self.E, self.N), dtype=bool))
@@ -359,8 +365,7 @@ class BatchedSwarm:
         if self.task.action_level == "torque":
             raw, _, _ = core.reference_command(cfg, state, sensed)
             self.state = core.set_command(cfg, state, raw)
-        prev_contacts = self.sensed.contacts
-        self._post(sensed, prev_contacts)
+        self._post(sensed, self._contact_keys)
         # rewards from the state at the end of the period and the desired values in force
         rp = self.task.reward
         speed_err = q_dot_d_prev - state.q_dot
@@ -373,7 +378,7 @@ class BatchedSwarm:
         else:
             terms["formation"] = -rp.w_formation * (self.e_delta / cfg.swarm.sr) ** 2
             terms["collision"] = -rp.w_collision * sensed.contacts
-            terms["isolated"] = -rp.w_isolated * (sensed.true_count == 0)
+            terms["isolated"] = -rp.w_isolated * (sensed.count == 0)
             terms["action"] = -rp.w_action * np.sum(a * a, axis=-1)
         reward = sum(terms.values())
         # running metrics
@@ -393,13 +398,19 @@ class BatchedSwarm:
         return core.sense_swarm(self.cfg, state, k=self.task.k_nearest, noise=noise,
                                 rng=rngs if noise else None)
 
-    def _post(self, sensed: Sensed, prev_contacts: np.ndarray) -> None:
-        """Store what was sensed, with ``e_δ, ψ`` and the running safety metrics."""
+    def _post(self, sensed: Sensed, prev_keys: np.ndarray) -> None:
+        """Store what was sensed, with ``e_δ, ψ`` and the running safety metrics.
+
+        Collisions are onsets of pair contacts: pairs in contact now that were not at
+        the previous sample (as :func:`swarm_env.metrics.safety_metrics` counts them).
+        """
         self.sensed = sensed
         self.e_delta, self.psi = ctl.polar_error(sensed.e_vec, self.state.beta)
         acc = self._acc
-        onsets = np.maximum(sensed.contacts - prev_contacts, 0).sum(axis=-1) // 2
-        acc["collisions"] += onsets
+        keys = sensed.contact_keys
+        new = np.setdiff1d(keys, prev_keys, assume_unique=True)
+        acc["collisions"] += np.bincount(new // (self.N * self.N), minlength=self.E)
+        self._contact_keys = keys
         acc["min_distance"] = np.minimum(acc["min_distance"], sensed.min_dist.min(axis=-1))
         tol = self.convergence_tol
         inside = self.e_delta.max(axis=-1) < tol
@@ -464,7 +475,8 @@ class BatchedSwarm:
             "contacts": sn.contacts,
             "v_a": v_a,
             "beta_dot": beta_dot,
-            "speed_error": np.linalg.norm(st.q_dot_d - st.q_dot, axis=-1),
+            "speed_error": np.linalg.norm(self.applied["q_dot_d"] - st.q_dot, axis=-1)
+            if hasattr(self, "applied") else np.zeros(st.q_dot.shape[:-1]),
             "action_clipped": act_clipped,
             "voltage_clipped": volt_clipped,
             "reward": reward,

@@ -14,6 +14,8 @@ auto-reset) together. Needs the ``train`` extra (stable-baselines3).
 
 from __future__ import annotations
 
+import time
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -77,9 +79,10 @@ class SwarmVecEnv(VecEnv):
             raise ValueError(f"set_options: {len(opts)} option dicts for {self.n_worlds} worlds")
         for o in opts:
             unknown = set(o) - {"positions", "headings"}
-            if unknown:
-                raise ValueError(f"set_options: unknown option(s) {sorted(unknown)}")
-        self._world_options = [dict(o) for o in opts]
+            if unknown:  # as the ParallelEnv's reset(options=...) does
+                warnings.warn(f"set_options: ignoring unknown option(s) {sorted(unknown)}; "
+                              "known: 'positions', 'headings'", stacklevel=2)
+        self._world_options = [{k: v for k, v in o.items() if k in ("positions", "headings")} for o in opts]
 
     # -------------------------------------------------------------- reset/step
     def reset(self) -> np.ndarray:
@@ -100,6 +103,8 @@ class SwarmVecEnv(VecEnv):
         obs, info = self.world.reset(self.rngs, positions, headings)
         self.last_world_info = info["world"]
         self.reset_infos = [{} for _ in range(self.num_envs)]
+        self._returns = np.zeros(self.num_envs)
+        self._t_start = time.time()
         if self._renderer is not None:
             self._renderer.reset()
             self._record()
@@ -118,6 +123,7 @@ class SwarmVecEnv(VecEnv):
         res = self.world.step(a.reshape(self.n_worlds, self.n_robots, 2), self.rngs, info=False)
         obs = res.obs.reshape(self.num_envs, -1)
         rewards = res.reward.reshape(-1).astype(np.float32)
+        self._returns += rewards
         done_w = res.truncated
         dones = np.repeat(done_w, self.n_robots)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
@@ -125,9 +131,13 @@ class SwarmVecEnv(VecEnv):
             self.last_world_info = self.world.world_info()
             if not done_w.all():  # pragma: no cover - all worlds share the episode length
                 raise RuntimeError("worlds truncated at different steps")
+            length = int(self.world.steps[0])
+            elapsed = round(time.time() - self._t_start, 6)
             for k in range(self.num_envs):
                 infos[k]["terminal_observation"] = obs[k]
                 infos[k]["TimeLimit.truncated"] = True
+                # what SB3's Monitor would add: rollout/ep_rew_mean and ep_len_mean work as is
+                infos[k]["episode"] = {"r": float(self._returns[k]), "l": length, "t": elapsed}
             world = self.last_world_info
             for w in range(self.n_worlds):
                 summary = {key: float(v[w]) for key, v in world.items()}

@@ -128,11 +128,17 @@ def test_reference_policy_rollout_equals_the_simulator(scenario):
     m = trajectory_metrics(traj)
     sw = info["robot_0"]["swarm"]
     rel = 1e-6 if scenario == "formation" else 1e-3
-    for key in ["edge_error_mean", "tracking_rmse_speed", "tracking_rmse_angle", "effort",
-                "radius_of_gyration", "min_distance"]:
+    for key in ["edge_error_mean", "edge_fraction_within_10pct", "neighbours_mean", "isolated_robots",
+                "tracking_rmse_speed", "tracking_rmse_angle", "effort", "radius_of_gyration", "min_distance"]:
         assert sw[key] == pytest.approx(m[key], rel=rel, abs=1e-9), key
-    if scenario == "formation":
-        assert sw["collisions"] == m["collisions"]
+    # collisions are pair-contact onsets in both; the aggregation has hundreds of them
+    assert sw["collisions"] == m["collisions"]
+    if scenario == "aggregation":
+        assert m["collisions"] > 50
+    conv = m["convergence_time"]
+    assert (sw["convergence_time"] is None) == (conv != conv)
+    if sw["convergence_time"] is not None:
+        assert sw["convergence_time"] == pytest.approx(conv)
 
 
 def test_velocity_level_reference_equals_the_simulator():
@@ -290,15 +296,59 @@ def test_step_before_reset_and_after_truncation_raise():
 
 
 def test_randomisation_and_noise_come_from_the_env_generator():
-    e = small(randomize={"mass": 0.3, "motor": 0.2}, range_noise=0.05)
-    e.reset(seed=3)
+    e = small(randomize={"mass": 0.3, "motor": 0.2}, range_noise=0.05, bearing_noise=0.05)
+    quiet = small(randomize={"mass": 0.3, "motor": 0.2})
+    o1 = e.reset(seed=3)[0]
     f1 = e.world.scale_factors
     c1 = e.world.coef.u_per_volt.copy()
-    e.reset(seed=3)
+    o2 = e.reset(seed=3)[0]
     np.testing.assert_array_equal(e.world.coef.u_per_volt, c1)
+    L = e.layout
+    ev = lambda o: np.stack([L.decode(o[a], "e_vec") for a in e.possible_agents])  # noqa: E731
+    np.testing.assert_array_equal(ev(o1), ev(o2))  # the noise is seeded by reset(seed)
+    o3 = quiet.reset(seed=3)[0]
+    np.testing.assert_array_equal(quiet.world.coef.u_per_volt, c1)  # noise draws come after
+    assert not np.allclose(ev(o1), ev(o3))  # ... and the noise is really there
+    assert np.abs(ev(o1) - ev(o3)).max() < 0.5
     e.reset(seed=4)
     assert not np.array_equal(e.world.coef.u_per_volt, c1)
     assert 0.7 <= f1[0]["mass"].min() and f1[0]["mass"].max() <= 1.3
+
+
+@pytest.mark.parametrize("rand", [
+    {"mass": 0.9, "motor": (0.2, 0.3), "friction": (1.0, 8.0)},  # heaviest robot is the stiffest
+    {"mass": (0.1, 10.0)},
+    {"motor": (1.0, 3.0)},
+    {"mass": 0.3, "friction": (0.5, 2.0), "motor": 0.2},  # the training ranges: accepted
+])
+def test_randomisation_ranges_are_checked_at_every_corner(rand):
+    """The env refuses exactly the ranges that contain a robot too stiff for RK4 at dt."""
+    from swarm_env.dynamics import RK4_STEP_LIMIT, stiffness
+
+    task_dt = se.SimParams().dt
+    r = se.Randomization(**rand)
+    p = se.RobotParams()
+    # independent check: a dense grid over the ranges, not only the corners
+    grids = [np.linspace(*r.bounds(n), 7) for n in ["mass", "inertia", "friction", "motor"]]
+    mesh = np.meshgrid(*grids, indexing="ij")
+    c = p.coefficients(mass=mesh[0], inertia=mesh[1], friction=mesh[2], motor=mesh[3])
+    too_stiff = task_dt * stiffness(c) > RK4_STEP_LIMIT
+    if too_stiff:
+        with pytest.raises(ValueError, match="dt"):
+            se.parallel_env(randomize=rand)
+    else:
+        se.parallel_env(randomize=rand).reset(seed=0)
+
+
+def test_infos_are_json_ready():
+    import json
+
+    e = small(n_robots=2, init_radius=3.0)
+    e.reset(seed=0, options={"positions": np.array([[0.0, 0.0], [30.0, 0.0]])})
+    _, _, _, _, info = e.step({a: np.zeros(2) for a in e.agents})
+    sw = info["robot_0"]["swarm"]
+    assert sw["min_distance"] is None and sw["edge_error_mean"] is None  # nobody within reach
+    json.dumps(info, allow_nan=False)
 
 
 def test_rewards_follow_their_documented_terms():

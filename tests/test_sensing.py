@@ -52,8 +52,9 @@ def test_pairs_path_equals_dense_path_for_batches_and_large_swarms():
     b = sense(pos, 1.0, 1.5, k=4, diameter=0.15, method="pairs")
     for name in ["e_vec", "nearest", "min_dist"]:
         np.testing.assert_allclose(getattr(b, name), getattr(a, name), atol=1e-12, err_msg=name)
-    for name in ["count", "nearest_mask", "contacts"]:
+    for name in ["count", "nearest_mask", "contacts", "true_count", "edge_ok", "contact_keys"]:
         np.testing.assert_array_equal(getattr(b, name), getattr(a, name), err_msg=name)
+    np.testing.assert_allclose(b.edge_err_sum, a.edge_err_sum, atol=1e-9)
     assert a.count.sum() > 0 and a.contacts.sum() > 0  # the case is not trivial
 
 

@@ -134,5 +134,8 @@ def test_initial_positions_respect_separation_and_radius():
     assert p.shape == (4, CFG.n, 2)
     assert pair_distances(p).min() >= CFG.robot.diameter
     assert np.hypot(p[..., 0], p[..., 1]).max() <= CFG.swarm.init_radius
-    with pytest.raises(ValueError, match="init_radius"):
+    with pytest.raises(ValueError, match="init_radius") as info:
         core.sample_positions(se.SwarmParams(n_robots=500, init_radius=0.5), 0.15, rng)
+    # the bound the message gives is the one that works
+    bound = float(str(info.value).rsplit(">=", 1)[1])
+    core.sample_positions(se.SwarmParams(n_robots=500, init_radius=bound * 1.01), 0.15, rng)

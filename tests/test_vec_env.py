@@ -42,6 +42,7 @@ def test_vec_env_reproduces_the_parallel_env_step_for_step(level):
         term = np.stack([info_v[w * N + i]["terminal_observation"] for i in range(N)])
         np.testing.assert_array_equal(term, np.stack(list(obs_p[w].values())))
         assert all(info_v[w * N + i]["TimeLimit.truncated"] for i in range(N))
+        assert all(info_v[w * N + i]["episode"]["l"] == OPTS["max_cycles"] for i in range(N))
 
 
 def test_auto_reset_continues_the_world_generators():
@@ -89,7 +90,7 @@ def test_options_and_plumbing():
     venv.render_mode = "rgb_array"
     frame = venv.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3
-    with pytest.raises(ValueError, match="unknown option"):
+    with pytest.warns(UserWarning, match="unknown option"):
         venv.set_options({"colour": 1})
     with pytest.raises(ValueError, match="shape"):
         venv.step(np.zeros((5, 2)))
