@@ -5,7 +5,8 @@ call and presents them to SB3 as ``E · N`` sub-environments (sub-env ``w · N +
 robot ``i`` of world ``w``), so one policy is shared by every robot. It implements what
 SB3's algorithms and tools rely on: ``seed`` (world ``w`` is seeded with ``seed + w`` at the
 next reset, so it equals ``parallel_env(**options).reset(seed=seed + w)``), auto-reset with
-``terminal_observation`` and ``TimeLimit.truncated`` in ``infos``, ``set_options`` (an
+``terminal_observation``, ``TimeLimit.truncated`` and a Monitor-style ``episode`` entry
+(``r``, ``l``, ``t``) in ``infos``, ``set_options`` (an
 initial swarm per world), ``get_attr`` / ``set_attr`` / ``env_method`` and ``render``.
 
 All worlds step in lock-step and share the episode length, so they all truncate (and
