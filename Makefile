@@ -9,7 +9,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 
-.PHONY: setup setup-train reproduce train compare test lint bench clean
+.PHONY: setup setup-train reproduce figures train compare test lint bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,9 @@ setup-train: $(VENV)/.train
 
 reproduce: setup
 	$(BIN)/python -m baselines.reproduce --out results/paper
+
+figures: setup
+	$(BIN)/python -m baselines.figures --out docs/figures
 
 train: setup-train
 	$(BIN)/python train.py --out results/train
