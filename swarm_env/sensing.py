@@ -269,14 +269,16 @@ def _pairs(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
         dx = flat[b, 0] - flat[a, 0]
         dy = flat[b, 1] - flat[a, 1]
         dist = np.sqrt(dx * dx + dy * dy)
-        near = dist < reach
-        a, b, dx, dy, dist = a[near], b[near], dx[near], dy[near], dist[near]
+        near = dist < reach  # the tree used a padded radius: drop the (rare) pairs beyond
+        if not near.all():
+            a, b, dx, dy, dist = a[near], b[near], dx[near], dy[near], dist[near]
         touch = (dist < diameter).astype(float)
         contacts = (np.bincount(a, weights=touch, minlength=n_tot)
                     + np.bincount(b, weights=touch, minlength=n_tot)).astype(int)
         contact_keys = _pair_keys(a[touch > 0], b[touch > 0], n)
         ok = dist < sr
-        a, b, dx, dy, dist = a[ok], b[ok], dx[ok], dy[ok], dist[ok]
+        if not ok.all():
+            a, b, dx, dy, dist = a[ok], b[ok], dx[ok], dy[ok], dist[ok]
         err = np.abs(dist - delta)
         good = (err < 0.1 * delta).astype(float)
 
@@ -297,7 +299,7 @@ def _pairs(pos, delta, sr, k, diameter, noise, rng) -> Sensed:
     nearest_mask = np.zeros((n_tot, k), dtype=bool)
     # nearest other robot (true distance): the tree's k-nearest query, self removed
     kq = max(k, 1) + 1
-    dd, ii = tree.query(tree_pts, k=min(kq, n_tot), distance_upper_bound=pad)
+    dd, ii = tree.query(tree_pts, k=min(kq, n_tot), distance_upper_bound=pad, workers=-1)
     dd = np.atleast_2d(dd.T).T if dd.ndim == 1 else dd
     ii = np.atleast_2d(ii.T).T if ii.ndim == 1 else ii
     own = np.arange(n_tot)[:, None]
