@@ -2,10 +2,12 @@
 # listed under "swarm_env keys" in train.py goes to the SB3 algorithm's constructor;
 # policy_kwargs is a Python expression, as in rl-zoo3.
 torque:
-  n_timesteps: !!float 2e7      # about 6 minutes on 2 cores
+  n_timesteps: !!float 2e7      # about 5 minutes on 2 cores
   n_worlds: 32
   env:                      # environment options (see swarm_env.parallel_env)
     episode_seconds: 10.0
+    reward:                 # RewardParams: weigh the wheel-angle error like the speed error
+      w_angle: 1.0          # (the default 0.1 learns speed tracking but lets e_t drift)
   normalize: true           # VecNormalize on observations (rewards are already scaled)
   policy: MlpPolicy
   n_steps: 64               # per sub-env: 64 x 32 worlds x 21 robots = 43,008 samples per update
