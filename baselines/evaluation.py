@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium.utils import seeding
 
 from swarm_env.metrics import trajectory_metrics
-from swarm_env.sim import Trajectory
+from swarm_env.sim import Trajectory, new_record, trajectories_from_record
 from swarm_env.task import BatchedSwarm, TaskParams
 
 __all__ = ["EvalResult", "evaluate"]
@@ -39,10 +39,7 @@ def evaluate(policy: Any, task: TaskParams, seeds: list[int], *, progress=None) 
     obs, _ = world.reset(rngs)
     T = task.max_cycles + 1
     N = task.config.n
-    rec = {name: np.zeros((T, E, N) + tail, dtype=dt) for name, tail, dt in [
-        ("s", (7,), float), ("q_d", (2,), float), ("q_dot_d", (2,), float), ("cmd", (2,), float),
-        ("u", (2,), float), ("e_delta", (), float), ("psi", (), float), ("n_neighbours", (), int),
-        ("clipped", (), bool)]}
+    rec = new_record(T, E, N)
 
     def snapshot_state(k):
         rec["s"][k] = world.state.s
@@ -67,17 +64,7 @@ def evaluate(policy: Any, task: TaskParams, seeds: list[int], *, progress=None) 
     last = {"q_d": world.state.q_d, "q_dot_d": world.state.q_dot_d, "cmd": world.state.cmd,
             "u": world.applied["u"], "clipped": np.zeros((E, N), dtype=bool)}
     snapshot_command(T - 1, last)
-    cfg = task.config.to_dict()
-    t = np.arange(T) * task.config.sim.control_period
-    trajs = []
-    for e in range(E):
-        s = rec["s"][:, e]
-        trajs.append(Trajectory(
-            t=t, x=s[..., 0].copy(), y=s[..., 1].copy(), beta=s[..., 2].copy(), q=s[..., 3:5].copy(),
-            q_dot=s[..., 5:7].copy(), q_d=rec["q_d"][:, e].copy(), q_dot_d=rec["q_dot_d"][:, e].copy(),
-            cmd=rec["cmd"][:, e].copy(), u=rec["u"][:, e].copy(), e_delta=rec["e_delta"][:, e].copy(),
-            psi=rec["psi"][:, e].copy(), n_neighbours=rec["n_neighbours"][:, e].copy(),
-            clipped=rec["clipped"][:, e].copy(), config=cfg))
+    trajs = trajectories_from_record(rec, task.config.sim.control_period, task.config)
     per_seed = [trajectory_metrics(tr) for tr in trajs]
     keys = [k for k, v in per_seed[0].items() if isinstance(v, (int, float))]
     metrics = {k: [float(m[k]) for m in per_seed] for k in keys}

@@ -52,6 +52,7 @@ __all__ = [
     "set_command",
     "reference_torque",
     "apply_torque",
+    "SensorNoise",
 ]
 
 # Scenario presets of the paper's section 3 (see docs/model.md for the choices).
@@ -339,5 +340,3 @@ def apply_torque(
     new = state.replace(s=s, t=state.t + cfg.sim.control_period)
     return new, u, clipped
 
-
-__all__ += ["SensorNoise"]

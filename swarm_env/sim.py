@@ -19,7 +19,7 @@ from . import core
 from .core import SwarmConfig, SwarmState
 from .dynamics import check_step, wheel_to_body
 
-__all__ = ["Trajectory", "simulate", "simulate_batch"]
+__all__ = ["Trajectory", "simulate", "simulate_batch", "new_record", "trajectories_from_record"]
 
 
 @dataclass
@@ -105,6 +105,39 @@ class Trajectory:
         return cls(**kw)
 
 
+RECORDED = [
+    ("s", (7,), float), ("q_d", (2,), float), ("q_dot_d", (2,), float), ("cmd", (2,), float),
+    ("u", (2,), float), ("e_delta", (), float), ("psi", (), float), ("n_neighbours", (), int),
+    ("clipped", (), bool),
+]
+
+
+def new_record(T: int, E: int, N: int) -> dict[str, np.ndarray]:
+    """Empty recording buffers ``(T, E, N, ...)`` for :func:`trajectories_from_record`."""
+    return {name: np.zeros((T, E, N) + tail, dtype=dt) for name, tail, dt in RECORDED}
+
+
+def trajectories_from_record(rec: dict[str, np.ndarray], period: float,
+                             config: SwarmConfig) -> list[Trajectory]:
+    """One :class:`Trajectory` per world of a recording made with :func:`new_record`."""
+    if not np.all(np.isfinite(rec["s"])):
+        raise FloatingPointError("the recorded state became non-finite")
+    T, E = rec["s"].shape[:2]
+    t = np.arange(T) * period
+    cfg_dict = config.to_dict()
+    out = []
+    for e in range(E):
+        s = rec["s"][:, e]
+        out.append(Trajectory(
+            t=t, x=s[..., 0].copy(), y=s[..., 1].copy(), beta=s[..., 2].copy(),
+            q=s[..., 3:5].copy(), q_dot=s[..., 5:7].copy(),
+            **{k: rec[k][:, e].copy() for k in ("q_d", "q_dot_d", "cmd", "u", "e_delta", "psi",
+                                                "n_neighbours", "clipped")},
+            config=cfg_dict,
+        ))
+    return out
+
+
 def simulate_batch(
     config: SwarmConfig,
     seconds: float,
@@ -141,14 +174,7 @@ def simulate_batch(
     coef = config.robot.coefficients(**(coef_scale or {}))
     check_step(coef, config.sim.dt)
     T = n_periods + 1
-    rec = {
-        name: np.empty((T, E, N) + tail, dtype=dt)
-        for name, tail, dt in [
-            ("s", (7,), float), ("q_d", (2,), float), ("q_dot_d", (2,), float),
-            ("cmd", (2,), float), ("u", (2,), float), ("e_delta", (), float),
-            ("psi", (), float), ("n_neighbours", (), int), ("clipped", (), bool),
-        ]
-    }
+    rec = new_record(T, E, N)
     for k in range(T):
         sensed = core.sense_swarm(config, state)
         raw, e_delta, psi = core.reference_command(config, state, sensed)
@@ -169,25 +195,7 @@ def simulate_batch(
         rec["clipped"][k] = clipped
         if progress is not None:
             progress(k, T)
-    if not np.all(np.isfinite(rec["s"])):
-        raise FloatingPointError("simulate: the state became non-finite")
-    t = np.arange(T) * config.sim.control_period
-    cfg_dict = config.to_dict()
-    out = []
-    for e in range(E):
-        s = rec["s"][:, e]
-        out.append(
-            Trajectory(
-                t=t, x=s[..., 0].copy(), y=s[..., 1].copy(), beta=s[..., 2].copy(),
-                q=s[..., 3:5].copy(), q_dot=s[..., 5:7].copy(),
-                q_d=rec["q_d"][:, e].copy(), q_dot_d=rec["q_dot_d"][:, e].copy(),
-                cmd=rec["cmd"][:, e].copy(), u=rec["u"][:, e].copy(),
-                e_delta=rec["e_delta"][:, e].copy(), psi=rec["psi"][:, e].copy(),
-                n_neighbours=rec["n_neighbours"][:, e].copy(),
-                clipped=rec["clipped"][:, e].copy(), config=cfg_dict,
-            )
-        )
-    return out
+    return trajectories_from_record(rec, config.sim.control_period, config)
 
 
 def simulate(
