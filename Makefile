@@ -52,7 +52,8 @@ lint: setup
 
 bench: setup-train
 	$(BIN)/pip install -q mpe2 vmas
-	$(BIN)/python benchmarks/bench_step.py
+	$(BIN)/python benchmarks/bench_step.py --seconds 4 --json docs/results/bench_step.json \
+		| tee docs/results/bench_step.txt
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .ruff_cache

@@ -305,7 +305,8 @@ def raw_env(**options: Any):
 
 
 def env(**options: Any):
-    """The AEC view (as :func:`raw_env`, with PettingZoo's order-enforcing wrapper)."""
+    """The AEC view: :func:`raw_env` (``parallel_to_aec`` already adds PettingZoo's
+    order-enforcing wrapper)."""
     return raw_env(**options)
 
 
