@@ -105,9 +105,11 @@ class _Recorder:
         from stable_baselines3.common.callbacks import BaseCallback
 
         class Recorder(BaseCallback):
-            def __init__(self, out: Path):
+            def __init__(self, out: Path, total: int, verbose_lines: bool):
                 super().__init__()
                 self.out = out
+                self.total = total
+                self.verbose_lines = verbose_lines
                 self.rows: list[dict[str, float]] = []
                 self.returns: np.ndarray | None = None
                 self.t0 = time.time()
@@ -134,6 +136,13 @@ class _Recorder:
                             row[key] = float(np.nanmean(vals))
                     self.rows.append(row)
                     self.returns[dones] = 0.0
+                    if self.verbose_lines:  # progress without the optional progress bar
+                        rmse = row.get("tracking_rmse_speed", float("nan"))
+                        sys.stderr.write(
+                            f"[train] {self.num_timesteps:>11,d}/{self.total:,d} robot-steps "
+                            f"({100 * self.num_timesteps / max(self.total, 1):5.1f} %), "
+                            f"{row['wall_s']:6.0f} s, episode return {row['episode_return']:10.2f}, "
+                            f"tracking RMSE q̇ {rmse:.3f} rad/s\n")
                     self.logger.record("swarm/episode_return", row["episode_return"])
                     if "tracking_rmse_speed" in row:
                         self.logger.record("swarm/tracking_rmse_speed", row["tracking_rmse_speed"])
@@ -298,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
         meta["obs_rms"] = obs_rms_dict(env) if isinstance(env, VecNormalize) else None
         setattr(model, META_KEY, meta)
 
-    recorder = _Recorder(out)
+    recorder = _Recorder(out, timesteps, not args.progress_bar)
     every = max(1, int(args.checkpoint_every // venv.num_envs))
     ckpt = CheckpointCallback(save_freq=every, save_path=str(out / "checkpoints"), name_prefix="model",
                               save_vecnormalize=isinstance(env, VecNormalize))
