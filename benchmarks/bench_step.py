@@ -141,15 +141,19 @@ def main(argv=None) -> int:
     rows = []
     m = machine()
     print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}")
+    def add(row):
+        if row:
+            rows.append(row)
+            sys.stderr.write(f"  measured {row['name']} N={row['n_robots']} E={row['n_worlds']}: "
+                             f"{row['agent_steps_per_s']:,.0f} agent-steps/s\n")
+
     sizes = [21, 100, 1000] + ([] if args.quick else [10000])
     for n in sizes:
-        rows.append(bench_core(n, 1, args.seconds))
+        add(bench_core(n, 1, args.seconds))
     for e in [64, 256] + ([] if args.quick else [1024]):
-        rows.append(bench_core(21, e, args.seconds))
-    rows.append(bench_parallel_env(args.seconds))
-    r = bench_sb3_rollout(args.seconds)
-    if r:
-        rows.append(r)
+        add(bench_core(21, e, args.seconds))
+    add(bench_parallel_env(args.seconds))
+    add(bench_sb3_rollout(args.seconds))
     peers = {}
     if not args.no_peers:
         from benchmarks import peers as pb
