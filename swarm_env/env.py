@@ -164,7 +164,6 @@ class SwarmParallelEnv(ParallelEnv):
                                       dtype=np.float32)
         self.np_random, self.np_random_seed = seeding.np_random(None)
         self._renderer = None
-        self.last_info: dict[str, Any] = {}
 
     @property
     def max_cycles(self) -> int:
@@ -267,7 +266,6 @@ class SwarmParallelEnv(ParallelEnv):
         # NaN (not converged yet, no edges) and inf (no robot within reach) are reported as
         # None: comparable by PettingZoo's seed test and JSON-ready
         world = {k: (v[0].item() if math.isfinite(v[0]) else None) for k, v in info["world"].items()}
-        self.last_info = world
         robot = info["robot"]
         keys = list(robot)
         # one tolist() per quantity, then plain Python: no per-element numpy scalars

@@ -85,10 +85,6 @@ class Randomization:
         check_range("Randomization", name, v, 0.0, 1.0, hi_open=True)
         return 1.0 - float(v), 1.0 + float(v)
 
-    @property
-    def active(self) -> bool:
-        return any(self.bounds(f.name) != (1.0, 1.0) for f in dataclasses.fields(self))
-
     def corners(self) -> list[dict[str, float]]:
         """Every combination of the factor bounds (the extremes of the randomised robots).
 
@@ -316,7 +312,7 @@ class BatchedSwarm:
         self.state = state
         sensed = self._sense(state, rngs)
         if self.task.action_level == "torque":
-            raw, e_delta, psi = core.reference_command(self.cfg, state, sensed)
+            raw, _, _ = core.reference_command(self.cfg, state, sensed)
             self.state = core.set_command(self.cfg, state, raw)
         self._post(sensed, np.zeros(0, dtype=np.int64))
         obs = self.observe()
