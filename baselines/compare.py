@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.env import make_task
+from swarm_env.config import make_task
 
 from ._progress import Progress
 from .evaluation import EvalResult, evaluate

@@ -15,9 +15,10 @@ from typing import Any
 import numpy as np
 from gymnasium.utils import seeding
 
+from swarm_env.batched import BatchedSwarm
+from swarm_env.config import TaskParams
 from swarm_env.metrics import trajectory_metrics
-from swarm_env.sim import Trajectory, new_record, trajectories_from_record
-from swarm_env.task import BatchedSwarm, TaskParams
+from swarm_env.sim import Trajectory, new_record, record_period, trajectories_from_record
 
 __all__ = ["EvalResult", "evaluate"]
 
@@ -32,38 +33,34 @@ class EvalResult:
 
 
 def evaluate(policy: Any, task: TaskParams, seeds: list[int], *, progress=None) -> EvalResult:
-    """Roll ``policy`` out on ``len(seeds)`` worlds of ``task`` for one episode each."""
+    """Roll ``policy`` out on ``len(seeds)`` worlds of ``task`` for one episode each.
+
+    Recorded as :func:`swarm_env.sim.simulate` records: sample ``k`` holds the state at
+    ``t[k]``, the command in force over the next period and the input applied over it (the
+    last sample's input is the one the policy would apply next).
+    """
     E = len(seeds)
     world = BatchedSwarm(task, E)
     rngs = [seeding.np_random(int(s))[0] for s in seeds]
-    obs, _ = world.reset(rngs)
+    obs = world.reset(rngs)
     T = task.max_cycles + 1
     N = task.config.n
     rec = new_record(T, E, N)
-
-    def snapshot_state(k):
-        rec["s"][k] = world.state.s
-        rec["e_delta"][k] = world.e_delta
-        rec["psi"][k] = world.psi
-        rec["n_neighbours"][k] = world.sensed.count  # what the robots sensed, as simulate() records
-
-    def snapshot_command(k, applied):
-        rec["q_d"][k], rec["q_dot_d"][k], rec["cmd"][k] = applied["q_d"], applied["q_dot_d"], applied["cmd"]
-        rec["u"][k], rec["clipped"][k] = applied["u"], applied["clipped"]
-
-    snapshot_state(0)
-    for k in range(T - 1):
+    velocity = task.action_level == "velocity"
+    for k in range(T):
+        state, out = world.state, world.out
         act, _ = policy.predict(obs.reshape(E * N, -1), deterministic=True)
-        res = world.step(np.asarray(act, dtype=np.float64).reshape(E, N, 2), rngs, info=False)
-        snapshot_command(k, world.applied)
-        obs = res.obs
-        snapshot_state(k + 1)
-        if progress is not None:
+        act = np.asarray(act, dtype=np.float64).reshape(E, N, 2)
+        if k < T - 1:
+            obs = world.step(act).obs
+            new_state, after = world.state, world.out
+        else:  # the last sample: what the policy would apply next, not applied
+            from swarm_env import engine
+
+            new_state, after = engine.control_period(task, state, act)
+        record_period(rec, k, state, new_state if velocity else state, out, after)
+        if progress is not None and k < T - 1:
             progress(k, T - 1)
-    # the last sample: the command now in force (torque level) or the last one (velocity)
-    last = {"q_d": world.state.q_d, "q_dot_d": world.state.q_dot_d, "cmd": world.state.cmd,
-            "u": world.applied["u"], "clipped": np.zeros((E, N), dtype=bool)}
-    snapshot_command(T - 1, last)
     trajs = trajectories_from_record(rec, task.config.sim.control_period, task.config)
     per_seed = [trajectory_metrics(tr) for tr in trajs]
     keys = [k for k, v in per_seed[0].items() if isinstance(v, (int, float))]

@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.task import ObsLayout, TaskParams
+from swarm_env.config import TaskParams
+from swarm_env.observation import ObsLayout
 
 __all__ = ["META_KEY", "SB3Policy", "load_policy", "layout_of", "obs_rms_dict", "check_compatible"]
 

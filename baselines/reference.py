@@ -3,8 +3,10 @@
 ``reference_policy(env)`` returns the stage that the environment's action level leaves
 to the policy: the PD of eq. (27) for ``"torque"``, the DPD of eqs. (5), (14), (16) with
 its proximity zone for ``"velocity"``. It decodes the observation through the
-environment's :class:`~swarm_env.task.ObsLayout`, so it sees exactly what a learned
+environment's :class:`~swarm_env.observation.ObsLayout`, so it sees exactly what a learned
 policy sees, and offers both a PettingZoo dict call and stable-baselines3's ``predict``.
+The control laws are the compiled ones the simulator runs
+(:func:`swarm_env.controllers.policy_torque`, :func:`~swarm_env.controllers.policy_velocity`).
 """
 
 from __future__ import annotations
@@ -14,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from swarm_env import controllers as ctl
-from swarm_env.task import ObsLayout, TaskParams
+from swarm_env.config import TaskParams
+from swarm_env.observation import ObsLayout
 
 __all__ = ["ReferencePolicy", "reference_policy"]
 
@@ -44,15 +47,16 @@ class ReferencePolicy:
             raise ValueError(f"observation has {obs.shape[-1]} entries; this policy's layout has "
                              f"{self.layout.size}")
         L = self.layout
-        if self.action_level == "torque":
-            u = ctl.pd_torque(L.decode(obs, "e_t"), L.decode(obs, "q_dot"), self.pd)  # (27)
-            a = u / self.u_max
-        else:
-            e_vec = L.decode(obs, "e_vec")  # robot frame: the heading is 0 there
-            e_delta = np.hypot(e_vec[..., 0], e_vec[..., 1])
-            psi = L.decode(obs, "psi")[..., 0]
-            a = ctl.dpd_command(e_delta, psi, self.dpd) / self.cmd_scale  # (14), (16)
-        return np.clip(a, -1.0, 1.0).astype(np.float32)
+        flat = np.ascontiguousarray(obs.reshape(-1, L.size), dtype=np.float32)
+        if self.action_level == "torque":  # eq. (27)
+            a = ctl.policy_torque(flat, L.start("e_t"), float(L.scales["e_t"]), L.start("q_dot"),
+                                  float(L.scales["q_dot"]), self.pd.k_p, self.pd.k_d, self.u_max)
+        else:  # eqs. (5), (14), (16); the error vector is observed in the robot frame
+            d = self.dpd
+            a = ctl.policy_velocity(flat, L.start("e_vec"), float(L.scales["e_vec"]), L.start("psi"),
+                                    float(L.scales["psi"]), d.k_dp, d.k_dd, d.lam, d.eps_p,
+                                    float(self.cmd_scale[0]), float(self.cmd_scale[1]))
+        return a.reshape(obs.shape[:-1] + (2,))
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """PettingZoo loops: ``actions = policy(observations)``."""

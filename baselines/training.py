@@ -241,7 +241,7 @@ def reference_scores(options: dict[str, Any], seeds: list[int]) -> dict[str, flo
 
     from baselines.evaluation import evaluate
     from baselines.reference import ReferencePolicy
-    from swarm_env.env import make_task
+    from swarm_env.config import make_task
 
     task = make_task(**options)
     res = evaluate(ReferencePolicy(task), task, seeds)

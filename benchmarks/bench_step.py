@@ -3,7 +3,7 @@
 An *agent-step* is one robot advanced by one control period (10 ms) with all its physics
 substeps (RK4 of eq. 26), sensing and the reference controller. Measured here:
 
-* ``core``: :class:`swarm_env.task.BatchedSwarm` stepping ``E`` worlds of ``N`` robots at
+* ``core``: :class:`swarm_env.batched.BatchedSwarm` stepping ``E`` worlds of ``N`` robots at
   action level "torque" (the DPD runs inside, the reference PD acts on the observations),
   per-step infos off, for N ∈ {21, 100, 1000, 10000} at E = 1 and E ∈ {1, 64, 256, 1024} at
   N = 21, with the cost exponents fitted on a log-log scale;
@@ -38,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import swarm_env as se  # noqa: E402
 from baselines.reference import ReferencePolicy  # noqa: E402
-from swarm_env.task import BatchedSwarm  # noqa: E402
+from swarm_env.batched import BatchedSwarm  # noqa: E402
 
 
 def machine() -> dict[str, str]:
@@ -80,12 +80,12 @@ def bench_core(n_robots: int, n_worlds: int, seconds: float) -> dict:
     from gymnasium.utils import seeding
 
     rngs = [seeding.np_random(w)[0] for w in range(n_worlds)]
-    state = {"obs": world.reset(rngs)[0]}
+    state = {"obs": world.reset(rngs)}
     pol = ReferencePolicy(task)
 
     def step():
         a = pol.act(state["obs"])
-        state["obs"] = world.step(a, rngs, info=False).obs
+        state["obs"] = world.step(a).obs
 
     n, dt, peak = _timed(step, seconds)
     return {"name": "swarm_env core (reference controller)", "n_robots": n_robots, "n_worlds": n_worlds,

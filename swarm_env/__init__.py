@@ -1,15 +1,32 @@
-"""swarm_env: nonholonomic robot swarms with real dynamics and the paper's DPD + PD controller."""
+"""swarm_env: nonholonomic robot swarms with real dynamics and the paper's DPD + PD controller.
 
-from .core import SCENARIOS, SwarmConfig, SwarmState
-from .env import SwarmParallelEnv, env, make_task, parallel_env, raw_env, register_envs
+Layout (each module says its one job in its first line): ``params`` (physical and
+controller parameters) → ``dynamics``, ``sensing``, ``controllers``, ``rewards`` (the
+compiled equations) → ``kernel`` (the fused control period) → ``engine`` (the pure
+``control_period``) → ``batched`` → ``parallel`` (PettingZoo) and ``vec_env`` (SB3);
+``config`` holds every option, ``observation`` the observation layout, ``sim`` the
+simulator and its trajectories, ``metrics`` the metrics of ``docs/model.md``.
+"""
+
+from .config import (
+    SCENARIOS,
+    Randomization,
+    RewardParams,
+    SensorNoise,
+    SwarmConfig,
+    TaskParams,
+    make_task,
+    option_names,
+)
+from .engine import SwarmState, control_period, initial_state
+from .observation import ObsLayout
+from .parallel import SwarmParallelEnv, env, parallel_env, raw_env, register_envs
 from .params import DPDParams, MotorParams, PDParams, RobotParams, SimParams, SwarmParams
-from .sensing import SensorNoise
 from .sim import Trajectory, simulate, simulate_batch
-from .task import ObsLayout, Randomization, RewardParams, TaskParams
 
 register_envs()
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "SwarmParallelEnv",
@@ -17,21 +34,24 @@ __all__ = [
     "env",
     "raw_env",
     "make_task",
+    "option_names",
     "register_envs",
     "ObsLayout",
     "Randomization",
     "RewardParams",
+    "SensorNoise",
     "TaskParams",
     "SCENARIOS",
     "SwarmConfig",
     "SwarmState",
+    "control_period",
+    "initial_state",
     "DPDParams",
     "MotorParams",
     "PDParams",
     "RobotParams",
     "SimParams",
     "SwarmParams",
-    "SensorNoise",
     "Trajectory",
     "simulate",
     "simulate_batch",

@@ -1,4 +1,4 @@
-"""The paper's two-stage controller as pure functions of arrays.
+"""The paper's two-stage controller, compiled: scalar equations and their array forms.
 
 Stage 1, DPD (section 2.2): from the distance-error vector to desired velocities,
 
@@ -9,53 +9,249 @@ Stage 1, DPD (section 2.2): from the distance-error vector to desired velocities
 followed by the practical parts named in the paper's summary: a proximity zone
 (``e_δ < ε_p`` commands a stop), saturation ``|u_v| ≤ v_max``, a smooth ramp (the rate
 of change of the commanded ``u_v`` is limited) and a wheel-speed limit that bounds
-``u_β``. The command shaping (saturation, ramp, wheel-speed limit) is applied to every
-stage-1 command, the paper's or a learned policy's, by :func:`shape_command`.
+``u_β``. The shaping (saturation, ramp, wheel-speed limit) is applied to every stage-1
+command, the paper's or a learned policy's, by :func:`shape`.
 
 Stage 2, PD tracking (sections 2.3-2.4): ``u = k_P e_t − k_D q̇`` (27) with
 ``e_t = q_d − q`` and ``q_d`` integrated from the desired wheel speeds of eq. (21).
+
+The scalar functions (``polar``, ``dpd``, ``shape``, ``advance``, ``pd``) are the only
+implementation: the kernel calls them per robot, the reference policy calls them on
+observations (:func:`policy_torque`, :func:`policy_velocity`), and the array functions
+(``polar_error``, ``dpd_command`` …) run them over numpy arrays for Python callers.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from .dynamics import body_to_wheel, kinetic_energy, wrap_angle
+from ._jit import jit
+from .dynamics import C_M11, C_M12, energy, wheel_speeds, wrap
 from .params import Coefficients, DPDParams, PDParams
 
 __all__ = [
-    "polar_error",
-    "dpd_command",
-    "shape_command",
-    "beta_dot_max",
-    "pd_torque",
-    "advance_desired",
-    "lyapunov_dpd",
-    "lyapunov_pd",
+    "polar", "dpd", "shape", "advance", "pd", "lyapunov",
+    "polar_error", "dpd_command", "shape_command", "advance_desired", "pd_torque",
+    "beta_dot_max", "lyapunov_dpd", "lyapunov_pd", "policy_torque", "policy_velocity",
 ]
 
 
-def polar_error(e_vec: np.ndarray, beta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. (5): ``(e_δ [m], ψ [rad])`` from the world-frame error vector ``(..., 2)``.
+# ---------------------------------------------------------------- the equations (scalar)
+@jit
+def polar(ex, ey, beta):
+    """Eq. (5): ``(e_δ [m], ψ [rad])`` from the world-frame error vector; ``ψ = 0`` where ``e_δ = 0``."""
+    e = math.hypot(ex, ey)
+    if e > 0.0:
+        return e, wrap(math.atan2(ey, ex) - beta)
+    return e, 0.0
 
-    ``ψ`` is wrapped to ``(−π, π]``; where ``e_δ = 0`` it is 0 (no direction).
+
+@jit
+def dpd(e_delta, psi, k_dp, k_dd, lam, eps_p):
+    """Eqs. (14) and (16) with the proximity zone: ``(u_v [m/s], u_β [rad/s])``, not yet shaped."""
+    if e_delta < eps_p:
+        return 0.0, 0.0
+    c = math.cos(psi)
+    s = math.sin(psi)
+    den = 1.0 + k_dd * c * c
+    return k_dp * e_delta * c / den, k_dp * c * s / den + lam * psi
+
+
+@jit
+def _clip(x, lo, hi):
+    return min(max(x, lo), hi)
+
+
+@jit
+def shape(u_v, u_beta, u_v_prev, v_max, accel_max, period, wheel_speed_max, r, l):
+    """Saturate, ramp and wheel-limit a stage-1 command ``(u_v, u_β)``.
+
+    1. ``|u_v| ≤ v_max``;
+    2. ramp: ``|u_v − u_v,prev| ≤ accel_max · period``;
+    3. wheel-speed limit: ``|u_v|/r + |u_β| l/r ≤ wheel_speed_max``, enforced by bounding
+       ``u_β`` (the linear command keeps priority); if ``u_v`` alone exceeds the wheel
+       limit it is reduced too.
     """
-    e_delta = np.hypot(e_vec[..., 0], e_vec[..., 1])
-    psi = wrap_angle(np.arctan2(e_vec[..., 1], e_vec[..., 0]) - beta)
-    return e_delta, np.where(e_delta > 0, psi, 0.0)
+    v = _clip(u_v, -v_max, v_max)
+    step = accel_max * period
+    v = _clip(v, u_v_prev - step, u_v_prev + step)
+    rim = wheel_speed_max * r
+    v = _clip(v, -rim, rim)
+    b_max = (rim - abs(v)) / l
+    return v, _clip(u_beta, -b_max, b_max)
+
+
+@jit
+def advance(qd1, qd2, q1, q2, u_v, u_beta, r, l, period, e_t_max):
+    """One period of the desired wheel angles: ``q̇_d`` of eq. (21), ``q_d ← q_d + period · q̇_d``,
+    and the anti-windup bound ``|q_d − q| ≤ e_t_max``. Returns ``(q_d1, q_d2, q̇_d1, q̇_d2)``."""
+    wd1, wd2 = wheel_speeds(u_v, u_beta, r, l)
+    qd1 = q1 + _clip(qd1 + period * wd1 - q1, -e_t_max, e_t_max)
+    qd2 = q2 + _clip(qd2 + period * wd2 - q2, -e_t_max, e_t_max)
+    return qd1, qd2, wd1, wd2
+
+
+@jit
+def pd(e1, e2, w1, w2, k_p, k_d):
+    """Eq. (27): ``u = k_P e_t − k_D q̇`` [N·m]."""
+    return k_p * e1 - k_d * w1, k_p * e2 - k_d * w2
+
+
+@jit
+def lyapunov(e_delta, psi):
+    """Eq. (9): ``V = ½ e_δ² + ½ ψ²``."""
+    return 0.5 * e_delta * e_delta + 0.5 * psi * psi
+
+
+# ----------------------------------------------------------------- the reference policy
+@jit
+def policy_torque(obs, o_et, s_et, o_w, s_w, k_p, k_d, u_max):
+    """The PD of eq. (27) on observations ``(M, D)``: normalised voltages ``(M, 2)`` float32.
+
+    ``o_*`` are the slice starts of ``e_t`` and ``q̇`` in the layout, ``s_*`` their scales.
+    """
+    out = np.empty((obs.shape[0], 2), dtype=np.float32)
+    for k in range(obs.shape[0]):
+        e1 = np.float64(obs[k, o_et]) * s_et
+        e2 = np.float64(obs[k, o_et + 1]) * s_et
+        w1 = np.float64(obs[k, o_w]) * s_w
+        w2 = np.float64(obs[k, o_w + 1]) * s_w
+        u1, u2 = pd(e1, e2, w1, w2, k_p, k_d)
+        out[k, 0] = _clip(u1 / u_max, -1.0, 1.0)
+        out[k, 1] = _clip(u2 / u_max, -1.0, 1.0)
+    return out
+
+
+@jit
+def policy_velocity(obs, o_ev, s_ev, o_psi, s_psi, k_dp, k_dd, lam, eps_p, v_max, b_max):
+    """The DPD of eqs. (5), (14), (16) on observations ``(M, D)``: normalised commands ``(M, 2)``.
+
+    The error vector is observed in the robot frame, where the heading is 0.
+    """
+    out = np.empty((obs.shape[0], 2), dtype=np.float32)
+    for k in range(obs.shape[0]):
+        ex = np.float64(obs[k, o_ev]) * s_ev
+        ey = np.float64(obs[k, o_ev + 1]) * s_ev
+        psi = np.float64(obs[k, o_psi]) * s_psi
+        u_v, u_b = dpd(math.hypot(ex, ey), psi, k_dp, k_dd, lam, eps_p)
+        out[k, 0] = _clip(u_v / v_max, -1.0, 1.0)
+        out[k, 1] = _clip(u_b / b_max, -1.0, 1.0)
+    return out
+
+
+# --------------------------------------------------------- array forms for Python callers
+@jit
+def _polar_many(ex, ey, beta):
+    e = np.empty_like(ex)
+    p = np.empty_like(ex)
+    for k in range(ex.size):
+        e[k], p[k] = polar(ex[k], ey[k], beta[k])
+    return e, p
+
+
+@jit
+def _dpd_many(e, psi, k_dp, k_dd, lam, eps_p):
+    out = np.empty((e.size, 2))
+    for k in range(e.size):
+        out[k, 0], out[k, 1] = dpd(e[k], psi[k], k_dp, k_dd, lam, eps_p)
+    return out
+
+
+@jit
+def _shape_many(cmd, prev, v_max, accel_max, period, wheel_speed_max, r, l):
+    out = np.empty_like(cmd)
+    for k in range(cmd.shape[0]):
+        out[k, 0], out[k, 1] = shape(cmd[k, 0], cmd[k, 1], prev[k, 0], v_max, accel_max, period,
+                                     wheel_speed_max, r, l)
+    return out
+
+
+@jit
+def _advance_many(q_d, q, cmd, r, l, period, e_t_max):
+    qd = np.empty_like(q_d)
+    wd = np.empty_like(q_d)
+    for k in range(q_d.shape[0]):
+        qd[k, 0], qd[k, 1], wd[k, 0], wd[k, 1] = advance(q_d[k, 0], q_d[k, 1], q[k, 0], q[k, 1],
+                                                         cmd[k, 0], cmd[k, 1], r, l, period, e_t_max)
+    return qd, wd
+
+
+@jit
+def _pd_many(e_t, q_dot, k_p, k_d):
+    out = np.empty_like(e_t)
+    for k in range(e_t.shape[0]):
+        out[k, 0], out[k, 1] = pd(e_t[k, 0], e_t[k, 1], q_dot[k, 0], q_dot[k, 1], k_p, k_d)
+    return out
+
+
+@jit
+def _lyapunov_many(e, psi):
+    out = np.empty_like(e)
+    for k in range(e.size):
+        out[k] = lyapunov(e[k], psi[k])
+    return out
+
+
+@jit
+def _lyapunov_pd_many(q_dot, e_t, coef, k_p):
+    out = np.empty(q_dot.shape[0])
+    for k in range(q_dot.shape[0]):
+        out[k] = (energy(q_dot[k, 0], q_dot[k, 1], coef[k, C_M11], coef[k, C_M12])
+                  + 0.5 * k_p * (e_t[k, 0] * e_t[k, 0] + e_t[k, 1] * e_t[k, 1]))
+    return out
+
+
+def _f(a) -> np.ndarray:
+    return np.asarray(a, dtype=np.float64)
+
+
+def _c(a, tail: int = 0) -> np.ndarray:
+    """A contiguous float64 copy or view, flattened (to ``(-1, tail)`` if given)."""
+    a = np.asarray(a, dtype=np.float64)
+    return np.ascontiguousarray(a.reshape(-1, tail) if tail else a.reshape(-1))
+
+
+def polar_error(e_vec: np.ndarray, beta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (5) over arrays: ``(e_δ, ψ)`` ``(...)`` from ``e_δ⃗`` ``(..., 2)`` and ``β`` ``(...)``."""
+    e_vec = _f(e_vec)
+    beta = np.broadcast_to(_f(beta), e_vec.shape[:-1])
+    e, p = _polar_many(_c(e_vec[..., 0]), _c(e_vec[..., 1]), _c(beta))
+    return e.reshape(e_vec.shape[:-1]), p.reshape(e_vec.shape[:-1])
 
 
 def dpd_command(e_delta: np.ndarray, psi: np.ndarray, p: DPDParams) -> np.ndarray:
-    """Eqs. (14) and (16) with the proximity zone: ``(u_v [m/s], u_β [rad/s])`` ``(..., 2)``.
+    """Eqs. (14), (16) with the proximity zone over arrays: ``(u_v, u_β)`` ``(..., 2)``."""
+    e_delta, psi = np.broadcast_arrays(_f(e_delta), _f(psi))
+    out = _dpd_many(_c(e_delta), _c(psi), p.k_dp, p.k_dd, p.lam, p.eps_p)
+    return out.reshape(e_delta.shape + (2,))
 
-    Not yet saturated: :func:`shape_command` does that for every stage-1 command.
-    """
-    c, s = np.cos(psi), np.sin(psi)
-    den = 1.0 + p.k_dd * c * c
-    u_v = p.k_dp * e_delta * c / den
-    u_beta = p.k_dp * c * s / den + p.lam * psi
-    stop = e_delta < p.eps_p
-    return np.stack([np.where(stop, 0.0, u_v), np.where(stop, 0.0, u_beta)], axis=-1)
+
+def shape_command(cmd: np.ndarray, cmd_prev: np.ndarray, p: DPDParams, r: float, l: float,
+                  period: float) -> np.ndarray:
+    """:func:`shape` over arrays ``(..., 2)``."""
+    cmd = _f(cmd)
+    prev = np.broadcast_to(_f(cmd_prev), cmd.shape)
+    out = _shape_many(_c(cmd, 2), _c(prev, 2), p.v_max, p.accel_max, float(period),
+                      p.wheel_speed_max, float(r), float(l))
+    return out.reshape(cmd.shape)
+
+
+def advance_desired(q_d, q, cmd, r: float, l: float, period: float, e_t_max: float):
+    """:func:`advance` over arrays ``(..., 2)``: returns ``(q_d, q̇_d)``."""
+    q_d = _f(q_d)
+    qd, wd = _advance_many(_c(q_d, 2), _c(np.broadcast_to(q, q_d.shape), 2),
+                           _c(np.broadcast_to(cmd, q_d.shape), 2), float(r), float(l),
+                           float(period), float(e_t_max))
+    return qd.reshape(q_d.shape), wd.reshape(q_d.shape)
+
+
+def pd_torque(e_t: np.ndarray, q_dot: np.ndarray, p: PDParams) -> np.ndarray:
+    """Eq. (27) over arrays ``(..., 2)`` [N·m]."""
+    e_t = _f(e_t)
+    q_dot = _f(np.broadcast_to(q_dot, e_t.shape))
+    return _pd_many(_c(e_t, 2), _c(q_dot, 2), p.k_p, p.k_d).reshape(e_t.shape)
 
 
 def beta_dot_max(p: DPDParams, r: float, l: float) -> float:
@@ -63,52 +259,18 @@ def beta_dot_max(p: DPDParams, r: float, l: float) -> float:
     return p.wheel_speed_max * r / l
 
 
-def shape_command(
-    cmd: np.ndarray, cmd_prev: np.ndarray, p: DPDParams, r: float, l: float, period: float
-) -> np.ndarray:
-    """Saturate, ramp and wheel-limit a stage-1 command ``(u_v, u_β)`` ``(..., 2)``.
-
-    1. ``|u_v| ≤ v_max``;
-    2. ramp: ``|u_v − u_v,prev| ≤ accel_max · period``;
-    3. wheel-speed limit: ``|u_v|/r + |u_β| l/r ≤ wheel_speed_max``, enforced by bounding
-       ``u_β`` (the linear command keeps priority). ``wheel_speed_max · r ≥ v_max`` is not
-       required: if ``u_v`` alone exceeds the wheel limit it is reduced too.
-    """
-    u_v = np.clip(cmd[..., 0], -p.v_max, p.v_max)
-    step = p.accel_max * period
-    u_v = np.clip(u_v, cmd_prev[..., 0] - step, cmd_prev[..., 0] + step)
-    rim = p.wheel_speed_max * r
-    u_v = np.clip(u_v, -rim, rim)
-    b_max = (rim - np.abs(u_v)) / l
-    u_beta = np.clip(cmd[..., 1], -b_max, b_max)
-    return np.stack([u_v, u_beta], axis=-1)
-
-
-def advance_desired(
-    q_d: np.ndarray, q: np.ndarray, cmd: np.ndarray, r: float, l: float, period: float,
-    e_t_max: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Integrate the desired wheel angles over one control period.
-
-    ``q̇_d`` from eq. (21) of the shaped command, ``q_d ← q_d + period · q̇_d``, and the
-    anti-windup bound ``|q_d − q| ≤ e_t_max``. Returns ``(q_d, q̇_d)``, both ``(..., 2)``.
-    """
-    q_dot_d = body_to_wheel(cmd[..., 0], cmd[..., 1], r, l)
-    q_d = q_d + period * q_dot_d
-    q_d = q + np.clip(q_d - q, -e_t_max, e_t_max)
-    return q_d, q_dot_d
-
-
-def pd_torque(e_t: np.ndarray, q_dot: np.ndarray, p: PDParams) -> np.ndarray:
-    """Eq. (27): ``u = k_P e_t − k_D q̇`` [N·m], ``(..., 2)``."""
-    return p.k_p * e_t - p.k_d * q_dot
-
-
 def lyapunov_dpd(e_delta: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    """Eq. (9): ``V = ½ e_δ² + ½ ψ²``."""
-    return 0.5 * e_delta**2 + 0.5 * psi**2
+    """Eq. (9) over arrays: ``V = ½ e_δ² + ½ ψ²``."""
+    e_delta, psi = np.broadcast_arrays(_f(e_delta), _f(psi))
+    return _lyapunov_many(_c(e_delta), _c(psi)).reshape(e_delta.shape)
 
 
 def lyapunov_pd(q_dot: np.ndarray, e_t: np.ndarray, coef: Coefficients, k_p: float) -> np.ndarray:
     """Eq. (28): ``V = ½ q̇ᵀ[M+J]q̇ + ½ e_tᵀ k_P e_t`` per robot [J]."""
-    return kinetic_energy(q_dot, coef) + 0.5 * k_p * np.sum(e_t * e_t, axis=-1)
+    from .dynamics import pack_coefficients
+
+    q_dot = _f(q_dot)
+    rows = pack_coefficients(coef, q_dot.shape[:-1]).reshape(-1, 8)
+    out = _lyapunov_pd_many(_c(q_dot, 2), _c(np.broadcast_to(e_t, q_dot.shape), 2),
+                            rows, float(k_p))
+    return out.reshape(q_dot.shape[:-1])

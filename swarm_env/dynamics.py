@@ -1,11 +1,18 @@
-"""Robot dynamics and kinematics, batched over any leading shape ``(..., N)``.
+"""Robot dynamics and kinematics: eq. (26), eq. (21) and RK4, compiled.
 
-The physical state of every robot is one row of a packed array ``s`` of shape
-``(..., N, 7)``::
+Each equation is written once, as a scalar numba function that the kernel
+(:mod:`swarm_env.kernel`) calls per robot; the array functions below (``wheel_to_body``,
+``kinetic_energy``, ``integrate`` …) run the same compiled functions over numpy arrays
+for Python callers, so a plot, a metric and the simulator use one implementation.
 
-    s[..., X]  s[..., Y]  s[..., BETA]   position of A [m] and heading β [rad]
-    s[..., Q]                             wheel angles q = (α1, α2) [rad]
-    s[..., QDOT]                          wheel speeds q̇ = (α̇1, α̇2) [rad/s]
+The state of every robot is one row of ``(..., N, STATE_DIM)`` float64::
+
+    X, Y, BETA        position of A [m] and heading β [rad] (unwrapped)
+    Q1, Q2            wheel angles q = (α1, α2) [rad]
+    W1, W2            wheel speeds q̇ = (α̇1, α̇2) [rad/s]
+    QD1, QD2          desired wheel angles q_d [rad]
+    WD1, WD2          desired wheel speeds q̇_d of the command in force [rad/s]
+    UV, UB            the shaped stage-1 command in force (u_v [m/s], u_β [rad/s])
 
 Wheel 1 is the right wheel, wheel 2 the left one. The wheel-space dynamics with the
 servomotors is eq. (26) of the paper,
@@ -17,162 +24,265 @@ rolling resistance ``F(q̇) = f ⊙ tanh(q̇ / ε_F)``; the nonholonomic kinemat
 
     v_A = r (α̇1 + α̇2) / 2,   β̇ = r (α̇1 − α̇2) / (2 l),   ẋ = v_A cos β,   ẏ = v_A sin β.
 
-The wheel input ``u`` is held constant over a control period and integrated with
-classical RK4 at the physics step ``dt``.
+The wheel input ``u`` is held over a control period and integrated with classical RK4
+at the physics step ``dt``. Per-robot coefficients (``(..., N, COEF_DIM)``, built by
+:func:`pack_coefficients`) let robots differ (domain randomisation).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from ._jit import jit
 from .params import Coefficients
 
-X, Y, BETA = 0, 1, 2
+# robot state columns
+X, Y, BETA, Q1, Q2, W1, W2, QD1, QD2, WD1, WD2, UV, UB = range(13)
+STATE_DIM = 13
+POS = slice(0, 2)
 Q = slice(3, 5)
 QDOT = slice(5, 7)
-POS = slice(0, 2)
-STATE_DIM = 7
+Q_D = slice(7, 9)
+QDOT_D = slice(9, 11)
+CMD = slice(11, 13)
+PHYS = slice(0, 7)  # the physical state (x, y, β, q, q̇)
+# per-robot coefficient columns of eq. (26)
+C_M11, C_M12, C_A4, C_B, C_F, C_UPV, C_INV11, C_INV12 = range(8)
+COEF_DIM = 8
+
+RK4_STEP_LIMIT = 2.0  # |h λ| allowed; RK4's real-axis stability limit is 2.785
 
 __all__ = [
-    "X",
-    "Y",
-    "BETA",
-    "Q",
-    "QDOT",
-    "POS",
-    "STATE_DIM",
-    "wheel_to_body",
-    "body_to_wheel",
-    "coriolis_matrix",
-    "friction",
-    "wheel_acceleration",
-    "derivative",
-    "rk4",
-    "rk4_reference",
-    "stiffness",
-    "check_step",
-    "clip_input",
-    "kinetic_energy",
-    "wrap_angle",
+    "STATE_DIM", "COEF_DIM", "POS", "Q", "QDOT", "Q_D", "QDOT_D", "CMD", "PHYS",
+    "RK4_STEP_LIMIT",
+    "wrap", "body_rates", "wheel_speeds", "coriolis", "wheel_acc", "rk4_robot", "energy",
+    "wrap_angle", "wheel_to_body", "body_to_wheel", "coriolis_matrix", "wheel_acceleration",
+    "integrate", "kinetic_energy", "clip_input", "pack_coefficients", "stiffness", "check_step",
 ]
 
 
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Wrap angles to ``(−π, π]`` [rad]."""
-    w = np.remainder(a + np.pi, 2.0 * np.pi) - np.pi
-    return np.where(w == -np.pi, np.pi, w)
+# ---------------------------------------------------------------- the equations (scalar)
+@jit
+def wrap(a):
+    """Wrap an angle to ``(−π, π]`` [rad]."""
+    w = (a + math.pi) % (2.0 * math.pi) - math.pi  # Python's (and numpy's) floored remainder
+    return math.pi if w == -math.pi else w
+
+
+@jit
+def body_rates(w1, w2, r, l):
+    """Forward kinematics: wheel speeds to ``(v_A [m/s], β̇ [rad/s])``."""
+    return 0.5 * r * (w1 + w2), r / (2.0 * l) * (w1 - w2)
+
+
+@jit
+def wheel_speeds(u_v, u_beta, r, l):
+    """Eq. (21): desired wheel speeds ``(α̇1d, α̇2d)`` [rad/s] from ``u_v`` [m/s], ``u_β`` [rad/s]."""
+    a = u_v / r
+    b = u_beta * (l / r)
+    return a + b, a - b
+
+
+@jit
+def coriolis(w1, w2, a4):
+    """The scalar ``c`` of ``C(q̇) = c [[0, 1], [−1, 0]]``, ``c = a4 (α̇1 − α̇2)`` [kg·m²/s]."""
+    return a4 * (w1 - w2)
+
+
+@jit
+def wheel_acc(w1, w2, u1, u2, a4, b, f, i11, i12, eps_f):
+    """Eq. (26) solved for ``q̈`` [rad/s²] (one robot's coefficients, see ``C_*``).
+
+    ``rhs = u − C(q̇) q̇ − B q̇ − F(q̇)`` with ``C q̇ = c (α̇2, −α̇1)``, then ``[M+J]⁻¹ rhs``
+    with ``[M+J]⁻¹ = [[i11, i12], [i12, i11]]``.
+    """
+    c = coriolis(w1, w2, a4)
+    rhs1 = u1 - b * w1 - f * math.tanh(w1 / eps_f) - c * w2
+    rhs2 = u2 - b * w2 - f * math.tanh(w2 / eps_f) + c * w1
+    return i11 * rhs1 + i12 * rhs2, i11 * rhs2 + i12 * rhs1
+
+
+@jit
+def rk4_robot(x, y, beta, q1, q2, w1, w2, u1, u2, a4, b, f, i11, i12, r, l, eps_f, dt, n_steps):
+    """Advance one robot's physical state ``(x, y, β, α1, α2, α̇1, α̇2)`` by ``n_steps`` RK4 steps.
+
+    Classical RK4 with ``u`` held, arranged by stages: the wheel subsystem (26) does not
+    depend on the pose, so its four stages come first, and the pose and wheel angles are
+    integrated with the same stage values (the kinematics is linear in ``q̇`` given ``β``).
+    The arithmetic is that of ``s + dt/6 (k1 + 2k2 + 2k3 + k4)``. Returns the new 7-tuple.
+    """
+    half = 0.5 * dt
+    sixth = dt / 6.0
+    kv = 0.5 * r
+    kb = r / (2.0 * l)
+    for _ in range(n_steps):
+        w11, w12 = w1, w2
+        a11, a12 = wheel_acc(w11, w12, u1, u2, a4, b, f, i11, i12, eps_f)
+        w21, w22 = w11 + half * a11, w12 + half * a12
+        a21, a22 = wheel_acc(w21, w22, u1, u2, a4, b, f, i11, i12, eps_f)
+        w31, w32 = w11 + half * a21, w12 + half * a22
+        a31, a32 = wheel_acc(w31, w32, u1, u2, a4, b, f, i11, i12, eps_f)
+        w41, w42 = w11 + dt * a31, w12 + dt * a32
+        a41, a42 = wheel_acc(w41, w42, u1, u2, a4, b, f, i11, i12, eps_f)
+        v1, v2, v3, v4 = kv * (w11 + w12), kv * (w21 + w22), kv * (w31 + w32), kv * (w41 + w42)
+        d1, d2, d3, d4 = kb * (w11 - w12), kb * (w21 - w22), kb * (w31 - w32), kb * (w41 - w42)
+        b2 = beta + half * d1
+        b3 = beta + half * d2
+        b4 = beta + dt * d3
+        vw1, vw2, vw3, vw4 = v1 * 1.0, v2 * 2.0, v3 * 2.0, v4 * 1.0
+        x = x + sixth * (vw1 * math.cos(beta) + vw2 * math.cos(b2) + vw3 * math.cos(b3) + vw4 * math.cos(b4))
+        y = y + sixth * (vw1 * math.sin(beta) + vw2 * math.sin(b2) + vw3 * math.sin(b3) + vw4 * math.sin(b4))
+        beta = beta + sixth * (d1 * 1.0 + d2 * 2.0 + d3 * 2.0 + d4 * 1.0)
+        q1 = q1 + sixth * (w11 + 2.0 * (w21 + w31) + w41)
+        q2 = q2 + sixth * (w12 + 2.0 * (w22 + w32) + w42)
+        w1 = w11 + sixth * (a11 + 2.0 * (a21 + a31) + a41)
+        w2 = w12 + sixth * (a12 + 2.0 * (a22 + a32) + a42)
+    return x, y, beta, q1, q2, w1, w2
+
+
+@jit
+def energy(w1, w2, m11, m12):
+    """``½ q̇ᵀ [M+J] q̇`` of one robot [J], the first term of the Lyapunov function (28)."""
+    return 0.5 * (m11 * (w1 * w1 + w2 * w2) + 2.0 * m12 * w1 * w2)
+
+
+# --------------------------------------------------------- array forms for Python callers
+@jit
+def _wrap_many(a):
+    out = np.empty_like(a)
+    for k in range(a.size):
+        out[k] = wrap(a[k])
+    return out
+
+
+@jit
+def _pairs_many(fn_id, a, b, p1, p2):
+    out1 = np.empty_like(a)
+    out2 = np.empty_like(a)
+    for k in range(a.size):
+        if fn_id == 0:
+            out1[k], out2[k] = body_rates(a[k], b[k], p1, p2)
+        else:
+            out1[k], out2[k] = wheel_speeds(a[k], b[k], p1, p2)
+    return out1, out2
+
+
+@jit
+def _acc_many(q_dot, u, coef, eps_f):
+    out = np.empty_like(q_dot)
+    for k in range(q_dot.shape[0]):
+        c = coef[k]
+        out[k, 0], out[k, 1] = wheel_acc(q_dot[k, 0], q_dot[k, 1], u[k, 0], u[k, 1], c[C_A4], c[C_B], c[C_F],
+                                         c[C_INV11], c[C_INV12], eps_f)
+    return out
+
+
+@jit
+def _integrate_many(s, u, coef, r, l, eps_f, dt, n_steps):
+    for k in range(s.shape[0]):
+        s[k, 0], s[k, 1], s[k, 2], s[k, 3], s[k, 4], s[k, 5], s[k, 6] = rk4_robot(
+            s[k, 0], s[k, 1], s[k, 2], s[k, 3], s[k, 4], s[k, 5], s[k, 6], u[k, 0], u[k, 1], coef[k, C_A4],
+            coef[k, C_B], coef[k, C_F], coef[k, C_INV11], coef[k, C_INV12], r, l, eps_f, dt, n_steps)
+
+
+@jit
+def _energy_many(q_dot, coef):
+    out = np.empty(q_dot.shape[0])
+    for k in range(q_dot.shape[0]):
+        out[k] = energy(q_dot[k, 0], q_dot[k, 1], coef[k, C_M11], coef[k, C_M12])
+    return out
+
+
+def _flat(a: np.ndarray, tail: int) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(-1, tail))
+
+
+def wrap_angle(a) -> np.ndarray:
+    """Wrap angles to ``(−π, π]`` [rad], any shape."""
+    a = np.asarray(a, dtype=np.float64)
+    return _wrap_many(np.ascontiguousarray(a).reshape(-1)).reshape(a.shape)
 
 
 def wheel_to_body(q_dot: np.ndarray, r: float, l: float) -> tuple[np.ndarray, np.ndarray]:
-    """Forward kinematics: wheel speeds ``(..., 2)`` to ``(v_A [m/s], β̇ [rad/s])``."""
-    w1, w2 = q_dot[..., 0], q_dot[..., 1]
-    return 0.5 * r * (w1 + w2), r * (w1 - w2) / (2.0 * l)
+    """Forward kinematics: wheel speeds ``(..., 2)`` to ``(v_A [m/s], β̇ [rad/s])``, each ``(...)``."""
+    q_dot = np.asarray(q_dot, dtype=np.float64)
+    f = _flat(q_dot, 2)
+    v, bd = _pairs_many(0, np.ascontiguousarray(f[:, 0]), np.ascontiguousarray(f[:, 1]), float(r), float(l))
+    return v.reshape(q_dot.shape[:-1]), bd.reshape(q_dot.shape[:-1])
 
 
-def body_to_wheel(u_v: np.ndarray, u_beta: np.ndarray, r: float, l: float) -> np.ndarray:
+def body_to_wheel(u_v, u_beta, r: float, l: float) -> np.ndarray:
     """Eq. (21): desired wheel speeds ``(..., 2)`` [rad/s] from ``u_v`` [m/s], ``u_β`` [rad/s]."""
-    a = np.asarray(u_v) / r
-    b = np.asarray(u_beta) * (l / r)
-    return np.stack([a + b, a - b], axis=-1)
+    u_v, u_beta = np.broadcast_arrays(np.asarray(u_v, np.float64), np.asarray(u_beta, np.float64))
+    a, b = _pairs_many(1, np.ascontiguousarray(u_v).reshape(-1), np.ascontiguousarray(u_beta).reshape(-1),
+                       float(r), float(l))
+    return np.stack([a, b], axis=-1).reshape(u_v.shape + (2,))
 
 
-def coriolis_matrix(q_dot: np.ndarray, a4: np.ndarray) -> np.ndarray:
+def coriolis_matrix(q_dot: np.ndarray, a4) -> np.ndarray:
     """``C(q̇) = a4 (α̇1 − α̇2) [[0, 1], [−1, 0]]``, shape ``(..., 2, 2)`` [kg·m²/s]."""
-    c = np.asarray(a4) * (q_dot[..., 0] - q_dot[..., 1])
+    q_dot = np.asarray(q_dot, dtype=np.float64)
+    c = np.vectorize(coriolis, otypes=[float])(q_dot[..., 0], q_dot[..., 1], a4)
     out = np.zeros(q_dot.shape[:-1] + (2, 2))
     out[..., 0, 1] = c
     out[..., 1, 0] = -c
     return out
 
 
-def friction(q_dot: np.ndarray, coef: Coefficients) -> np.ndarray:
-    """Smoothed rolling resistance ``F(q̇) = f tanh(q̇/ε_F)`` [N·m]; ``F(0) = 0``."""
-    return coef.f[..., None] * np.tanh(q_dot / coef.eps_f)
+def pack_coefficients(coef: Coefficients, shape: tuple[int, ...]) -> np.ndarray:
+    """The per-robot coefficient rows ``(*shape, COEF_DIM)`` that the kernel reads."""
+    out = np.empty(tuple(shape) + (COEF_DIM,))
+    for col, value in ((C_M11, coef.m11), (C_M12, coef.m12), (C_A4, coef.a4), (C_B, coef.b),
+                       (C_F, coef.f), (C_UPV, coef.u_per_volt), (C_INV11, coef.inv11),
+                       (C_INV12, coef.inv12)):
+        out[..., col] = np.broadcast_to(value, shape)
+    return out
+
+
+def _coef_rows(coef: Coefficients, shape: tuple[int, ...]) -> np.ndarray:
+    return pack_coefficients(coef, shape).reshape(-1, COEF_DIM)
 
 
 def wheel_acceleration(q_dot: np.ndarray, u: np.ndarray, coef: Coefficients) -> np.ndarray:
-    """Solve eq. (26) for ``q̈`` [rad/s²] given ``q̇`` and ``u`` of shape ``(..., N, 2)``."""
-    w1 = q_dot[..., 0]
-    w2 = q_dot[..., 1]
-    c = coef.a4 * (w1 - w2)
-    # rhs = u − C(q̇) q̇ − B q̇ − F(q̇), with C q̇ = c (α̇2, −α̇1)
-    rhs = u - coef.b[..., None] * q_dot - friction(q_dot, coef)
-    rhs[..., 0] -= c * w2
-    rhs[..., 1] += c * w1
-    return coef.inv11[..., None] * rhs + coef.inv12[..., None] * rhs[..., ::-1]
+    """Eq. (26) solved for ``q̈`` [rad/s²] given ``q̇`` and ``u`` of shape ``(..., N, 2)``."""
+    q_dot = np.asarray(q_dot, dtype=np.float64)
+    u = np.broadcast_to(np.asarray(u, dtype=np.float64), q_dot.shape)
+    rows = _coef_rows(coef, q_dot.shape[:-1])
+    return _acc_many(_flat(q_dot, 2), _flat(u, 2), rows, float(coef.eps_f)).reshape(q_dot.shape)
 
 
-def derivative(s: np.ndarray, u: np.ndarray, coef: Coefficients) -> np.ndarray:
-    """Time derivative of the packed state ``s`` ``(..., N, 7)`` under the input ``u``."""
-    q_dot = s[..., QDOT]
-    v, beta_dot = wheel_to_body(q_dot, coef.r, coef.l)
-    beta = s[..., BETA]
-    ds = np.empty_like(s)
-    ds[..., X] = v * np.cos(beta)
-    ds[..., Y] = v * np.sin(beta)
-    ds[..., BETA] = beta_dot
-    ds[..., Q] = q_dot
-    ds[..., QDOT] = wheel_acceleration(q_dot, u, coef)
-    return ds
+def integrate(s: np.ndarray, u: np.ndarray, coef: Coefficients, dt: float, n_steps: int) -> np.ndarray:
+    """``n_steps`` RK4 steps of ``dt`` [s] of eq. (26) and the kinematics with ``u`` held.
 
-
-def rk4(s: np.ndarray, u: np.ndarray, coef: Coefficients, dt: float, n_steps: int) -> np.ndarray:
-    """Advance ``s`` by ``n_steps`` classical RK4 steps of ``dt`` [s] with ``u`` held.
-
-    This is RK4 on :func:`derivative`, arranged for speed: the wheel subsystem (26) does
-    not depend on the pose, so its four stages are computed first on ``(..., N, 2)``
-    arrays, and the pose and wheel angles are then integrated with the same stage
-    values (the kinematics is linear in ``q̇`` given ``β``). The arithmetic is that of
-    ``s + dt/6 (k1 + 2 k2 + 2 k3 + k4)`` with ``k_i = derivative(stage_i)``.
+    ``s`` is a physical state ``(..., N, 7)`` (or a full robot state, of which columns
+    0-6 advance); ``u`` ``(..., N, 2)`` [N·m]. Returns a new array.
     """
-    half = 0.5 * dt
-    sixth = dt / 6.0
-    kv = 0.5 * coef.r
-    kb = coef.r / (2.0 * coef.l)
-    for _ in range(n_steps):
-        w1 = s[..., QDOT]
-        a1 = wheel_acceleration(w1, u, coef)
-        w2 = w1 + half * a1
-        a2 = wheel_acceleration(w2, u, coef)
-        w3 = w1 + half * a2
-        a3 = wheel_acceleration(w3, u, coef)
-        w4 = w1 + dt * a3
-        a4 = wheel_acceleration(w4, u, coef)
-        # body rates at the four stages: (v_A, β̇) = kinematics(q̇_i)
-        ws = np.stack([w1, w2, w3, w4])  # (4, ..., N, 2)
-        v = kv * (ws[..., 0] + ws[..., 1])
-        bd = kb * (ws[..., 0] - ws[..., 1])
-        beta = s[..., BETA]
-        b2 = beta + half * bd[0]
-        b3 = beta + half * bd[1]
-        b4 = beta + dt * bd[2]
-        betas = np.stack([beta, b2, b3, b4])
-        weights = np.array([1.0, 2.0, 2.0, 1.0]).reshape((4,) + (1,) * beta.ndim)
-        vw = v * weights
-        out = np.empty_like(s)
-        out[..., X] = s[..., X] + sixth * np.sum(vw * np.cos(betas), axis=0)
-        out[..., Y] = s[..., Y] + sixth * np.sum(vw * np.sin(betas), axis=0)
-        out[..., BETA] = beta + sixth * np.sum(bd * weights, axis=0)
-        out[..., Q] = s[..., Q] + sixth * (w1 + 2.0 * (w2 + w3) + w4)
-        out[..., QDOT] = w1 + sixth * (a1 + 2.0 * (a2 + a3) + a4)
-        s = out
-    return s
+    s = np.array(s, dtype=np.float64)
+    u = np.broadcast_to(np.asarray(u, dtype=np.float64), s.shape[:-1] + (2,))
+    flat = np.ascontiguousarray(s.reshape(-1, s.shape[-1]))
+    _integrate_many(flat, _flat(u, 2), _coef_rows(coef, s.shape[:-1]), float(coef.r), float(coef.l),
+                    float(coef.eps_f), float(dt), int(n_steps))
+    return flat.reshape(s.shape)
 
 
-def rk4_reference(s: np.ndarray, u: np.ndarray, coef: Coefficients, dt: float, n_steps: int) -> np.ndarray:
-    """Textbook RK4 on :func:`derivative` (the plain path that :func:`rk4` must equal)."""
-    half = 0.5 * dt
-    sixth = dt / 6.0
-    for _ in range(n_steps):
-        k1 = derivative(s, u, coef)
-        k2 = derivative(s + half * k1, u, coef)
-        k3 = derivative(s + half * k2, u, coef)
-        k4 = derivative(s + dt * k3, u, coef)
-        s = s + sixth * (k1 + 2.0 * (k2 + k3) + k4)
-    return s
+def kinetic_energy(q_dot: np.ndarray, coef: Coefficients) -> np.ndarray:
+    """``½ q̇ᵀ [M+J] q̇`` per robot [J], the first term of the Lyapunov function (28)."""
+    q_dot = np.asarray(q_dot, dtype=np.float64)
+    return _energy_many(_flat(q_dot, 2), _coef_rows(coef, q_dot.shape[:-1])).reshape(q_dot.shape[:-1])
 
 
-RK4_STEP_LIMIT = 2.0  # |h λ| allowed; RK4's real-axis stability limit is 2.785
+def clip_input(u: np.ndarray, coef: Coefficients) -> tuple[np.ndarray, np.ndarray]:
+    """Saturate ``u`` at the voltage limit ``|V_k| ≤ V_max``, i.e. ``|u_k| ≤ u_max``.
+
+    Returns the clipped input and a boolean array ``(..., N)`` of robots clipped. The kernel
+    applies the same limit per robot (:func:`swarm_env.kernel` ``_input``).
+    """
+    u = np.asarray(u, dtype=np.float64)
+    u_max = np.asarray(coef.u_max)[..., None]
+    clipped = np.minimum(np.maximum(u, -u_max), u_max)
+    return clipped, np.any(clipped != u, axis=-1)
 
 
 def stiffness(coef: Coefficients) -> float:
@@ -184,27 +294,15 @@ def stiffness(coef: Coefficients) -> float:
     return float(np.max(slope / (coef.m11 - np.abs(coef.m12))))
 
 
-def check_step(coef: Coefficients, dt: float) -> None:
-    """Raise ``ValueError`` if ``dt`` is too large for RK4 on these (possibly scaled) dynamics."""
+def check_step(coef: Coefficients, dt: float, where: str = "") -> None:
+    """Raise ``ValueError`` if ``dt`` is too large for RK4 on these (possibly scaled) dynamics.
+
+    ``where`` names the robot, e.g. the worst corner of a randomisation range.
+    """
     lam = stiffness(coef)
     if dt * lam > RK4_STEP_LIMIT:
+        at = f" at {where}" if where else ""
         raise ValueError(
-            f"SimParams.dt = {dt!r} is too large for these dynamics (stiffness {lam:.4g} 1/s): "
+            f"SimParams.dt = {dt!r} is too large for these dynamics{at} (stiffness {lam:.4g} 1/s): "
             f"allowed dt <= {RK4_STEP_LIMIT / lam:.4g} s for stable RK4"
         )
-
-
-def clip_input(u: np.ndarray, coef: Coefficients) -> tuple[np.ndarray, np.ndarray]:
-    """Saturate ``u`` at the voltage limit ``|V_k| ≤ V_max``, i.e. ``|u_k| ≤ u_max``.
-
-    Returns the clipped input and a boolean array ``(..., N)`` of robots clipped.
-    """
-    u_max = coef.u_max[..., None]
-    clipped = np.clip(u, -u_max, u_max)
-    return clipped, np.any(clipped != u, axis=-1)
-
-
-def kinetic_energy(q_dot: np.ndarray, coef: Coefficients) -> np.ndarray:
-    """``½ q̇ᵀ [M+J] q̇`` per robot [J], the first term of the Lyapunov function (28)."""
-    w1, w2 = q_dot[..., 0], q_dot[..., 1]
-    return 0.5 * (coef.m11 * (w1 * w1 + w2 * w2) + 2.0 * coef.m12 * w1 * w2)

@@ -14,6 +14,8 @@ import numpy as np
 from .controllers import lyapunov_dpd
 
 __all__ = [
+    "EDGE_BAND",
+    "convergence_tolerance",
     "pair_distances",
     "formation_metrics",
     "safety_metrics",
@@ -22,6 +24,20 @@ __all__ = [
     "convergence_time",
     "trajectory_metrics",
 ]
+
+
+#: An edge is good when ``|l − δ| < EDGE_BAND · δ`` (the "within 10 %" of every table).
+EDGE_BAND = 0.1
+
+
+def convergence_tolerance(eps_p: float, delta: float) -> float:
+    """Tolerance on ``max_i e_δ`` for the convergence time [m].
+
+    2.5 × the proximity-zone radius ``ε_p`` (the zone stops robots just inside ``ε_p``, and
+    the sampled ramp lets them coast a little beyond it); without a zone, 1 % of
+    ``max(δ, 0.1 m)``. The online metrics of the environment use the same value.
+    """
+    return 2.5 * eps_p if eps_p > 0 else 0.01 * max(delta, 0.1)
 
 
 def pair_distances(pos: np.ndarray) -> np.ndarray:
@@ -36,7 +52,7 @@ def formation_metrics(pos: np.ndarray, delta: float, sr: float) -> dict[str, flo
     """Final-formation quality for positions ``(N, 2)``.
 
     For the pairs closer than ``SR``: mean relative edge error ``|l − δ| / δ``, the
-    fraction of pairs with error under 0.1, and the sensed neighbours per robot (6 inside
+    fraction of pairs with error under ``EDGE_BAND``, and the sensed neighbours per robot (6 inside
     a perfect triangular lattice). ``δ = 0`` uses the absolute error ``|l|`` [m] instead.
     """
     n = pos.shape[0]
@@ -46,7 +62,7 @@ def formation_metrics(pos: np.ndarray, delta: float, sr: float) -> dict[str, flo
     counts = np.bincount(i[near], minlength=n) + np.bincount(j[near], minlength=n)
     if near.any():
         err = np.abs(d[near] - delta) / (delta if delta > 0 else 1.0)
-        mean_err, frac = float(err.mean()), float(np.mean(err < 0.1))
+        mean_err, frac = float(err.mean()), float(np.mean(err < EDGE_BAND))
     else:
         mean_err, frac = float("nan"), 0.0
     return {
@@ -146,7 +162,7 @@ def trajectory_metrics(traj: Any, tol: float | None = None) -> dict[str, Any]:
     delta = cfg["swarm"]["delta"]
     sr = cfg["swarm"]["sensing_range"] or 1.2 * delta
     if tol is None:
-        tol = 2.5 * cfg["dpd"]["eps_p"] if cfg["dpd"]["eps_p"] > 0 else 0.01 * max(delta, 0.1)
+        tol = convergence_tolerance(cfg["dpd"]["eps_p"], delta)
     pos = traj.pos
     V = lyapunov_dpd(traj.e_delta, traj.psi)
     out: dict[str, Any] = {

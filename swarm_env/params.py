@@ -24,6 +24,8 @@ GRAVITY = 9.81  # m/s²
 
 __all__ = [
     "GRAVITY",
+    "MAX_ROBOTS",
+    "OptionTypeError",
     "MotorParams",
     "RobotParams",
     "DPDParams",
@@ -34,6 +36,28 @@ __all__ = [
     "check_range",
     "from_kwargs",
 ]
+
+
+MAX_ROBOTS = 100_000  # robots per world; memory grows about 1 kB per robot
+
+
+class OptionTypeError(TypeError, ValueError):
+    """A value of the wrong type for an option (a string, bool or sequence where a number
+    belongs). It is both a ``TypeError`` and a ``ValueError``, so either ``except`` catches it."""
+
+
+def check_number(owner: str, name: str, value: Any, *, integer: bool = False) -> None:
+    """Raise :class:`OptionTypeError` unless ``value`` is a real number (an integer if asked).
+
+    Strings (what a YAML file or a command line gives), bools and sequences are refused,
+    naming ``owner.name``.
+    """
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    if ok and integer and not isinstance(value, (int, np.integer)):
+        ok = False
+    if not ok:
+        kind = "an integer" if integer else "a number"
+        raise OptionTypeError(f"{owner}.{name} = {value!r} is not {kind} (got {type(value).__name__})")
 
 
 def check_range(
@@ -51,12 +75,16 @@ def check_range(
 
     NaN is always refused, infinities unless ``allow_inf``. The message names
     ``owner.name``, the offending value and the allowed interval, e.g.
-    ``RobotParams.r = -0.1 is out of range: allowed (0.0, inf)``.
+    ``RobotParams.r = -0.1 is out of range: allowed (0.0, inf)``. A value that is not a
+    number (a string, a bool, a list) raises :class:`OptionTypeError`; numeric numpy
+    arrays are checked element by element.
     """
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}.{name} = {value!r} is not a number") from None
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "iuf":
+            raise OptionTypeError(f"{owner}.{name} has dtype {value.dtype}; a numeric array is needed")
+    else:
+        check_number(owner, name, value)
+    arr = np.asarray(value, dtype=float)
     ok = ~np.isnan(arr)
     ok &= (arr > lo) if lo_open else (arr >= lo)
     ok &= (arr < hi) if hi_open else (arr <= hi)
@@ -391,12 +419,13 @@ class SwarmParams:
     """The swarm, its sensing and its initial distribution.
 
     Attributes:
-        n_robots: number of robots ``N`` [-].
+        n_robots: number of robots ``N``, from 1 to ``MAX_ROBOTS`` (100,000) [-].
         delta: desired distance ``δ`` between neighbours [m].
         sensing_range: sensing range ``SR`` [m]; ``None`` means ``1.2 δ``.
         allow_any_range: accept a sensing range outside ``(δ, δ√3)`` of eq. (4), which
             the aggregation scenario needs; otherwise such a range raises.
-        init_radius: robots start uniformly in a disc of this radius about the origin [m].
+        init_radius: robots start uniformly in a disc of this radius about the origin,
+            at most 1e6 m [m].
         init_min_separation: smallest initial centre distance; ``None`` means one robot
             diameter [m].
     """
@@ -409,9 +438,10 @@ class SwarmParams:
     init_min_separation: float | None = None
 
     def __post_init__(self) -> None:
-        if isinstance(self.n_robots, bool) or not isinstance(self.n_robots, (int, np.integer)):
-            raise ValueError(f"SwarmParams.n_robots must be an int, got {self.n_robots!r}")
-        check_range("SwarmParams", "n_robots", self.n_robots, 1)
+        check_number("SwarmParams", "n_robots", self.n_robots, integer=True)
+        check_range("SwarmParams", "n_robots", self.n_robots, 1, MAX_ROBOTS)
+        if not isinstance(self.allow_any_range, bool):
+            raise OptionTypeError(f"SwarmParams.allow_any_range = {self.allow_any_range!r} is not a bool")
         check_range("SwarmParams", "delta", self.delta, 0.0)
         if self.sensing_range is not None:
             check_range("SwarmParams", "sensing_range", self.sensing_range, 0.0, lo_open=True)
@@ -422,7 +452,7 @@ class SwarmParams:
                 f"delta < SR < delta*sqrt(3), i.e. ({self.delta}, {self.delta * math.sqrt(3.0):.6g}) "
                 f"for delta = {self.delta}; pass allow_any_range=True to use it anyway"
             )
-        check_range("SwarmParams", "init_radius", self.init_radius, 0.0, lo_open=True)
+        check_range("SwarmParams", "init_radius", self.init_radius, 0.0, 1e6, lo_open=True)
         if self.init_min_separation is not None:
             check_range("SwarmParams", "init_min_separation", self.init_min_separation, 0.0)
 
@@ -441,24 +471,24 @@ class SimParams:
     """Time discretisation.
 
     Attributes:
-        dt: physics step of the RK4 integrator [s]; chosen by the convergence test
-            ``tests/test_dynamics.py::test_physics_step_converged``.
+        dt: physics step of the RK4 integrator, in [1e-4, 0.01] s; chosen by the convergence
+            test ``tests/test_dynamics.py::test_physics_step_converged`` [s].
         control_period: period at which both controller stages (or a policy) act; their
-            output is held over the physics substeps in between [s]. Must be a whole
-            multiple of ``dt``.
+            output is held over the physics substeps in between, in (0, 1] s and a whole
+            multiple of ``dt`` (at most 1000 substeps) [s].
     """
 
     dt: float = 0.005
     control_period: float = 0.01
 
     def __post_init__(self) -> None:
-        check_range("SimParams", "dt", self.dt, 0.0, 0.01, lo_open=True)
+        check_range("SimParams", "dt", self.dt, 1e-4, 0.01)
         check_range("SimParams", "control_period", self.control_period, 0.0, 1.0, lo_open=True)
         ratio = self.control_period / self.dt
-        if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+        if abs(ratio - round(ratio)) > 1e-9 * ratio or not 1 <= round(ratio) <= 1000:
             raise ValueError(
                 f"SimParams.control_period = {self.control_period!r} must be a whole multiple "
-                f"of dt = {self.dt!r} (ratio {ratio:.6g})"
+                f"of dt = {self.dt!r} (ratio {ratio:.6g}), from 1 to 1000 substeps"
             )
 
     @property

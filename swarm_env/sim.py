@@ -1,6 +1,7 @@
 """Run the paper's controller on the full dynamics and record a trajectory.
 
-:func:`simulate` composes the core functions of :mod:`swarm_env.core` period by period;
+:func:`simulate` advances the pure :func:`swarm_env.engine.control_period` with the
+paper's controller inside (``action=None``), the same compiled period the environments run;
 :class:`Trajectory` holds what it recorded, one sample per control period including the
 initial one, and saves to / loads from ``.npz``.
 """
@@ -15,9 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from . import core
-from .core import SwarmConfig, SwarmState
-from .dynamics import check_step, wheel_to_body
+from . import engine
+from . import kernel as K
+from .config import SwarmConfig, TaskParams
+from .dynamics import PHYS, wheel_to_body
+from .engine import SwarmState
 
 __all__ = ["Trajectory", "simulate", "simulate_batch", "new_record", "trajectories_from_record"]
 
@@ -138,12 +141,32 @@ def trajectories_from_record(rec: dict[str, np.ndarray], period: float,
     return out
 
 
+def record_period(rec: dict[str, np.ndarray], k: int, state: SwarmState, in_force: SwarmState,
+                  out: engine.PeriodOutput | None, after: engine.PeriodOutput | None) -> None:
+    """Write sample ``k`` of a recording: the state at ``t[k]``, what its controller computed
+    there (``out``: e_δ, ψ, neighbours), the command in force over ``[t[k], t[k+1])``
+    (``in_force``) and the input applied over it (``after``, the next period's output)."""
+    rec["s"][k] = state.x[..., PHYS]
+    rec["q_d"][k] = in_force.q_d
+    rec["q_dot_d"][k] = in_force.q_dot_d
+    rec["cmd"][k] = in_force.cmd
+    if out is not None:
+        rec["e_delta"][k] = out.robot[..., K.R_E_DELTA]
+        rec["psi"][k] = out.robot[..., K.R_PSI]
+        rec["n_neighbours"][k] = out.robot[..., K.R_SENSED]
+    if after is not None:
+        rec["u"][k] = after.u
+        rec["clipped"][k] = after.robot[..., K.R_VOLT_CLIP] > 0
+
+
 def simulate_batch(
     config: SwarmConfig,
     seconds: float,
     seeds: list[int],
     *,
     initial: SwarmState | None = None,
+    positions: np.ndarray | None = None,
+    headings: np.ndarray | None = None,
     coef_scale: dict[str, Any] | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> list[Trajectory]:
@@ -156,43 +179,34 @@ def simulate_batch(
         config: the swarm world.
         seconds: simulated duration [s].
         seeds: one seed per world.
-        initial: optional initial state with batch shape ``(E,)`` (overrides sampling).
+        initial: optional initial state with batch shape ``(E,)`` (overrides sampling), as
+            made by :func:`swarm_env.engine.initial_state`.
+        positions, headings: optional initial positions ``(E, N, 2)`` [m] and headings
+            ``(E, N)`` [rad] (override the sampling).
         coef_scale: optional per-robot scale factors for
             :meth:`RobotParams.coefficients` (arrays broadcastable to ``(E, N)``).
         progress: optional callback ``progress(k, K)`` after each period.
     """
-    if not np.isfinite(seconds) or seconds <= 0:
+    if not isinstance(seconds, (int, float)) or isinstance(seconds, bool) or not np.isfinite(seconds) \
+            or seconds <= 0:
         raise ValueError(f"simulate: seconds = {seconds!r} must be positive and finite")
     n_periods = int(round(seconds / config.sim.control_period))
     E, N = len(seeds), config.n
+    task = TaskParams(config=config, k_nearest=0, max_cycles=max(n_periods, 1))
     if initial is None:
-        state = core.initial_batch(config, [np.random.default_rng(s) for s in seeds])
+        state = engine.initial_state(task, [np.random.default_rng(s) for s in seeds], positions, headings,
+                                     coef_scale=coef_scale)
     else:
         state = initial
-        if state.s.shape[:2] != (E, N):
-            raise ValueError(f"initial state must have batch shape ({E}, {N}), got {state.s.shape[:2]}")
-    coef = config.robot.coefficients(**(coef_scale or {}))
-    check_step(coef, config.sim.dt)
+        if state.x.shape[:2] != (E, N):
+            raise ValueError(f"initial state must have batch shape ({E}, {N}), got {state.x.shape[:2]}")
+    state, out = engine.reset(task, state, reference=True, observe=False)
     T = n_periods + 1
     rec = new_record(T, E, N)
-    for k in range(T):
-        sensed = core.sense_swarm(config, state)
-        raw, e_delta, psi = core.reference_command(config, state, sensed)
-        state = core.set_command(config, state, raw)
-        u = core.reference_torque(config, state)
-        rec["s"][k] = state.s
-        rec["q_d"][k] = state.q_d
-        rec["q_dot_d"][k] = state.q_dot_d
-        rec["cmd"][k] = state.cmd
-        rec["e_delta"][k] = e_delta
-        rec["psi"][k] = psi
-        rec["n_neighbours"][k] = sensed.count
-        if k < n_periods:
-            state, u_applied, clipped = core.apply_torque(config, state, u, coef)
-        else:
-            u_applied, clipped = u, np.zeros((E, N), dtype=bool)
-        rec["u"][k] = u_applied
-        rec["clipped"][k] = clipped
+    for k in range(T):  # the last period runs for its input u only (computed, not applied)
+        new, after = engine.control_period(task, state, None, observe=False)
+        record_period(rec, k, state, state, out, after)
+        state, out = new, after
         if progress is not None:
             progress(k, T)
     return trajectories_from_record(rec, config.sim.control_period, config)
@@ -204,17 +218,18 @@ def simulate(
     seed: int,
     *,
     initial: SwarmState | None = None,
+    positions: np.ndarray | None = None,
+    headings: np.ndarray | None = None,
     coef_scale: dict[str, Any] | None = None,
 ) -> Trajectory:
     """Run the paper's controller on one world; see :func:`simulate_batch`.
 
-    ``initial``, if given, is a single-world state (batch shape ``()``).
+    ``initial``, if given, is a one-world state (batch shape ``(1,)``); ``positions``
+    ``(N, 2)`` [m] and ``headings`` ``(N,)`` [rad] override the sampled start.
     """
-    init = None
-    if initial is not None:
-        init = SwarmState(s=initial.s[None], q_d=initial.q_d[None],
-                          q_dot_d=initial.q_dot_d[None], cmd=initial.cmd[None], t=initial.t)
     scale = None
     if coef_scale is not None:
         scale = {k: np.asarray(v)[None] if np.ndim(v) else v for k, v in coef_scale.items()}
-    return simulate_batch(config, seconds, [seed], initial=init, coef_scale=scale)[0]
+    one = [None if a is None else np.asarray(a, dtype=float)[None] for a in (positions, headings)]
+    return simulate_batch(config, seconds, [seed], initial=initial, positions=one[0], headings=one[1],
+                          coef_scale=scale)[0]

@@ -25,8 +25,8 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from .env import make_task
-from .task import BatchedSwarm, TaskParams
+from .batched import BatchedSwarm
+from .config import TaskParams, make_task
 
 __all__ = ["SwarmVecEnv"]
 
@@ -36,8 +36,8 @@ class SwarmVecEnv(VecEnv):
 
     Args:
         n_worlds: number of worlds ``E``.
-        task: a ready :class:`~swarm_env.task.TaskParams`; or pass the environment's
-            keyword ``options`` (see :class:`~swarm_env.env.SwarmParallelEnv`).
+        task: a ready :class:`~swarm_env.config.TaskParams`; or pass the environment's
+            keyword ``options`` (see :class:`~swarm_env.parallel.SwarmParallelEnv`).
         render_mode: ``"rgb_array"`` to render world 0.
     """
 
@@ -101,8 +101,8 @@ class SwarmVecEnv(VecEnv):
                 raise ValueError("set_options: give headings for every world or for none")
             headings = np.stack([np.asarray(o["headings"], float) for o in self._world_options])
         self._world_options = [{} for _ in range(self.n_worlds)]
-        obs, info = self.world.reset(self.rngs, positions, headings)
-        self.last_world_info = info["world"]
+        obs = self.world.reset(self.rngs, positions, headings)
+        self.last_world_info = self.world.world_info()
         self.reset_infos = [{} for _ in range(self.num_envs)]
         self._returns = np.zeros(self.num_envs)
         self._t_start = time.time()
@@ -121,7 +121,7 @@ class SwarmVecEnv(VecEnv):
         if a.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
         self._actions = None
-        res = self.world.step(a.reshape(self.n_worlds, self.n_robots, 2), self.rngs, info=False)
+        res = self.world.step(a.reshape(self.n_worlds, self.n_robots, 2))
         obs = res.obs.reshape(self.num_envs, -1)
         rewards = res.reward.reshape(-1).astype(np.float32)
         self._returns += rewards
@@ -129,7 +129,7 @@ class SwarmVecEnv(VecEnv):
         dones = np.repeat(done_w, self.n_robots)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if done_w.any():
-            self.last_world_info = self.world.world_info()
+            self.last_world_info = {k: v.copy() for k, v in self.world.world_info().items()}
             if not done_w.all():  # pragma: no cover - all worlds share the episode length
                 raise RuntimeError("worlds truncated at different steps")
             length = int(self.world.steps[0])

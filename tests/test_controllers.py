@@ -5,7 +5,6 @@ import pytest
 
 import swarm_env as se
 from swarm_env import controllers as ctl
-from swarm_env.core import initial_state
 from swarm_env.dynamics import body_to_wheel
 from swarm_env.metrics import pair_distances
 
@@ -98,9 +97,7 @@ def test_advance_desired_integrates_eq21_with_antiwindup():
 
 def _run_small(positions, headings, seconds, delta=1.5):
     cfg = se.SwarmConfig(swarm=se.SwarmParams(n_robots=len(positions), delta=delta))
-    init = initial_state(cfg, np.random.default_rng(0), positions=np.asarray(positions, float),
-                         headings=np.asarray(headings, float))
-    return se.simulate(cfg, seconds, seed=0, initial=init)
+    return se.simulate(cfg, seconds, seed=0, positions=positions, headings=headings)
 
 
 def test_two_robots_settle_at_delta():

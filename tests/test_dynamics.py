@@ -12,13 +12,12 @@ from swarm_env.dynamics import (
     body_to_wheel,
     clip_input,
     coriolis_matrix,
-    derivative,
     kinetic_energy,
-    rk4,
     wheel_acceleration,
     wheel_to_body,
     wrap_angle,
 )
+from swarm_env.dynamics import integrate as rk4
 from swarm_env.metrics import trajectory_metrics
 
 P = se.RobotParams()
@@ -205,9 +204,7 @@ def test_batched_dynamics_equal_per_world_loop():
         for i in range(5):
             ci = P.coefficients(mass=scale[e, i], motor=scale[::-1][e, i])
             one = rk4(s[e, i][None], u[e, i][None], ci, 0.005, 3)[0]
-            np.testing.assert_allclose(batched[e, i], one, rtol=1e-12, atol=1e-12)
-    ds = derivative(s, u, c)
-    assert ds.shape == s.shape
+            np.testing.assert_array_equal(batched[e, i], one)
 
 
 def test_wrap_angle():
@@ -264,14 +261,22 @@ def test_control_period_reproduces_the_continuous_loop():
     assert np.abs(tr1.pos[:n2] - tr2.pos[: 4 * n2 : 4]).max() < 0.02
 
 
-def test_fast_rk4_equals_the_textbook_rk4():
-    """The stage-ordered RK4 of the hot path equals RK4 on derivative() to rounding."""
-    from swarm_env.dynamics import rk4_reference
+def test_compiled_rk4_equals_the_numpy_oracle_and_the_textbook_rk4():
+    """The kernel's stage-ordered RK4 equals the numpy oracle's (same arithmetic: to the
+    last bits) and RK4 on the oracle's derivative() (another arrangement: to rounding)."""
+    from oracle.dynamics import rk4 as oracle_rk4
+    from oracle.dynamics import rk4_reference
 
     rng = np.random.default_rng(9)
     s = rng.normal(size=(4, 30, 7))
     s[..., QDOT] *= 15.0
     u = rng.normal(size=(4, 30, 2))
     c = P.coefficients(mass=rng.uniform(0.7, 1.3, (4, 30)), friction=rng.uniform(0.5, 2, (4, 30)))
-    fast, plain = rk4(s, u, c, 0.005, 3), rk4_reference(s, u, c, 0.005, 3)
-    np.testing.assert_allclose(fast, plain, rtol=1e-13, atol=1e-13)
+    fast = rk4(s, u, c, 0.005, 3)
+    np.testing.assert_allclose(fast, oracle_rk4(s, u, c, 0.005, 3), rtol=1e-15, atol=1e-14)
+    np.testing.assert_allclose(fast, rk4_reference(s, u, c, 0.005, 3), rtol=1e-13, atol=1e-13)
+    # and the compiled eq. (26) is the oracle's
+    from oracle.dynamics import wheel_acceleration as oracle_acc
+
+    np.testing.assert_allclose(wheel_acceleration(s[..., QDOT], u, c), oracle_acc(s[..., QDOT], u, c),
+                               rtol=1e-14, atol=1e-12)

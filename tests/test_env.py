@@ -209,13 +209,13 @@ def test_torque_action_is_scaled_to_the_voltage_limit():
     st0 = e.world.state
     e.step({"robot_0": np.array([1.0, 1.0]), "robot_1": np.array([0.0, 0.0])})
     # the first robot accelerates under u = u_max on both wheels: compare one RK4 period
-    from swarm_env.dynamics import rk4
+    from oracle.dynamics import rk4
 
     cfg = e.task.config
     u = np.zeros((1, 2, 2))
     u[0, 0] = cfg.robot.motor.u_max
-    expect = rk4(st0.s, u, cfg.robot.coefficients(), cfg.sim.dt, cfg.sim.substeps)
-    np.testing.assert_allclose(e.world.state.s, expect, rtol=1e-12, atol=1e-14)
+    expect = rk4(st0.x[..., :7], u, cfg.robot.coefficients(), cfg.sim.dt, cfg.sim.substeps)
+    np.testing.assert_allclose(e.world.state.x[..., :7], expect, rtol=1e-12, atol=1e-14)
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
@@ -298,21 +298,26 @@ def test_step_before_reset_and_after_truncation_raise():
 def test_randomisation_and_noise_come_from_the_env_generator():
     e = small(randomize={"mass": 0.3, "motor": 0.2}, range_noise=0.05, bearing_noise=0.05)
     quiet = small(randomize={"mass": 0.3, "motor": 0.2})
+    from swarm_env.dynamics import C_UPV
+
+    def upv(env):
+        return env.world.state.coef[..., C_UPV]
+
     o1 = e.reset(seed=3)[0]
-    f1 = e.world.scale_factors
-    c1 = e.world.coef.u_per_volt.copy()
+    c1 = upv(e).copy()
     o2 = e.reset(seed=3)[0]
-    np.testing.assert_array_equal(e.world.coef.u_per_volt, c1)
+    np.testing.assert_array_equal(upv(e), c1)
     L = e.layout
     ev = lambda o: np.stack([L.decode(o[a], "e_vec") for a in e.possible_agents])  # noqa: E731
     np.testing.assert_array_equal(ev(o1), ev(o2))  # the noise is seeded by reset(seed)
     o3 = quiet.reset(seed=3)[0]
-    np.testing.assert_array_equal(quiet.world.coef.u_per_volt, c1)  # noise draws come after
+    np.testing.assert_array_equal(upv(quiet), c1)  # noise draws come after
     assert not np.allclose(ev(o1), ev(o3))  # ... and the noise is really there
     assert np.abs(ev(o1) - ev(o3)).max() < 0.5
     e.reset(seed=4)
-    assert not np.array_equal(e.world.coef.u_per_volt, c1)
-    assert 0.7 <= f1[0]["mass"].min() and f1[0]["mass"].max() <= 1.3
+    assert not np.array_equal(upv(e), c1)
+    nominal = se.RobotParams().motor.u_per_volt
+    assert 0.8 * nominal <= c1.min() and c1.max() <= 1.2 * nominal and np.ptp(c1) > 0
 
 
 @pytest.mark.parametrize("rand", [

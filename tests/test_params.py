@@ -18,9 +18,9 @@ BAD = {
     se.DPDParams: {"k_dp": [0.0, -2.4], "k_dd": [0.0], "lam": [-10.0], "v_max": [0.0],
                    "wheel_speed_max": [0.0], "accel_max": [0.0, math.nan], "eps_p": [-0.1]},
     se.PDParams: {"k_p": [0.0], "k_d": [-0.2], "e_t_max": [0.0]},
-    se.SwarmParams: {"n_robots": [0, -3], "delta": [-1.0, math.nan], "sensing_range": [0.0, -1.0],
-                     "init_radius": [0.0], "init_min_separation": [-0.1]},
-    se.SimParams: {"dt": [0.0, 0.02, -0.001], "control_period": [0.0, 2.0]},
+    se.SwarmParams: {"n_robots": [0, -3, 100_001], "delta": [-1.0, math.nan], "sensing_range": [0.0, -1.0],
+                     "init_radius": [0.0, 1e7], "init_min_separation": [-0.1]},
+    se.SimParams: {"dt": [0.0, 0.02, -0.001, 5e-5], "control_period": [0.0, 2.0]},
 }
 CASES = [(cls, name, v) for cls, fields in BAD.items() for name, vals in fields.items() for v in vals]
 
@@ -67,7 +67,7 @@ def test_wrong_types_and_unknown_names():
     with pytest.raises(ValueError, match="scenario"):
         se.SwarmConfig.scenario("flocking")
     with pytest.raises(ValueError, match="sensing_method"):
-        se.SwarmConfig(sensing_method="grid")
+        se.SwarmConfig(sensing_method="dense")
 
 
 def test_parameters_are_frozen_and_derived_values_not_stored():

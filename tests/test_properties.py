@@ -16,14 +16,14 @@ finite = st.floats(-50, 50, allow_nan=False, allow_infinity=False)
 @settings(max_examples=60, deadline=None)
 @given(arrays(np.float64, st.tuples(st.integers(2, 25), st.just(2)), elements=st.floats(-4, 4)),
        st.floats(0.2, 2.0), st.floats(1.01, 1.7))
-def test_dense_and_kdtree_sensing_agree(pos, delta, ratio):
+def test_all_pairs_and_grid_sensing_agree(pos, delta, ratio):
     sr = delta * ratio
-    a = sense(pos, delta, sr, k=4, diameter=0.15, method="dense")
-    b = sense(pos, delta, sr, k=4, diameter=0.15, method="pairs")
+    a = sense(pos, delta, sr, k=4, diameter=0.15, method="all_pairs")
+    b = sense(pos, delta, sr, k=4, diameter=0.15, method="grid")
     np.testing.assert_allclose(a.e_vec, b.e_vec, atol=1e-9)
     np.testing.assert_array_equal(a.count, b.count)
     np.testing.assert_array_equal(a.contacts, b.contacts)
-    np.testing.assert_array_equal(a.contact_keys, b.contact_keys)
+    np.testing.assert_array_equal(np.sort(a.partners, axis=-1), np.sort(b.partners, axis=-1))
     assert np.all(np.isfinite(a.e_vec))
 
 

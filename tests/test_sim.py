@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import swarm_env as se
-from swarm_env import core
+from swarm_env import engine
 from swarm_env.sim import Trajectory
 
 CFG = se.SwarmConfig.scenario("formation")
@@ -98,44 +98,45 @@ def test_bad_duration_raises(seconds):
         se.simulate(CFG, seconds, seed=0)
 
 
+TASK = se.TaskParams(config=CFG)
+
+
 def test_bad_initial_state_raises():
-    rng = np.random.default_rng(0)
+    rng = [np.random.default_rng(0)]
     with pytest.raises(ValueError, match="shape"):
-        core.initial_state(CFG, rng, positions=np.zeros((CFG.n + 1, 2)))
+        engine.initial_state(TASK, rng, positions=np.zeros((1, CFG.n + 1, 2)))
     with pytest.raises(ValueError, match="shape"):
-        core.initial_state(CFG, rng, headings=np.zeros(3))
-    bad = np.zeros((CFG.n, 2))
-    bad[0, 0] = np.nan
+        engine.initial_state(TASK, rng, headings=np.zeros((1, 3)))
+    bad = np.zeros((1, CFG.n, 2))
+    bad[0, 0, 0] = np.nan
     with pytest.raises(ValueError, match="finite"):
-        core.initial_state(CFG, rng, positions=bad)
-    good = core.initial_state(CFG, rng)
+        engine.initial_state(TASK, rng, positions=bad)
     with pytest.raises(ValueError, match="batch shape"):
-        se.simulate_batch(CFG, 1.0, [0, 1], initial=core.initial_state(CFG, rng, batch=(3,)))
-    assert good.s.shape == (CFG.n, 7)
+        se.simulate_batch(CFG, 1.0, [0, 1], initial=engine.initial_state(TASK, rng * 3))
+    good = engine.initial_state(TASK, rng)
+    assert good.x.shape == (1, CFG.n, 13)
 
 
-def test_bad_wheel_input_raises():
-    rng = np.random.default_rng(0)
-    state = core.initial_state(CFG, rng)
-    coef = CFG.robot.coefficients()
-    u = np.zeros((CFG.n, 2))
-    u[3, 1] = np.inf
-    with pytest.raises(ValueError, match="NaN or infinity"):
-        core.apply_torque(CFG, state, u, coef)
+def test_bad_actions_raise():
+    state, _ = engine.reset(TASK, engine.initial_state(TASK, [np.random.default_rng(0)]))
+    a = np.zeros((1, CFG.n, 2))
+    a[0, 3, 1] = np.inf
+    with pytest.raises(ValueError, match="robot_3.*not finite"):
+        engine.control_period(TASK, state, a)
     with pytest.raises(ValueError, match="shape"):
-        core.apply_torque(CFG, state, np.zeros((CFG.n, 3)), coef)
+        engine.control_period(TASK, state, np.zeros((1, CFG.n, 3)))
 
 
 def test_initial_positions_respect_separation_and_radius():
     rng = np.random.default_rng(0)
-    p = core.sample_positions(CFG.swarm, CFG.robot.diameter, rng, batch=(4,))
+    p = np.stack([engine.sample_positions(CFG.swarm, CFG.robot.diameter, rng) for _ in range(4)])
     from swarm_env.metrics import pair_distances
 
     assert p.shape == (4, CFG.n, 2)
     assert pair_distances(p).min() >= CFG.robot.diameter
     assert np.hypot(p[..., 0], p[..., 1]).max() <= CFG.swarm.init_radius
     with pytest.raises(ValueError, match="init_radius") as info:
-        core.sample_positions(se.SwarmParams(n_robots=500, init_radius=0.5), 0.15, rng)
+        engine.sample_positions(se.SwarmParams(n_robots=500, init_radius=0.5), 0.15, rng)
     # the bound the message gives is the one that works
     bound = float(str(info.value).rsplit(">=", 1)[1])
-    core.sample_positions(se.SwarmParams(n_robots=500, init_radius=bound * 1.01), 0.15, rng)
+    engine.sample_positions(se.SwarmParams(n_robots=500, init_radius=bound * 1.01), 0.15, rng)

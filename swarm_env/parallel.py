@@ -1,10 +1,11 @@
 """The PettingZoo ParallelEnv: one swarm world, one agent per robot.
 
-``swarm_env.parallel_env(**config)`` builds it, ``swarm_env.env(**config)`` gives the AEC
+``swarm_env.parallel_env(**options)`` builds it, ``swarm_env.env(**options)`` gives the AEC
 view through PettingZoo's conversion; both are registered in PettingZoo's registry as
 ``swarm_env/Formation-v0`` and ``swarm_env/Aggregation-v0`` (see :func:`register_envs`).
-The environment is a thin shell over :class:`swarm_env.task.BatchedSwarm` with one
-world: it owns the generator and converts dicts to arrays at its edges.
+The environment is a thin shell over :class:`swarm_env.batched.BatchedSwarm` with one
+world: it owns the generator and converts dicts to arrays at its edges. The options are
+those of :func:`swarm_env.config.make_task`.
 """
 
 from __future__ import annotations
@@ -18,85 +19,10 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from .core import SCENARIOS, SwarmConfig
-from .params import DPDParams, PDParams, RobotParams, SimParams, SwarmParams, check_range, from_kwargs
-from .sensing import SensorNoise
-from .task import BatchedSwarm, Randomization, RewardParams, TaskParams
+from .batched import STATE_COLUMNS, BatchedSwarm
+from .config import make_task
 
-__all__ = ["SwarmParallelEnv", "parallel_env", "env", "raw_env", "make_task", "register_envs"]
-
-_SWARM_KEYS = {"n_robots", "delta", "sensing_range", "allow_any_range", "init_radius", "init_min_separation"}
-
-
-def make_task(
-    *,
-    scenario: str = "formation",
-    action_level: str = "torque",
-    episode_seconds: float = 30.0,
-    max_cycles: int | None = None,
-    control_period: float | None = None,
-    dt: float | None = None,
-    k_nearest: int = 6,
-    range_noise: float = 0.0,
-    bearing_noise: float = 0.0,
-    dropout: float = 0.0,
-    randomize: dict[str, Any] | Randomization | None = None,
-    reward: dict[str, float] | RewardParams | None = None,
-    robot: RobotParams | None = None,
-    dpd: DPDParams | dict[str, Any] | None = None,
-    pd: PDParams | dict[str, Any] | None = None,
-    sensing_method: str = "auto",
-    **swarm: Any,
-) -> TaskParams:
-    """Build :class:`TaskParams` from the environment's keyword options.
-
-    See :class:`SwarmParallelEnv` for every option. Unknown names raise ``TypeError``,
-    out-of-range values ``ValueError``.
-    """
-    unknown = set(swarm) - _SWARM_KEYS
-    if unknown:
-        raise TypeError(f"swarm_env: unknown option(s) {sorted(unknown)}")
-    if scenario not in SCENARIOS:
-        raise ValueError(f"scenario = {scenario!r}; allowed {sorted(SCENARIOS)}")
-    swarm_kw = {**SCENARIOS[scenario], **swarm}
-    if "delta" in swarm and "sensing_range" not in swarm and scenario == "formation":
-        swarm_kw["sensing_range"] = None
-    sim_kw = {}
-    if dt is not None:
-        sim_kw["dt"] = dt
-    if control_period is not None:
-        sim_kw["control_period"] = control_period
-    sim = SimParams(**sim_kw)
-    cfg = SwarmConfig(
-        robot=robot if robot is not None else RobotParams(),
-        dpd=dpd if isinstance(dpd, DPDParams) else from_kwargs(DPDParams, **(dpd or {})),
-        pd=pd if isinstance(pd, PDParams) else from_kwargs(PDParams, **(pd or {})),
-        swarm=from_kwargs(SwarmParams, **swarm_kw),
-        sim=sim,
-        sensing_method=sensing_method,
-    )
-    if max_cycles is None:
-        if not (np.isfinite(episode_seconds) and episode_seconds > 0):
-            raise ValueError(f"episode_seconds = {episode_seconds!r} must be positive and finite")
-        max_cycles = max(1, int(round(episode_seconds / sim.control_period)))
-    for name, value, hi in [("range_noise", range_noise, np.inf), ("bearing_noise", bearing_noise, np.inf),
-                            ("dropout", dropout, 1.0)]:
-        check_range("swarm_env", name, value, 0.0, hi, hi_open=name == "dropout")
-    if isinstance(randomize, Randomization):
-        rand = randomize
-    else:
-        rand = from_kwargs(Randomization, owner="randomize", **(randomize or {}))
-    rew = reward if isinstance(reward, RewardParams) else from_kwargs(RewardParams, owner="reward",
-                                                                      **(reward or {}))
-    return TaskParams(
-        config=cfg,
-        action_level=action_level,
-        max_cycles=max_cycles,
-        k_nearest=k_nearest,
-        noise=SensorNoise(range_std=range_noise, bearing_std=bearing_noise, dropout=dropout),
-        randomization=rand,
-        reward=rew,
-    )
+__all__ = ["SwarmParallelEnv", "parallel_env", "env", "raw_env", "register_envs"]
 
 
 class SwarmParallelEnv(ParallelEnv):
@@ -120,17 +46,20 @@ class SwarmParallelEnv(ParallelEnv):
       the policy replaces the DPD and the PD runs inside).
     - ``episode_seconds`` [30.0 s] or ``max_cycles`` [None]: episode length; the episode
       is truncated (never terminated) after ``max_cycles`` control periods.
-    - ``control_period`` [0.01 s], ``dt`` [0.005 s]: policy period and physics step.
+    - ``control_period`` [0.01 s], ``dt`` [0.005 s, at least 1e-4 s]: policy period and
+      physics step (:class:`~swarm_env.params.SimParams`).
     - ``k_nearest`` [6]: neighbours in each observation.
     - ``range_noise`` [0 m], ``bearing_noise`` [0 rad]: Gaussian sensor noise (std);
-      ``dropout`` [0]: probability of missing one neighbour in one period.
+      ``dropout`` [0]: probability of missing one neighbour in one period
+      (:class:`~swarm_env.config.SensorNoise`).
     - ``randomize`` [None]: per-reset randomisation of each robot's dynamics, a dict of
       ± fractions or ``(lo, hi)`` factor ranges for ``mass``, ``inertia``, ``friction``,
-      ``motor`` (:class:`~swarm_env.task.Randomization`), e.g.
+      ``motor`` (:class:`~swarm_env.config.Randomization`), e.g.
       ``{"mass": 0.3, "friction": (0.5, 2.0), "motor": 0.2}``.
-    - ``reward`` [None]: weights overriding :class:`~swarm_env.task.RewardParams`.
+    - ``reward`` [None]: weights overriding :class:`~swarm_env.config.RewardParams`.
     - ``robot``, ``dpd``, ``pd``: parameter objects (or dicts for ``dpd`` and ``pd``).
-    - ``sensing_method`` ["auto"]: "dense", "pairs" (KD-tree) or "auto".
+    - ``sensing_method`` ["auto"]: "all_pairs", "grid" (a cell grid, for large swarms) or
+      "auto" (all pairs up to 64 robots).
     - ``render_mode`` [None]: "rgb_array" or "human".
 
     ``reset(seed, options)``: ``options`` may hold ``positions`` ``(N, 2)`` and
@@ -153,6 +82,9 @@ class SwarmParallelEnv(ParallelEnv):
         self.render_mode = render_mode
         self.options = dict(options)
         self.world = BatchedSwarm(self.task, 1)
+        from .kernel import WORLD_COLUMNS
+
+        self._world_keys = WORLD_COLUMNS
         self.layout = self.world.layout
         n = self.task.config.n
         self.possible_agents = [f"robot_{i}" for i in range(n)]
@@ -160,8 +92,7 @@ class SwarmParallelEnv(ParallelEnv):
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._obs_space = spaces.Box(self.layout.low, self.layout.high, dtype=np.float32)
         self._act_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        self.state_space = spaces.Box(-np.inf, np.inf, shape=(n, len(BatchedSwarm.STATE_COLUMNS)),
-                                      dtype=np.float32)
+        self.state_space = spaces.Box(-np.inf, np.inf, shape=(n, len(STATE_COLUMNS)), dtype=np.float32)
         self.np_random, self.np_random_seed = seeding.np_random(None)
         self._renderer = None
 
@@ -199,12 +130,12 @@ class SwarmParallelEnv(ParallelEnv):
             positions = np.asarray(options["positions"], dtype=float)[None]
         if "headings" in options:
             headings = np.asarray(options["headings"], dtype=float)[None]
-        obs, info = self.world.reset([self.np_random], positions, headings)
+        obs = self.world.reset([self.np_random], positions, headings)
         self.agents = self.possible_agents[:]
         if self._renderer is not None:
             self._renderer.reset()
         self._record_frame()
-        return self._obs_dict(obs[0]), self._info_dict(info)
+        return self._obs_dict(obs[0]), self._info_dict()
 
     def step(self, actions: dict[str, Any]):
         if not self.agents:
@@ -215,19 +146,14 @@ class SwarmParallelEnv(ParallelEnv):
         extra = [a for a in actions if a not in self._index]
         if missing or extra:
             raise ValueError(f"actions: missing agents {missing}, unknown agents {extra}")
-        a = np.empty((1, len(self.agents), 2))
-        for agent, act in actions.items():
-            v = np.asarray(act, dtype=np.float64)
-            if v.shape != (2,):
-                raise ValueError(f"action of {agent} must have shape (2,), got {v.shape}")
-            a[0, self._index[agent]] = v
-        res = self.world.step(a, [self.np_random])
+        a = self._action_array([actions[agent] for agent in self.possible_agents])
+        res = self.world.step(a[None])
         obs = self._obs_dict(res.obs[0])
-        rewards = dict(zip(self.agents, res.reward[0].tolist(), strict=True))
+        rewards = dict(zip(self.possible_agents, res.reward[0].tolist(), strict=True))
         trunc = bool(res.truncated[0])
-        terminations = dict.fromkeys(self.agents, False)
-        truncations = dict.fromkeys(self.agents, trunc)
-        infos = self._info_dict(res.info)
+        terminations = dict.fromkeys(self.possible_agents, False)
+        truncations = dict.fromkeys(self.possible_agents, trunc)
+        infos = self._info_dict()
         if trunc:
             self.agents = []
         self._record_frame()
@@ -238,7 +164,7 @@ class SwarmParallelEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         """Global state ``(N, 13)`` float32; row i begins with ``x, y, β`` of robot i.
 
-        Columns: :attr:`swarm_env.task.BatchedSwarm.STATE_COLUMNS`.
+        Columns: :data:`swarm_env.batched.STATE_COLUMNS`.
         """
         return self.world.global_state()[0]
 
@@ -259,19 +185,36 @@ class SwarmParallelEnv(ParallelEnv):
             self._renderer = None
 
     # ------------------------------------------------------------------ helpers
-    def _obs_dict(self, obs: np.ndarray) -> dict[str, np.ndarray]:
-        return {a: obs[i] for i, a in enumerate(self.possible_agents)}
+    def _action_array(self, acts: list[Any]) -> np.ndarray:
+        """The actions as one ``(N, 2)`` float64 array; one numpy call when they are well formed."""
+        try:
+            a = np.array(acts, dtype=np.float64)
+        except (TypeError, ValueError):
+            a = None
+        if a is None or a.shape != (len(acts), 2):  # find the culprit for the message
+            for agent, act in zip(self.possible_agents, acts, strict=True):
+                try:
+                    v = np.asarray(act, dtype=np.float64)
+                except (TypeError, ValueError):
+                    raise TypeError(f"action of {agent} is not numeric: {act!r}") from None
+                if v.shape != (2,):
+                    raise ValueError(f"action of {agent} must have shape (2,), got {v.shape}")
+        return a
 
-    def _info_dict(self, info: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, Any]]:
+    def _obs_dict(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        return dict(zip(self.possible_agents, obs, strict=True))
+
+    def _info_dict(self) -> dict[str, dict[str, Any]]:
         # NaN (not converged yet, no edges) and inf (no robot within reach) are reported as
         # None: comparable by PettingZoo's seed test and JSON-ready
-        world = {k: (v[0].item() if math.isfinite(v[0]) else None) for k, v in info["world"].items()}
-        robot = info["robot"]
-        keys = list(robot)
-        # one tolist() per quantity, then plain Python: no per-element numpy scalars
-        columns = [robot[k][0].tolist() for k in keys]
+        w = self.world
+        world = {k: (v if math.isfinite(v) else None)
+                 for k, v in zip(self._world_keys, w.out.world[0].tolist(), strict=True)}
+        # one tolist() for all robots and quantities, then plain Python
+        rows = w.out.robot[0][:, w.info_cols].tolist()
+        keys = w.info_keys
         out = {}
-        for a, row in zip(self.possible_agents, zip(*columns, strict=True), strict=True):
+        for a, row in zip(self.possible_agents, rows, strict=True):
             d = dict(zip(keys, row, strict=True))
             d["swarm"] = world
             out[a] = d
@@ -322,6 +265,6 @@ def register_envs() -> None:
         return
     for env_id, kw in ENV_IDS.items():
         if env_id not in reg.parallel_registry:
-            reg.register("parallel", env_id, "swarm_env.env:parallel_env", kwargs=dict(kw))
+            reg.register("parallel", env_id, "swarm_env.parallel:parallel_env", kwargs=dict(kw))
         if env_id not in reg.aec_registry:
-            reg.register("aec", env_id, "swarm_env.env:env", kwargs=dict(kw))
+            reg.register("aec", env_id, "swarm_env.parallel:env", kwargs=dict(kw))

@@ -1,0 +1,137 @@
+"""``E`` worlds of the learning task held together: the state behind both environments.
+
+:class:`BatchedSwarm` owns a :class:`~swarm_env.engine.SwarmState` and the last
+:class:`~swarm_env.engine.PeriodOutput` and advances them with the pure
+:func:`~swarm_env.engine.control_period`; the PettingZoo ParallelEnv holds one world, the
+SB3 VecEnv many. Generators are passed in at reset (world ``w`` draws from ``rngs[w]``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from . import engine
+from . import kernel as K
+from .config import TaskParams
+from .dynamics import wrap_angle
+from .engine import PeriodOutput, SwarmState
+from .params import check_range
+from .rewards import TERMS
+
+__all__ = ["BatchedSwarm", "StepResult", "STATE_COLUMNS"]
+
+#: Columns of the global state (:meth:`BatchedSwarm.global_state`).
+STATE_COLUMNS = ("x", "y", "beta", "alpha1_dot", "alpha2_dot", "e_t1", "e_t2", "alpha1_dot_d",
+                 "alpha2_dot_d", "u_v", "u_beta", "e_delta", "psi")
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What :meth:`BatchedSwarm.step` returns, batch first.
+
+    Attributes:
+        obs: observations ``(E, N, D)`` float32.
+        reward: rewards ``(E, N)``.
+        truncated: ``(E,)``; all robots of a world truncate together.
+        action_clipped: robots whose action left ``[-1, 1]`` and was clipped ``(E, N)``.
+    """
+
+    obs: np.ndarray
+    reward: np.ndarray
+    truncated: np.ndarray
+    action_clipped: np.ndarray
+
+
+class BatchedSwarm:
+    """The state of ``E`` worlds of a task, stepped together in one compiled call.
+
+    Attributes:
+        task: the task.
+        E, N: worlds and robots per world.
+        layout: the observation layout.
+        state: the state now (``None`` before the first reset).
+        previous: the state before the last period (what was in force during it).
+        out: what the last period (or reset) produced.
+    """
+
+    def __init__(self, task: TaskParams, n_worlds: int = 1):
+        check_range("BatchedSwarm", "n_worlds", n_worlds, 1)
+        self.task = task
+        self.cfg = task.config
+        self.E = int(n_worlds)
+        self.N = self.cfg.n
+        self.layout = task.engine.layout
+        self.state: SwarmState | None = None
+        self.previous: SwarmState | None = None
+        self.out: PeriodOutput | None = None
+        self.reward_terms = TERMS[task.action_level]
+        #: the per-robot infos: names and their columns in ``out.robot``
+        keys = ["e_delta", "psi", "lyapunov", "n_neighbours", "contacts", "v_a", "beta_dot", "speed_error",
+                "action_clipped", "voltage_clipped", "reward"]
+        cols = [K.ROBOT_COLUMNS.index(k) for k in keys]
+        keys += [f"reward_{t}" for t in self.reward_terms]
+        cols += [K.R_T0 + q for q in range(len(self.reward_terms))]
+        self.info_keys: tuple[str, ...] = tuple(keys)
+        self.info_cols = np.array(cols)
+
+    def reset(self, rngs: list[np.random.Generator], positions: np.ndarray | None = None,
+              headings: np.ndarray | None = None) -> np.ndarray:
+        """Reset every world; world ``w`` draws from ``rngs[w]``. Returns the observations."""
+        if len(rngs) != self.E:
+            raise ValueError(f"reset: {len(rngs)} generators given for {self.E} worlds")
+        state = engine.initial_state(self.task, rngs, positions, headings)
+        self.state, self.out = engine.reset(self.task, state)
+        self.previous = self.state
+        return self.out.obs
+
+    def step(self, action: np.ndarray) -> StepResult:
+        """Advance every world by one control period under ``action`` ``(E, N, 2)``.
+
+        Actions must be finite; values outside ``[-1, 1]`` are clipped and counted.
+        """
+        if self.state is None:
+            raise RuntimeError("step() called before reset()")
+        self.previous = self.state
+        self.state, self.out = engine.control_period(self.task, self.state, action)
+        truncated = self.state.acc[:, K.A_STEPS] >= self.task.max_cycles
+        return StepResult(self.out.obs, self.out.robot[..., K.R_REWARD], truncated,
+                          self.out.robot[..., K.R_ACT_CLIP] > 0)
+
+    # ------------------------------------------------------------------ readers
+    def in_force(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(q_d, q̇_d, cmd)`` that were in force during the last period, each ``(E, N, 2)``.
+
+        At the torque level they were set at the end of the period before; at the velocity
+        level by the action at its start.
+        """
+        st = self.state if self.task.action_level == "velocity" else self.previous
+        return st.q_d, st.q_dot_d, st.cmd
+
+    @property
+    def steps(self) -> np.ndarray:
+        return self.state.steps
+
+    def world_info(self) -> dict[str, np.ndarray]:
+        """The running swarm metrics of each world ``(E,)`` (``docs/env.md``)."""
+        return self.out.world_info()
+
+    def robot_info(self) -> dict[str, np.ndarray]:
+        """The per-robot infos ``(E, N)`` by name (:attr:`info_keys`)."""
+        return {k: self.out.robot[..., c] for k, c in zip(self.info_keys, self.info_cols, strict=True)}
+
+    def global_state(self) -> np.ndarray:
+        """Global state ``(E, N, len(STATE_COLUMNS))`` float32 for centralised critics.
+
+        Row of robot i: ``x, y [m], β (wrapped) [rad], α̇1, α̇2 [rad/s], e_t1, e_t2 [rad],
+        α̇1d, α̇2d [rad/s], u_v [m/s], u_β [rad/s], e_δ [m], ψ [rad]``.
+        """
+        st, out = self.state, self.out
+        cols = [st.x[..., 0:2], wrap_angle(st.x[..., 2:3]), st.q_dot, st.e_t, st.q_dot_d, st.cmd,
+                out.e_delta[..., None], out.psi[..., None]]
+        return np.concatenate(cols, axis=-1).astype(np.float32)
+
+    def describe(self) -> dict[str, Any]:
+        return {"n_worlds": self.E, "n_robots": self.N, "action_level": self.task.action_level}

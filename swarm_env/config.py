@@ -1,0 +1,384 @@
+"""The one home of configuration: option dataclasses, scenarios and :func:`make_task`.
+
+* :class:`SwarmConfig` — a swarm world: the robot, the two controller stages, the swarm
+  and the time step (the physical parameters themselves live in :mod:`swarm_env.params`);
+* :class:`SensorNoise`, :class:`Randomization`, :class:`RewardParams` — the learning task's
+  imperfections and rewards;
+* :class:`TaskParams` — everything that defines the learning task, frozen;
+* :data:`SCENARIOS` and :func:`make_task` — the environment's keyword options, whose names
+  are derived from the dataclass fields (:func:`option_names`).
+
+Every value is checked at construction: a number out of range raises ``ValueError`` naming
+the option, its value and the allowed range; a value of the wrong type (a string, a bool,
+a list where a number belongs) raises :class:`~swarm_env.params.OptionTypeError`, which is
+both a ``TypeError`` and a ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .dynamics import check_step, stiffness
+from .params import (
+    DPDParams,
+    MotorParams,
+    OptionTypeError,
+    PDParams,
+    RobotParams,
+    SimParams,
+    SwarmParams,
+    check_number,
+    check_range,
+    from_kwargs,
+)
+
+__all__ = [
+    "ACTION_LEVELS",
+    "SCENARIOS",
+    "SENSING_METHODS",
+    "SwarmConfig",
+    "SensorNoise",
+    "Randomization",
+    "RewardParams",
+    "TaskParams",
+    "make_task",
+    "option_names",
+]
+
+ACTION_LEVELS = ("torque", "velocity")
+SENSING_METHODS = ("auto", "all_pairs", "grid")
+
+# Scenario presets of the paper's section 3 (see docs/model.md for the choices).
+SCENARIOS: dict[str, dict[str, Any]] = {
+    # 21 robots, δ = 1.5 m, SR = 1.2 δ, a dense random start near the centre.
+    "formation": dict(n_robots=21, delta=1.5, sensing_range=None, init_radius=1.5),
+    # δ = 0.15 m, the robot diameter; SR = 1.2 δ would see nobody, so SR = 3 m.
+    "aggregation": dict(
+        n_robots=21, delta=0.15, sensing_range=3.0, allow_any_range=True, init_radius=2.0
+    ),
+}
+
+
+def _need(owner: str, name: str, value: Any, cls: type) -> None:
+    if not isinstance(value, cls):
+        raise OptionTypeError(f"{owner}.{name} must be a {cls.__name__}, got {type(value).__name__}")
+
+
+def _choice(owner: str, name: str, value: Any, allowed: tuple[str, ...]) -> None:
+    if not isinstance(value, str) or value not in allowed:
+        raise ValueError(f"{owner}.{name} = {value!r}; allowed {list(allowed)}")
+
+
+@dataclass(frozen=True)
+class SwarmConfig:
+    """Everything that defines a swarm world, frozen.
+
+    Attributes:
+        robot: the robot and its motors.
+        dpd: stage 1 of the paper's controller.
+        pd: stage 2 of the paper's controller.
+        swarm: size, desired distance, sensing range and initial distribution.
+        sim: physics step and control period.
+        sensing_method: ``"auto"``, ``"all_pairs"`` or ``"grid"`` (:mod:`swarm_env.sensing`).
+    """
+
+    robot: RobotParams = field(default_factory=RobotParams)
+    dpd: DPDParams = field(default_factory=DPDParams)
+    pd: PDParams = field(default_factory=PDParams)
+    swarm: SwarmParams = field(default_factory=SwarmParams)
+    sim: SimParams = field(default_factory=SimParams)
+    sensing_method: str = "auto"
+
+    def __post_init__(self) -> None:
+        for name, cls in [("robot", RobotParams), ("dpd", DPDParams), ("pd", PDParams),
+                          ("swarm", SwarmParams), ("sim", SimParams)]:
+            _need("SwarmConfig", name, getattr(self, name), cls)
+        _choice("SwarmConfig", "sensing_method", self.sensing_method, SENSING_METHODS)
+
+    @classmethod
+    def scenario(cls, name: str, **swarm_overrides: Any) -> SwarmConfig:
+        """A preset of section 3 (``"formation"`` or ``"aggregation"``) with overrides of
+        :class:`SwarmParams` fields."""
+        _choice("SwarmConfig", "scenario", name, tuple(SCENARIOS))
+        kw = {**SCENARIOS[name], **swarm_overrides}
+        return cls(swarm=from_kwargs(SwarmParams, **kw))
+
+    def replace(self, **changes: Any) -> SwarmConfig:
+        """``dataclasses.replace`` for the nested configuration."""
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def n(self) -> int:
+        """Number of robots per world."""
+        return self.swarm.n_robots
+
+    @property
+    def beta_dot_max(self) -> float:
+        """Largest commanded ``|u_β|`` (wheel-speed limit at ``u_v = 0``) [rad/s]."""
+        return self.dpd.wheel_speed_max * self.robot.r / self.robot.l
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready nested dict of every parameter."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SwarmConfig:
+        """Inverse of :meth:`to_dict`; unknown keys raise ``TypeError``."""
+        d = dict(d)
+        robot = dict(d.pop("robot", {}))
+        motor = from_kwargs(MotorParams, **robot.pop("motor", {}))
+        return cls(
+            robot=from_kwargs(RobotParams, motor=motor, **robot),
+            dpd=from_kwargs(DPDParams, **d.pop("dpd", {})),
+            pd=from_kwargs(PDParams, **d.pop("pd", {})),
+            swarm=from_kwargs(SwarmParams, **d.pop("swarm", {})),
+            sim=from_kwargs(SimParams, **d.pop("sim", {})),
+            **d,
+        )
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Sensor imperfections (drawn per directed measurement, :mod:`swarm_env.sensing`).
+
+    Attributes:
+        range_noise: standard deviation of the Gaussian range noise [m].
+        bearing_noise: standard deviation of the Gaussian bearing noise [rad].
+        dropout: probability that one robot misses one neighbour in one period, in [0, 1) [-].
+    """
+
+    range_noise: float = 0.0
+    bearing_noise: float = 0.0
+    dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_range("SensorNoise", "range_noise", self.range_noise, 0.0)
+        check_range("SensorNoise", "bearing_noise", self.bearing_noise, 0.0)
+        check_range("SensorNoise", "dropout", self.dropout, 0.0, 1.0, hi_open=True)
+
+    @property
+    def active(self) -> bool:
+        """Whether any imperfection is switched on."""
+        return self.range_noise > 0 or self.bearing_noise > 0 or self.dropout > 0
+
+
+@dataclass(frozen=True)
+class Randomization:
+    """Per-reset randomisation of each robot's dynamics, as multiplicative factors.
+
+    Each field is either a ± fraction ``f`` in [0, 1) (factor uniform in ``[1 − f, 1 + f]``)
+    or an explicit ``(lo, hi)`` factor range (e.g. ``friction=(0.5, 2.0)``, drawn
+    log-uniformly when ``hi / lo > 2``, else uniformly). ``0`` disables a field.
+
+    Attributes:
+        mass: all masses and inertias of the robot (``a1 .. a4``, rolling load).
+        inertia: the yaw inertia ``I_A`` on top of ``mass``.
+        friction: rolling resistance ``a5, a6``.
+        motor: motor torque and back-emf constants ``K_M, K_D`` together.
+    """
+
+    mass: float | tuple[float, float] = 0.0
+    inertia: float | tuple[float, float] = 0.0
+    friction: float | tuple[float, float] = 0.0
+    motor: float | tuple[float, float] = 0.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            lo, hi = self.bounds(f.name)
+            check_range("Randomization", f.name, lo, 0.0, lo_open=True)
+            check_range("Randomization", f.name, hi, lo)
+
+    def bounds(self, name: str) -> tuple[float, float]:
+        """The factor range ``(lo, hi)`` of a field."""
+        v = getattr(self, name)
+        if isinstance(v, (tuple, list)):
+            if len(v) != 2:
+                raise ValueError(f"Randomization.{name} = {v!r} must be a fraction or a (lo, hi) pair")
+            for x in v:
+                check_number("Randomization", name, x)
+            return float(v[0]), float(v[1])
+        check_range("Randomization", name, v, 0.0, 1.0, hi_open=True)
+        return 1.0 - float(v), 1.0 + float(v)
+
+    def corners(self) -> list[dict[str, float]]:
+        """Every combination of the factor bounds (the extremes of the randomised robots).
+
+        The wheel dynamics' stiffness is monotone in each factor, so its largest value over
+        the ranges is reached at one of these corners.
+        """
+        names = [f.name for f in dataclasses.fields(self)]
+        bounds = [sorted(set(self.bounds(n))) for n in names]
+        return [dict(zip(names, combo, strict=True)) for combo in itertools.product(*bounds)]
+
+    def sample(self, rng: np.random.Generator, n: int) -> dict[str, np.ndarray]:
+        """Draw the factors of ``n`` robots, field by field in declaration order."""
+        out = {}
+        for f in dataclasses.fields(self):
+            lo, hi = self.bounds(f.name)
+            if lo == hi == 1.0:
+                continue
+            if hi / lo > 2.0:
+                out[f.name] = np.exp(rng.uniform(math.log(lo), math.log(hi), size=n))
+            else:
+                out[f.name] = rng.uniform(lo, hi, size=n)
+        return out
+
+
+@dataclass(frozen=True)
+class RewardParams:
+    """Weights and scales of the per-robot rewards (:mod:`swarm_env.rewards`, ``docs/env.md``).
+
+    ``"torque"``: ``r = −(w_speed (|q̇_d − q̇| / speed_scale)² + w_angle (|e_t| / angle_scale)²
+    + w_effort |a|²)``, from the state at the end of the period and the desired values
+    that were in force during it.
+
+    ``"velocity"``: ``r = −(w_formation (e_δ / SR)² + w_collision · contacts
+    + w_isolated · [no neighbour sensed] + w_action |a|²)``.
+    """
+
+    w_speed: float = 1.0
+    speed_scale: float = 10.0  # rad/s
+    w_angle: float = 0.1
+    angle_scale: float = 1.0  # rad
+    w_effort: float = 0.01
+    w_formation: float = 1.0
+    w_collision: float = 1.0
+    w_isolated: float = 1.0
+    w_action: float = 0.01
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            lo_open = f.name.endswith("_scale")
+            check_range("RewardParams", f.name, getattr(self, f.name), 0.0, lo_open=lo_open)
+
+
+@dataclass(frozen=True)
+class TaskParams:
+    """Everything that defines the learning task, frozen.
+
+    Attributes:
+        config: the swarm world (robot, controller, swarm, time step).
+        action_level: ``"torque"`` or ``"velocity"``.
+        max_cycles: episode length in control periods; the episode is truncated then.
+        k_nearest: neighbours reported in each observation, 0 to 64.
+        noise: sensor noise and dropout.
+        randomization: per-reset randomisation of the robots' dynamics.
+        reward: reward weights.
+    """
+
+    config: SwarmConfig = field(default_factory=SwarmConfig)
+    action_level: str = "torque"
+    max_cycles: int = 3000
+    k_nearest: int = 6
+    noise: SensorNoise = field(default_factory=SensorNoise)
+    randomization: Randomization = field(default_factory=Randomization)
+    reward: RewardParams = field(default_factory=RewardParams)
+
+    def __post_init__(self) -> None:
+        for name, cls in [("config", SwarmConfig), ("noise", SensorNoise),
+                          ("randomization", Randomization), ("reward", RewardParams)]:
+            _need("TaskParams", name, getattr(self, name), cls)
+        _choice("TaskParams", "action_level", self.action_level, ACTION_LEVELS)
+        for name in ("max_cycles", "k_nearest"):
+            check_number("TaskParams", name, getattr(self, name), integer=True)
+        check_range("TaskParams", "max_cycles", self.max_cycles, 1)
+        check_range("TaskParams", "k_nearest", self.k_nearest, 0, 64)
+        # RK4 must be stable for the stiffest robot the randomisation can draw.
+        robot = self.config.robot
+        worst = max(self.randomization.corners(), key=lambda c: stiffness(robot.coefficients(**c)))
+        where = "" if all(v == 1.0 for v in worst.values()) else f"the randomisation corner {worst}"
+        check_step(robot.coefficients(**worst), self.config.sim.dt, where=where)
+
+    @property
+    def episode_seconds(self) -> float:
+        """Episode length [s]."""
+        return self.max_cycles * self.config.sim.control_period
+
+    @functools.cached_property
+    def engine(self):
+        """The compiled kernel's parameter vectors for this task (:class:`swarm_env.engine.Engine`)."""
+        from .engine import Engine
+
+        return Engine(self)
+
+
+# ------------------------------------------------------------------------- make_task
+#: Options of make_task that are not fields of a parameter dataclass.
+_TASK_OPTIONS = ("scenario", "action_level", "episode_seconds", "max_cycles", "k_nearest", "randomize",
+                 "reward", "robot", "dpd", "pd", "sensing_method")
+_SWARM_FIELDS = tuple(f.name for f in dataclasses.fields(SwarmParams))
+_SIM_FIELDS = tuple(f.name for f in dataclasses.fields(SimParams))
+_NOISE_FIELDS = tuple(f.name for f in dataclasses.fields(SensorNoise))
+
+
+def option_names() -> tuple[str, ...]:
+    """Every keyword option of :func:`make_task` (and so of the environments), sorted.
+
+    Besides the task's own options they are the fields of :class:`SwarmParams`,
+    :class:`SimParams` and :class:`SensorNoise`, by their field names.
+    """
+    return tuple(sorted(_TASK_OPTIONS + _SWARM_FIELDS + _SIM_FIELDS + _NOISE_FIELDS))
+
+
+def _params(owner: str, cls: type, value: Any) -> Any:
+    if isinstance(value, cls):
+        return value
+    if value is None:
+        return cls()
+    if not isinstance(value, dict):
+        raise OptionTypeError(f"swarm_env: {owner} must be a {cls.__name__} or a dict, got "
+                              f"{type(value).__name__}")
+    return from_kwargs(cls, owner=owner, **value)
+
+
+def make_task(*, scenario: str = "formation", action_level: str = "torque", episode_seconds: float = 30.0,
+              max_cycles: int | None = None, k_nearest: int = 6, randomize: Any = None, reward: Any = None,
+              robot: RobotParams | None = None, dpd: Any = None, pd: Any = None,
+              sensing_method: str = "auto", **fields: Any) -> TaskParams:
+    """Build :class:`TaskParams` from the environment's keyword options.
+
+    ``fields`` are fields of :class:`SwarmParams` (``n_robots``, ``delta``, …, overriding
+    the scenario's), :class:`SimParams` (``dt``, ``control_period``) and
+    :class:`SensorNoise` (``range_noise``, ``bearing_noise``, ``dropout``). Changing
+    ``delta`` in "formation" keeps ``SR = 1.2 δ`` unless ``sensing_range`` is given. See
+    :class:`swarm_env.parallel.SwarmParallelEnv` for every option. Unknown names raise
+    ``TypeError``; values are checked as described in the module docstring.
+    """
+    unknown = set(fields) - set(_SWARM_FIELDS + _SIM_FIELDS + _NOISE_FIELDS)
+    if unknown:
+        raise TypeError(f"swarm_env: unknown option(s) {sorted(unknown)}; known: {list(option_names())}")
+    _choice("swarm_env", "scenario", scenario, tuple(SCENARIOS))
+    swarm_kw = {**SCENARIOS[scenario], **{k: v for k, v in fields.items() if k in _SWARM_FIELDS}}
+    if "delta" in fields and "sensing_range" not in fields and scenario == "formation":
+        swarm_kw["sensing_range"] = None
+    sim = SimParams(**{k: v for k, v in fields.items() if k in _SIM_FIELDS})
+    noise = SensorNoise(**{k: v for k, v in fields.items() if k in _NOISE_FIELDS})
+    if robot is not None:
+        _need("swarm_env", "robot", robot, RobotParams)
+    cfg = SwarmConfig(
+        robot=robot if robot is not None else RobotParams(),
+        dpd=_params("dpd", DPDParams, dpd),
+        pd=_params("pd", PDParams, pd),
+        swarm=SwarmParams(**swarm_kw),
+        sim=sim,
+        sensing_method=sensing_method,
+    )
+    if max_cycles is None:
+        check_range("swarm_env", "episode_seconds", episode_seconds, 0.0, lo_open=True)
+        max_cycles = max(1, int(round(episode_seconds / sim.control_period)))
+    return TaskParams(
+        config=cfg,
+        action_level=action_level,
+        max_cycles=max_cycles,
+        k_nearest=k_nearest,
+        noise=noise,
+        randomization=_params("randomize", Randomization, randomize),
+        reward=_params("reward", RewardParams, reward),
+    )

@@ -1,0 +1,337 @@
+"""The pure control period: ``control_period(task, state, action) -> (state, output)``.
+
+This is the one implementation of a control period, used by :func:`swarm_env.sim.simulate`
+(the paper's controller, ``action=None``), by :class:`swarm_env.batched.BatchedSwarm`
+(behind the ParallelEnv and the SB3 VecEnv) and by the evaluator. It is a pure function:
+the state is a frozen :class:`SwarmState` of arrays (robots, per-robot coefficients,
+contact lists, running metrics, noise keys), and a new state is returned. All of it runs
+in one compiled call (:mod:`swarm_env.kernel`).
+
+Randomness: :func:`initial_state` draws world ``w`` from ``rngs[w]``: its initial swarm,
+its randomised dynamics, then its noise key (one ``uint64``), in that order. The sensor
+noise of every later period is a counter-based function of that key
+(:mod:`swarm_env.sensing`), so a period needs no generator and a world of a batch equals
+a single world seeded alike.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numba
+import numpy as np
+
+from . import kernel as K
+from .dynamics import CMD, POS, Q_D, QDOT, QDOT_D, STATE_DIM, Q, check_step, pack_coefficients
+from .metrics import EDGE_BAND, convergence_tolerance
+from .observation import ObsLayout
+from .sensing import ALL_PAIRS_MAX_N, contact_capacity, sensing_params
+
+__all__ = [
+    "Engine", "SwarmState", "PeriodOutput", "sample_positions", "initial_state", "reset",
+    "control_period", "SERIAL_MAX_AGENTS",
+]
+
+#: Below this many robots in a call the kernel runs on the calling thread: starting the
+#: threads costs more than they give (measured in benchmarks/bench_step.py).
+SERIAL_MAX_AGENTS = 512
+#: With fewer worlds than this per thread, robots (not worlds) are shared out.
+WORLDS_PER_THREAD = 2
+
+
+@dataclass(frozen=True)
+class SwarmState:
+    """The state of ``E`` worlds of ``N`` robots (batch first).
+
+    Attributes:
+        x: robot state ``(E, N, STATE_DIM)``: pose, wheels, desired wheel angles and
+            speeds, the command in force (columns of :mod:`swarm_env.dynamics`).
+        coef: per-robot coefficients of eq. (26) ``(E, N, COEF_DIM)`` (randomised at reset).
+        contacts: each robot's contact partners, ``-1`` padded ``(E, N, C)`` int32 (for
+            collision onsets).
+        acc: running metrics of each world ``(E, len(kernel.ACC_COLUMNS))`` (steps first).
+        keys: noise key of each world ``(E,)`` uint64.
+    """
+
+    x: np.ndarray
+    coef: np.ndarray
+    contacts: np.ndarray
+    acc: np.ndarray
+    keys: np.ndarray
+
+    @property
+    def pos(self) -> np.ndarray:
+        """Positions of A ``(E, N, 2)`` [m]."""
+        return self.x[..., POS]
+
+    @property
+    def beta(self) -> np.ndarray:
+        """Headings ``(E, N)`` [rad] (not wrapped)."""
+        return self.x[..., 2]
+
+    @property
+    def q(self) -> np.ndarray:
+        """Wheel angles ``(E, N, 2)`` [rad]."""
+        return self.x[..., Q]
+
+    @property
+    def q_dot(self) -> np.ndarray:
+        """Wheel speeds ``(E, N, 2)`` [rad/s]."""
+        return self.x[..., QDOT]
+
+    @property
+    def q_d(self) -> np.ndarray:
+        """Desired wheel angles ``(E, N, 2)`` [rad]."""
+        return self.x[..., Q_D]
+
+    @property
+    def q_dot_d(self) -> np.ndarray:
+        """Desired wheel speeds of the command in force ``(E, N, 2)`` [rad/s]."""
+        return self.x[..., QDOT_D]
+
+    @property
+    def cmd(self) -> np.ndarray:
+        """The shaped stage-1 command in force ``(u_v [m/s], u_β [rad/s])`` ``(E, N, 2)``."""
+        return self.x[..., CMD]
+
+    @property
+    def e_t(self) -> np.ndarray:
+        """Tracking error ``e_t = q_d − q`` ``(E, N, 2)`` [rad]."""
+        return self.q_d - self.q
+
+    @property
+    def steps(self) -> np.ndarray:
+        """Control periods since the reset, per world ``(E,)``."""
+        return self.acc[:, K.A_STEPS].astype(np.int64)
+
+
+@dataclass(frozen=True)
+class PeriodOutput:
+    """What one period (or a reset) produced, batch first.
+
+    Attributes:
+        obs: observations ``(E, N, D)`` float32 (empty ``D = 0`` when not asked for).
+        robot: per-robot quantities ``(E, N, len(kernel.ROBOT_COLUMNS))``, read with :meth:`column`.
+        world: per-world metrics ``(E, len(kernel.WORLD_COLUMNS))``, read with :meth:`world_info`.
+    """
+
+    obs: np.ndarray
+    robot: np.ndarray
+    world: np.ndarray
+
+    def column(self, name: str) -> np.ndarray:
+        """One per-robot quantity ``(E, N)`` by its name in :data:`kernel.ROBOT_COLUMNS`."""
+        return self.robot[..., K.ROBOT_COLUMNS.index(name)]
+
+    @property
+    def reward(self) -> np.ndarray:
+        return self.robot[..., K.R_REWARD]
+
+    @property
+    def e_delta(self) -> np.ndarray:
+        return self.robot[..., K.R_E_DELTA]
+
+    @property
+    def psi(self) -> np.ndarray:
+        return self.robot[..., K.R_PSI]
+
+    @property
+    def u(self) -> np.ndarray:
+        """The wheel input applied over the period ``(E, N, 2)`` [N·m] (0 after a reset)."""
+        return self.robot[..., K.R_U1:K.R_U2 + 1]
+
+    def world_info(self) -> dict[str, np.ndarray]:
+        """The world metrics by name, each ``(E,)``."""
+        return {name: self.world[:, c] for c, name in enumerate(K.WORLD_COLUMNS)}
+
+
+class Engine:
+    """The kernel's parameter vectors for one task, built once (``task.engine``).
+
+    Attributes:
+        P, I: the float and int parameter vectors of :mod:`swarm_env.kernel`.
+        layout: the observation layout.
+        capacity: contact partners stored per robot.
+    """
+
+    def __init__(self, task: Any):
+        cfg = task.config
+        rob, mo, dpd, pd, sw, sim, rw = (cfg.robot, cfg.robot.motor, cfg.dpd, cfg.pd, cfg.swarm, cfg.sim,
+                                         task.reward)
+        self.task = task
+        self.n = cfg.n
+        self.layout = ObsLayout(task)
+        P = np.zeros(K.P_DIM)
+        P[K.P_DT], P[K.P_R], P[K.P_L], P[K.P_EPS_F] = sim.dt, rob.r, rob.l, rob.eps_f
+        P[K.P_V_MAX_VOLT], P[K.P_PERIOD] = mo.V_max, sim.control_period
+        P[K.P_SENSING] = sensing_params(sw.delta, sw.sr, rob.diameter, task.noise, EDGE_BAND)
+        P[K.P_K_DP], P[K.P_K_DD], P[K.P_LAM], P[K.P_V_MAX] = dpd.k_dp, dpd.k_dd, dpd.lam, dpd.v_max
+        P[K.P_WS_MAX], P[K.P_ACC_MAX], P[K.P_EPS_P] = dpd.wheel_speed_max, dpd.accel_max, dpd.eps_p
+        P[K.P_BD_MAX] = cfg.beta_dot_max
+        P[K.P_K_P], P[K.P_K_D], P[K.P_ET_MAX] = pd.k_p, pd.k_d, pd.e_t_max
+        P[K.P_CONV_TOL] = convergence_tolerance(dpd.eps_p, sw.delta)
+        P[K.P_W_SPEED], P[K.P_SPEED_SCALE], P[K.P_W_ANGLE] = rw.w_speed, rw.speed_scale, rw.w_angle
+        P[K.P_ANGLE_SCALE], P[K.P_W_EFFORT] = rw.angle_scale, rw.w_effort
+        P[K.P_W_FORM], P[K.P_W_COLL], P[K.P_W_ISO], P[K.P_W_ACT] = (rw.w_formation, rw.w_collision,
+                                                                    rw.w_isolated, rw.w_action)
+        L = self.layout
+        I = np.zeros(K.I_DIM, dtype=np.int64)
+        I[K.I_SUBSTEPS], I[K.I_K] = sim.substeps, task.k_nearest
+        method = cfg.sensing_method
+        I[K.I_GRID] = int(method == "grid" or (method == "auto" and self.n > ALL_PAIRS_MAX_N))
+        I[K.I_NOISY] = int(task.noise.active)
+        for idx, name in ((K.I_O_ET, "e_t"), (K.I_O_W, "q_dot"), (K.I_O_WD, "q_dot_d"), (K.I_O_CMD, "cmd"),
+                          (K.I_O_EV, "e_vec"), (K.I_O_PSI, "psi"), (K.I_O_NB, "neighbours"),
+                          (K.I_O_MASK, "neighbour_mask")):
+            I[idx] = L.start(name)
+        I[K.I_OBS_DIM] = L.size
+        self.P, self.I = P, I
+        self.I_no_obs = I.copy()
+        self.I_no_obs[K.I_OBS_DIM] = 0
+        self.mode = K.MODE_TORQUE if task.action_level == "torque" else K.MODE_VELOCITY
+        self.capacity = contact_capacity(self.n)
+
+    def run(self, mode: int, advance: bool, state: SwarmState, action: np.ndarray,
+            observe: bool = True) -> tuple[SwarmState, PeriodOutput]:
+        """One compiled call: a period (``advance``) or a reset's sensing and command."""
+        E, N = state.x.shape[:2]
+        x_out = np.empty_like(state.x)
+        contacts_out = np.empty_like(state.contacts)
+        acc_out = np.empty_like(state.acc)
+        D = self.layout.size if observe else 0
+        obs = np.empty((E, N, D), dtype=np.float32)
+        robot = np.empty((E, N, K.ROBOT_DIM))
+        world = np.empty((E, K.WORLD_DIM))
+        L = self.layout
+        args = (mode, advance, state.x, state.coef, action, state.contacts, state.acc, state.keys, self.P,
+                self.I if observe else self.I_no_obs, L.entry_scale, L.entry_low, L.entry_high, x_out,
+                contacts_out, acc_out, obs, robot, world)
+        threads = numba.get_num_threads()
+        if E * N <= SERIAL_MAX_AGENTS or threads == 1:
+            K.run_serial(*args)
+        elif E >= WORLDS_PER_THREAD * threads:
+            K.run_worlds(*args, min(E, threads))
+        else:
+            K.run_robots(*args)
+        new = SwarmState(x=x_out, coef=state.coef, contacts=contacts_out, acc=acc_out, keys=state.keys)
+        return new, PeriodOutput(obs=obs, robot=robot, world=world)
+
+
+_NO_ACTION = np.zeros((1, 1, 2))
+
+
+def sample_positions(swarm: Any, diameter: float, rng: np.random.Generator) -> np.ndarray:
+    """Uniform positions ``(N, 2)`` in a disc of ``init_radius`` about the origin.
+
+    No two centres are closer than ``init_min_separation`` (default: one diameter):
+    conflicting robots are redrawn until none conflict (seeded, deterministic).
+    """
+    from scipy.spatial import cKDTree
+
+    n, radius = swarm.n_robots, swarm.init_radius
+    sep = diameter if swarm.init_min_separation is None else swarm.init_min_separation
+    if n * (0.5 * sep) ** 2 > 0.5 * radius**2:
+        raise ValueError(
+            f"SwarmParams.init_radius = {radius!r} is too small for n_robots = {n} at a minimum "
+            f"separation of {sep} m; allowed init_radius >= {sep * np.sqrt(n / 2):.4g}"
+        )
+    rho = radius * np.sqrt(rng.random(n))
+    phi = 2.0 * np.pi * rng.random(n)
+    p = np.stack([rho * np.cos(phi), rho * np.sin(phi)], -1)
+    for _ in range(10_000):
+        if sep <= 0 or n < 2:
+            break
+        pairs = cKDTree(p).query_pairs(sep, output_type="ndarray")
+        if pairs.size == 0:
+            break
+        redo = np.unique(pairs.max(axis=1))
+        rho = radius * np.sqrt(rng.random(redo.size))
+        phi = 2.0 * np.pi * rng.random(redo.size)
+        p[redo] = np.stack([rho * np.cos(phi), rho * np.sin(phi)], -1)
+    else:  # pragma: no cover - guarded by the density check above
+        raise RuntimeError("sample_positions did not find a separated start")
+    return p
+
+
+def initial_state(task: Any, rngs: list[np.random.Generator], positions: np.ndarray | None = None,
+                  headings: np.ndarray | None = None,
+                  coef_scale: dict[str, Any] | None = None) -> SwarmState:
+    """``E = len(rngs)`` worlds at rest; world ``w`` draws from ``rngs[w]``.
+
+    Draw order per world: positions (unless given), headings (unless given), the
+    randomised dynamics of the task, the noise key. ``positions`` ``(E, N, 2)`` and
+    ``headings`` ``(E, N)`` override the sampling; ``coef_scale`` (factors broadcastable to
+    ``(E, N)``) overrides the task's randomisation. Wheels start at angle 0 and speed 0
+    with ``q_d = q`` and no command in force.
+    """
+    cfg = task.config
+    E, N = len(rngs), cfg.n
+    if E < 1:
+        raise ValueError("initial_state: at least one generator (world) is needed")
+    if positions is not None:
+        positions = np.asarray(positions, dtype=float)
+        if positions.shape != (E, N, 2):
+            raise ValueError(f"initial positions must have shape {(E, N, 2)}, got {positions.shape}")
+    if headings is not None:
+        headings = np.asarray(headings, dtype=float)
+        if headings.shape != (E, N):
+            raise ValueError(f"initial headings must have shape {(E, N)}, got {headings.shape}")
+    x = np.zeros((E, N, STATE_DIM))
+    keys = np.empty(E, dtype=np.uint64)
+    scales: list[dict[str, np.ndarray]] = []
+    for w, g in enumerate(rngs):  # reset only, not a hot path
+        drawn = positions is None
+        x[w, :, 0:2] = sample_positions(cfg.swarm, cfg.robot.diameter, g) if drawn else positions[w]
+        x[w, :, 2] = g.uniform(-np.pi, np.pi, size=N) if headings is None else headings[w]
+        scales.append(task.randomization.sample(g, N))
+        keys[w] = g.integers(0, 2**63, dtype=np.uint64)
+    if not np.all(np.isfinite(x)):
+        raise ValueError("initial positions and headings must be finite")
+    if coef_scale is not None:
+        coef = cfg.robot.coefficients(**coef_scale)
+    elif scales[0]:
+        coef = cfg.robot.coefficients(**{k: np.stack([s[k] for s in scales]) for k in scales[0]})
+    else:
+        coef = cfg.robot.coefficients()
+    check_step(coef, cfg.sim.dt, where="the robots drawn")
+    acc = np.zeros((E, K.ACC_DIM))
+    acc[:, K.A_MIN_DIST] = np.inf
+    acc[:, K.A_CONVERGED] = np.nan
+    cap = contact_capacity(N)
+    contacts = np.full((E, N, cap), -1, np.int32)
+    return SwarmState(x=x, coef=pack_coefficients(coef, (E, N)), contacts=contacts, acc=acc, keys=keys)
+
+
+def reset(task: Any, state: SwarmState, *, reference: bool = False,
+          observe: bool = True) -> tuple[SwarmState, PeriodOutput]:
+    """Sense the initial swarm and, at the torque level or for the reference controller,
+    set the first DPD command; returns the state and the first observations."""
+    eng = task.engine
+    mode = K.MODE_REFERENCE if reference else eng.mode
+    return eng.run(mode, False, state, _NO_ACTION, observe)
+
+
+def control_period(task: Any, state: SwarmState, action: np.ndarray | None = None, *,
+                   observe: bool = True) -> tuple[SwarmState, PeriodOutput]:
+    """Advance every world by one control period (the module docstring).
+
+    Args:
+        task: the :class:`~swarm_env.config.TaskParams`.
+        state: the state before the period.
+        action: ``(E, N, 2)`` in the task's action level (finite; entries outside
+            ``[-1, 1]`` are clipped and counted), or ``None`` for the paper's controller
+            (DPD and PD inside, the reference of :func:`swarm_env.sim.simulate`).
+        observe: write observations (skip them for the simulator).
+    """
+    eng = task.engine
+    if action is None:
+        return eng.run(K.MODE_REFERENCE, True, state, _NO_ACTION, observe)
+    a = np.asarray(action, dtype=np.float64)
+    E, N = state.x.shape[:2]
+    if a.shape != (E, N, 2):
+        raise ValueError(f"actions must have shape {(E, N, 2)}, got {a.shape}")
+    if not np.isfinite(a).all():
+        w, i = np.argwhere(~np.all(np.isfinite(a), axis=-1))[0]
+        raise ValueError(f"action of robot_{i} (world {w}) is not finite: {a[w, i].tolist()}")
+    return eng.run(eng.mode, True, state, np.ascontiguousarray(a), observe)

@@ -1,0 +1,43 @@
+"""The per-robot reward terms of the two action levels (``docs/env.md``), compiled.
+
+``"torque"`` (the policy replaces the PD): from the wheel state at the end of the period
+and the desired values in force during it,
+
+    r = −w_speed (|q̇_d − q̇| / speed_scale)² − w_angle (|e_t| / angle_scale)² − w_effort |a|².
+
+``"velocity"`` (the policy replaces the DPD):
+
+    r = −w_formation (e_δ / SR)² − w_collision · contacts − w_isolated · [no neighbour
+    sensed] − w_action |a|².
+
+The kernel calls these functions once per robot; the weights live in
+:class:`swarm_env.config.RewardParams`.
+"""
+
+from __future__ import annotations
+
+from ._jit import jit
+
+__all__ = ["TERMS", "torque_terms", "velocity_terms"]
+
+#: Names of the reward terms per action level, in the order of the kernel's columns.
+TERMS = {
+    "torque": ("speed", "angle", "effort"),
+    "velocity": ("formation", "collision", "isolated", "action"),
+}
+
+
+@jit
+def torque_terms(se1, se2, ae1, ae2, a_sq, w_speed, speed_scale, w_angle, angle_scale, w_effort):
+    """Speed, angle and effort terms (and a fourth, zero) of the torque level."""
+    x1, x2 = se1 / speed_scale, se2 / speed_scale
+    y1, y2 = ae1 / angle_scale, ae2 / angle_scale
+    return -w_speed * (x1 * x1 + x2 * x2), -w_angle * (y1 * y1 + y2 * y2), -w_effort * a_sq, 0.0
+
+
+@jit
+def velocity_terms(e_delta, contacts, sensed, a_sq, sr, w_formation, w_collision, w_isolated, w_action):
+    """Formation, collision, isolation and action terms of the velocity level."""
+    z = e_delta / sr
+    return (-w_formation * (z * z), -w_collision * contacts, -w_isolated * (1.0 if sensed == 0.0 else 0.0),
+            -w_action * a_sq)
