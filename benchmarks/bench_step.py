@@ -1,22 +1,26 @@
-"""Throughput of swarm_env in agent-steps per second, beside its peers on the same machine.
+"""Throughput of swarm_env in agent-steps per second, beside its peers in the same run.
 
 An *agent-step* is one robot advanced by one control period (10 ms) with all its physics
 substeps (RK4 of eq. 26), sensing and the reference controller. Measured here:
 
 * ``core``: :class:`swarm_env.batched.BatchedSwarm` stepping ``E`` worlds of ``N`` robots at
   action level "torque" (the DPD runs inside, the reference PD acts on the observations),
-  per-step infos off, for N ∈ {21, 100, 1000, 10000} at E = 1 and E ∈ {1, 64, 256, 1024} at
-  N = 21, with the cost exponents fitted on a log-log scale;
-* ``parallel_env``: the PettingZoo ParallelEnv with N = 21 and random actions, stepped
-  through the dict API exactly as a user calls it (infos on);
-* ``sb3 rollout``: stable-baselines3 PPO's ``collect_rollouts`` through
-  :class:`swarm_env.vec_env.SwarmVecEnv`, E × N = 64 × 21 (policy inference included);
+  for N = 21 (the formation scenario) and N ∈ {100, 1000, 10000} at one robot per m², at
+  E = 1, and E ∈ {1, 64, 256, 1024} at N = 21, with the cost exponents fitted on a log-log
+  scale;
+* ``ParallelEnv``: the PettingZoo env with N = 21 and random actions, stepped through the
+  dict API exactly as a user calls it (infos on);
+* ``SwarmVecEnv``: the SB3 VecEnv, E = 1024 × N = 21, random actions;
+* ``sb3 rollout``: PPO's ``collect_rollouts`` through the VecEnv, E × N = 64 × 21;
+* ``numpy + cKDTree``: :mod:`benchmarks.numpy_reference`, the floor for one large world;
 * peers, when the ``bench`` extra is installed: mpe2's ``simple_spread_v3`` (N = 21,
-  continuous actions) and VMAS on the CPU (``dispersion``, N = 21, E = 1 and 1024), in the
-  same process run; the table ends with the ratios the project targets.
+  continuous actions) and VMAS on the CPU (``dispersion`` and ``flocking``, N = 21, E = 1024,
+  the best of 1 and 2 torch threads), in the same process run;
+* the cold compile time (a fresh numba cache) and the cached first step, each in a fresh
+  process, and the peak resident memory that a world of 10,000 robots adds.
 
-Peak memory is the peak of Python/numpy allocations traced by ``tracemalloc`` over two
-steps after the timed ones (tracing is kept out of the timing). Usage::
+The kernel runs on numba's default thread count (the machine's cores); torch runs on 1
+thread for the SB3 row. The table ends with the ratios the project targets. Usage::
 
     python benchmarks/bench_step.py [--seconds 3] [--quick] [--no-peers] [--json out.json]
 """
@@ -27,14 +31,18 @@ import argparse
 import json
 import os
 import platform
+import resource
+import subprocess
 import sys
+import tempfile
 import time
-import tracemalloc
 from pathlib import Path
 
+import numba
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
 import swarm_env as se  # noqa: E402
 from baselines.reference import ReferencePolicy  # noqa: E402
@@ -52,30 +60,34 @@ def machine() -> dict[str, str]:
     except OSError:
         pass
     return {"cpu": cpu, "cores": str(os.cpu_count()), "python": platform.python_version(),
-            "numpy": np.__version__, "platform": platform.platform()}
+            "numpy": np.__version__, "numba": numba.__version__,
+            "numba_threads": str(numba.get_num_threads()),
+            "platform": platform.platform()}
 
 
-def _timed(step, seconds: float, min_steps: int = 3) -> tuple[int, float, int]:
-    """Steps/time of ``step`` over about ``seconds``, then the traced peak memory of a few
-    more steps (tracemalloc slows allocation-heavy code, so it is kept out of the timing)."""
-    step()  # warm-up
+def _timed(step, seconds: float, min_steps: int = 3) -> tuple[int, float]:
+    """Steps and seconds of ``step`` over about ``seconds`` (after one warm-up step)."""
+    step()
     t0 = time.perf_counter()
     n = 0
     while n < min_steps or time.perf_counter() - t0 < seconds:
         step()
         n += 1
-    dt = time.perf_counter() - t0
-    tracemalloc.start()
-    for _ in range(2):
-        step()
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
-    return n, dt, peak
+    return n, time.perf_counter() - t0
+
+
+def _row(name: str, n_robots: int, n_worlds: int, n: int, dt: float, **extra) -> dict:
+    return {"name": name, "n_robots": n_robots, "n_worlds": n_worlds,
+            "agent_steps_per_s": n_robots * n_worlds * n / dt, "ms_per_step": 1e3 * dt / n, **extra}
+
+
+def radius_for(n_robots: int) -> float:
+    """The start disc: the formation scenario at N = 21, else one robot per m²."""
+    return 1.5 if n_robots == 21 else float(np.sqrt(n_robots / np.pi))
 
 
 def bench_core(n_robots: int, n_worlds: int, seconds: float) -> dict:
-    radius = 1.5 * np.sqrt(n_robots / 21.0)  # keep the formation scenario's density
-    task = se.make_task(n_robots=n_robots, init_radius=radius, max_cycles=10**9)
+    task = se.make_task(n_robots=n_robots, init_radius=radius_for(n_robots), max_cycles=10**9)
     world = BatchedSwarm(task, n_worlds)
     from gymnasium.utils import seeding
 
@@ -85,12 +97,10 @@ def bench_core(n_robots: int, n_worlds: int, seconds: float) -> dict:
 
     def step():
         a = pol.act(state["obs"])
-        state["obs"] = world.step(a).obs
+        state["obs"] = world.step(a, info=False).obs
 
-    n, dt, peak = _timed(step, seconds)
-    return {"name": "swarm_env core (reference controller)", "n_robots": n_robots, "n_worlds": n_worlds,
-            "agent_steps_per_s": n_robots * n_worlds * n / dt, "ms_per_step": 1e3 * dt / n,
-            "peak_mb": peak / 2**20}
+    n, dt = _timed(step, seconds)
+    return _row("swarm_env core (reference controller)", n_robots, n_worlds, n, dt)
 
 
 def bench_parallel_env(seconds: float, n_robots: int = 21) -> dict:
@@ -104,18 +114,39 @@ def bench_parallel_env(seconds: float, n_robots: int = 21) -> dict:
         env.step(acts[k["i"] % 64])
         k["i"] += 1
 
-    n, dt, peak = _timed(step, seconds)
-    return {"name": "swarm_env ParallelEnv (random actions, dict API)", "n_robots": n_robots, "n_worlds": 1,
-            "agent_steps_per_s": n_robots * n / dt, "ms_per_step": 1e3 * dt / n, "peak_mb": peak / 2**20}
+    n, dt = _timed(step, seconds)
+    return _row("swarm_env ParallelEnv (random actions, dict API, infos)", n_robots, 1, n, dt)
+
+
+def bench_vec_env(seconds: float, n_worlds: int = 1024, n_robots: int = 21) -> dict | None:
+    try:
+        from swarm_env.vec_env import SwarmVecEnv
+    except ImportError:
+        return None
+    venv = SwarmVecEnv(n_worlds=n_worlds, n_robots=n_robots, max_cycles=10**9)
+    venv.seed(0)
+    venv.reset()
+    rng = np.random.default_rng(0)
+    acts = [rng.uniform(-1, 1, (venv.num_envs, 2)).astype(np.float32) for _ in range(8)]
+    k = {"i": 0}
+
+    def step():
+        venv.step(acts[k["i"] % 8])
+        k["i"] += 1
+
+    n, dt = _timed(step, seconds)
+    return _row("swarm_env SwarmVecEnv (random actions)", n_robots, n_worlds, n, dt)
 
 
 def bench_sb3_rollout(seconds: float, n_worlds: int = 64, n_robots: int = 21) -> dict | None:
     try:
+        import torch
         from stable_baselines3 import PPO
     except ImportError:
         return None
     from swarm_env.vec_env import SwarmVecEnv
 
+    torch.set_num_threads(1)
     venv = SwarmVecEnv(n_worlds=n_worlds, n_robots=n_robots, max_cycles=10**9)
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=1024, device="cpu", seed=0)
     _, callback = model._setup_learn(10**9, None, True, "bench", False)
@@ -124,56 +155,120 @@ def bench_sb3_rollout(seconds: float, n_worlds: int = 64, n_robots: int = 21) ->
     def step():
         model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=model.n_steps)
 
-    n, dt, peak = _timed(step, seconds, min_steps=2)
-    steps = n * model.n_steps * venv.num_envs
-    return {"name": "SB3 PPO collect_rollouts via SwarmVecEnv", "n_robots": n_robots, "n_worlds": n_worlds,
-            "agent_steps_per_s": steps / dt, "ms_per_step": 1e3 * dt / (n * model.n_steps),
-            "peak_mb": peak / 2**20}
+    n, dt = _timed(step, seconds, min_steps=2)
+    return _row("SB3 PPO collect_rollouts via SwarmVecEnv (torch 1 thread)", n_robots, n_worlds,
+                n * model.n_steps, dt)
+
+
+def bench_numpy_reference(seconds: float, n_robots: int = 10_000) -> dict:
+    from benchmarks.numpy_reference import NumpyKDTreeSwarm
+
+    sw = NumpyKDTreeSwarm(n_robots, radius_for(n_robots))
+    n, dt = _timed(sw.step, seconds)
+    return _row("numpy + cKDTree.query_pairs unicycles (floor)", n_robots, 1, n, dt)
+
+
+_PROBE = """
+import time, numpy as np
+t0 = time.perf_counter()
+import swarm_env as se
+env = se.parallel_env()
+env.reset(seed=0)
+env.step({a: np.zeros(2) for a in env.agents})
+print(time.perf_counter() - t0)
+"""
+
+
+def bench_compile() -> dict[str, float]:
+    """Import + first reset and step in a fresh process: with an empty numba cache (cold
+    compile) and again with the cache it left (cached first step) [s]."""
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for label in ("cold", "cached"):
+            res = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True,
+                                 cwd=ROOT, check=True, timeout=900)
+            out[label] = float(res.stdout.strip().splitlines()[-1])
+    return out
+
+
+def memory_probe(n_robots: int = 10_000) -> float:
+    """Peak resident memory [MiB] that stepping one world of ``n_robots`` adds to a process
+    in which everything is already compiled (numba allocates outside tracemalloc's view)."""
+    task = se.make_task(n_robots=200, init_radius=radius_for(200), max_cycles=10**9)
+    world = BatchedSwarm(task, 1)
+    world.reset([np.random.default_rng(0)])
+    world.step(np.zeros((1, 200, 2)))
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    task = se.make_task(n_robots=n_robots, init_radius=radius_for(n_robots), max_cycles=10**9)
+    world = BatchedSwarm(task, 1)
+    pol = ReferencePolicy(task)
+    obs = world.reset([np.random.default_rng(0)])
+    for _ in range(5):
+        obs = world.step(pol.act(obs)).obs
+    return (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seconds", type=float, default=3.0, help="timed seconds per row")
+    ap.add_argument("--seconds", type=float, default=3.0, help="timed seconds per row (default 3)")
     ap.add_argument("--quick", action="store_true", help="skip N = 10000 and E = 1024")
     ap.add_argument("--no-peers", action="store_true", help="do not run mpe2 / VMAS even if installed")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
+    ap.add_argument("--memory-probe", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    rows = []
+    if args.memory_probe:
+        print(memory_probe())
+        return 0
+    rows: list[dict] = []
     m = machine()
-    print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}")
+    print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}, "
+          f"numba {m['numba']} on {m['numba_threads']} threads")
+
     def add(row):
         if row:
             rows.append(row)
             sys.stderr.write(f"  measured {row['name']} N={row['n_robots']} E={row['n_worlds']}: "
                              f"{row['agent_steps_per_s']:,.0f} agent-steps/s\n")
 
-    sizes = [21, 100, 1000] + ([] if args.quick else [10000])
-    for n in sizes:
+    compile_s = bench_compile()
+    sys.stderr.write(f"  compile: cold {compile_s['cold']:.1f} s, cached {compile_s['cached']:.2f} s\n")
+    for n in [21, 100, 1000] + ([] if args.quick else [10000]):
         add(bench_core(n, 1, args.seconds))
     for e in [64, 256] + ([] if args.quick else [1024]):
         add(bench_core(21, e, args.seconds))
     add(bench_parallel_env(args.seconds))
+    if not args.quick:
+        add(bench_vec_env(args.seconds))
+        add(bench_numpy_reference(args.seconds))
     add(bench_sb3_rollout(args.seconds))
-    peers = {}
+    peers: dict[str, dict | None] = {}
     if not args.no_peers:
         from benchmarks import peers as pb
 
         peers["mpe2"] = pb.bench_mpe2(21, seconds=args.seconds)
-        peers["vmas_1"] = pb.bench_vmas(21, num_envs=1, seconds=args.seconds, torch_threads=1)
         if not args.quick:
-            peers["vmas_1024"] = max(
-                (pb.bench_vmas(21, num_envs=1024, seconds=args.seconds, torch_threads=t) for t in (1, 2)),
-                key=lambda d: d["agent_steps_per_s"] if d else -1)
+            for scen in ("dispersion", "flocking"):
+                peers[f"vmas_{scen}"] = max(
+                    (pb.bench_vmas(21, num_envs=1024, seconds=args.seconds, torch_threads=t, scenario=scen)
+                     for t in (1, 2)),
+                    key=lambda d: d["agent_steps_per_s"] if d else -1)
         for p in peers.values():
             if p:
-                rows.append({"name": p["name"], "n_robots": p["n_agents"], "n_worlds": p["n_envs"],
-                             "agent_steps_per_s": p["agent_steps_per_s"],
-                             "ms_per_step": 1e3 * p["seconds"] / p["steps"], "peak_mb": float("nan")})
-    print(f"\n| {'what':52s} | {'N':>6s} | {'E':>5s} | {'agent-steps/s':>14s} | {'ms/step':>8s} | peak MB |")
-    print(f"|{'-' * 54}|{'-' * 8}|{'-' * 7}|{'-' * 16}|{'-' * 10}|---------|")
+                threads = f", {p['torch_threads']} torch threads" if "torch_threads" in p else ""
+                add(_row(f"{p['name']}{threads}", p["n_agents"], p["n_envs"], p["steps"], p["seconds"]))
+    memory = None
+    if not args.quick:
+        res = subprocess.run([sys.executable, __file__, "--memory-probe"], capture_output=True, text=True,
+                             cwd=ROOT, check=True, timeout=900)
+        memory = float(res.stdout.strip().splitlines()[-1])
+    print(f"\n| {'what':58s} | {'N':>6s} | {'E':>5s} | {'agent-steps/s':>14s} | {'ms/step':>8s} |")
+    print(f"|{'-' * 60}|{'-' * 8}|{'-' * 7}|{'-' * 16}|{'-' * 10}|")
     for r in rows:
-        print(f"| {r['name']:52s} | {r['n_robots']:6d} | {r['n_worlds']:5d} "
-              f"| {r['agent_steps_per_s']:14,.0f} | {r['ms_per_step']:8.3f} | {r['peak_mb']:7.1f} |")
+        print(f"| {r['name']:58s} | {r['n_robots']:6d} | {r['n_worlds']:5d} "
+              f"| {r['agent_steps_per_s']:14,.0f} | {r['ms_per_step']:8.3f} |")
+    print(f"\ncompile: cold (empty numba cache) {compile_s['cold']:.1f} s; cached first step "
+          f"(import, env, reset, step) {compile_s['cached']:.2f} s")
 
     def find(name, n, e):
         for r in rows:
@@ -182,30 +277,38 @@ def main(argv=None) -> int:
         return None
 
     core = [r for r in rows if r["name"].startswith("swarm_env core")]
-    for label, pick, size in [("N (E = 1)", lambda r: r["n_worlds"] == 1, "n_robots"),
-                              ("E (N = 21)", lambda r: r["n_robots"] == 21, "n_worlds")]:
-        pts = sorted({r[size]: r for r in core if pick(r)}.values(), key=lambda r: r[size])
+    fits = {}
+    for label, pick, size in [("N", lambda r: r["n_worlds"] == 1 and r["n_robots"] >= 100, "n_robots"),
+                              ("E", lambda r: r["n_robots"] == 21, "n_worlds")]:
+        pts = sorted((r for r in core if pick(r)), key=lambda r: r[size])
         if len(pts) >= 3:
             x = np.log([r[size] for r in pts])
             y = np.log([r["ms_per_step"] for r in pts])
-            slope = np.polyfit(x, y, 1)[0]
-            tail = np.polyfit(x[-3:], y[-3:], 1)[0]
-            print(f"cost per step ~ {label.split()[0]}^{slope:.2f} over {label} = "
-                  f"{[r[size] for r in pts]} (largest three: ^{tail:.2f})")
+            fits[label] = (np.polyfit(x, y, 1)[0], np.polyfit(x[-2:], y[-2:], 1)[0], [r[size] for r in pts])
+            print(f"cost per step ~ {label}^{fits[label][0]:.2f} over {label} = {fits[label][2]} "
+                  f"(largest two: ^{fits[label][1]:.2f})")
+    if memory is not None:
+        print(f"peak memory added by one world of 10,000 robots: {memory:.1f} MiB (target < 50 MiB)")
     print("\ntargets (ratios on this machine, same process run):")
     pe = find("swarm_env ParallelEnv", 21, 1)
-    if peers.get("mpe2"):
-        print(f"  ParallelEnv N=21 / mpe2 simple_spread N=21: {pe / peers['mpe2']['agent_steps_per_s']:.1f}x "
-              "(target >= 30x)")
-    big = find("swarm_env core", 21, 1024)
-    if big and peers.get("vmas_1024"):
-        print(f"  core E=1024 x N=21 / VMAS best CPU E=1024 x N=21: "
-              f"{big / peers['vmas_1024']['agent_steps_per_s']:.2f}x (target >= 2x)")
-    huge = find("swarm_env core", 10000, 1)
-    if huge:
-        print(f"  core N=10000, E=1: {huge:,.0f} agent-steps/s (target >= 300,000)")
+    if peers.get("mpe2") and pe:
+        print(f"  ParallelEnv N=21 / mpe2 simple_spread N=21: {pe / peers['mpe2']['agent_steps_per_s']:.0f}x "
+              f"({pe:,.0f} agent-steps/s; target >= 100x)")
+    ve = find("swarm_env SwarmVecEnv", 21, 1024)
+    for scen in ("dispersion", "flocking"):
+        p = peers.get(f"vmas_{scen}")
+        if ve and p:
+            print(f"  SwarmVecEnv E=1024 x N=21 / VMAS {scen} best CPU: {ve / p['agent_steps_per_s']:.2f}x "
+                  "(target >= 4x)")
+    huge, floor = find("swarm_env core", 10000, 1), find("numpy + cKDTree", 10000, 1)
+    if huge and floor:
+        print(f"  core N=10000 / numpy + cKDTree floor N=10000: {huge / floor:.2f}x "
+              f"({huge:,.0f} agent-steps/s; "
+              "target >= 1.0x)")
     if args.json:
-        args.json.write_text(json.dumps({"machine": m, "rows": rows}, indent=1))
+        args.json.write_text(json.dumps({"machine": m, "rows": rows, "compile_s": compile_s,
+                                         "memory_mib_10000": memory,
+                                         "exponents": {k: v[:2] for k, v in fits.items()}}, indent=1))
     return 0
 
 

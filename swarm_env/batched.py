@@ -36,13 +36,11 @@ class StepResult:
         obs: observations ``(E, N, D)`` float32.
         reward: rewards ``(E, N)``.
         truncated: ``(E,)``; all robots of a world truncate together.
-        action_clipped: robots whose action left ``[-1, 1]`` and was clipped ``(E, N)``.
     """
 
     obs: np.ndarray
     reward: np.ndarray
     truncated: np.ndarray
-    action_clipped: np.ndarray
 
 
 class BatchedSwarm:
@@ -87,18 +85,19 @@ class BatchedSwarm:
         self.previous = self.state
         return self.out.obs
 
-    def step(self, action: np.ndarray) -> StepResult:
+    def step(self, action: np.ndarray, info: bool = True) -> StepResult:
         """Advance every world by one control period under ``action`` ``(E, N, 2)``.
 
-        Actions must be finite; values outside ``[-1, 1]`` are clipped and counted.
+        Actions must be finite; values outside ``[-1, 1]`` are clipped and counted. With
+        ``info=False`` the per-robot infos are not written (``out.robot`` is ``None``); the
+        world metrics always are.
         """
         if self.state is None:
             raise RuntimeError("step() called before reset()")
         self.previous = self.state
-        self.state, self.out = engine.control_period(self.task, self.state, action)
+        self.state, self.out = engine.control_period(self.task, self.state, action, info=info)
         truncated = self.state.acc[:, K.A_STEPS] >= self.task.max_cycles
-        return StepResult(self.out.obs, self.out.robot[..., K.R_REWARD], truncated,
-                          self.out.robot[..., K.R_ACT_CLIP] > 0)
+        return StepResult(self.out.obs, self.out.reward, truncated)
 
     # ------------------------------------------------------------------ readers
     def in_force(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -57,7 +57,7 @@ RK4_STEP_LIMIT = 2.0  # |h λ| allowed; RK4's real-axis stability limit is 2.785
 __all__ = [
     "STATE_DIM", "COEF_DIM", "POS", "Q", "QDOT", "Q_D", "QDOT_D", "CMD", "PHYS",
     "RK4_STEP_LIMIT",
-    "wrap", "body_rates", "wheel_speeds", "coriolis", "wheel_acc", "rk4_robot", "energy",
+    "wrap", "tanh", "cos_sin_shifted", "body_rates", "wheel_speeds", "coriolis", "wheel_acc", "rk4_robot", "energy",
     "wrap_angle", "wheel_to_body", "body_to_wheel", "coriolis_matrix", "wheel_acceleration",
     "integrate", "kinetic_energy", "clip_input", "pack_coefficients", "stiffness", "check_step",
 ]
@@ -86,6 +86,30 @@ def wheel_speeds(u_v, u_beta, r, l):
 
 
 @jit
+def tanh(x):
+    """``tanh x`` from ``expm1`` (accurate to a few ulp for every ``x``; about 3× faster than
+    libm's ``tanh``, which is the largest cost of eq. (26) on the hot path)."""
+    e = math.expm1(-2.0 * abs(x))
+    t = -e / (2.0 + e)
+    return t if x >= 0.0 else -t
+
+
+@jit
+def cos_sin_shifted(c, s, delta):
+    """``(cos(β + δ), sin(β + δ))`` from ``c = cos β``, ``s = sin β`` by the addition formulas,
+    with ``cos δ``, ``sin δ`` from their Taylor series for ``|δ| ≤ 0.1`` (error below 1e-17;
+    an RK4 stage turns the heading by ``dt · β̇``, a few hundredths of a radian) and from
+    libm beyond."""
+    if abs(delta) <= 0.1:
+        d2 = delta * delta
+        cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0))))
+        sd = delta * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0))))
+    else:
+        cd, sd = math.cos(delta), math.sin(delta)
+    return c * cd - s * sd, s * cd + c * sd
+
+
+@jit
 def coriolis(w1, w2, a4):
     """The scalar ``c`` of ``C(q̇) = c [[0, 1], [−1, 0]]``, ``c = a4 (α̇1 − α̇2)`` [kg·m²/s]."""
     return a4 * (w1 - w2)
@@ -99,8 +123,8 @@ def wheel_acc(w1, w2, u1, u2, a4, b, f, i11, i12, eps_f):
     with ``[M+J]⁻¹ = [[i11, i12], [i12, i11]]``.
     """
     c = coriolis(w1, w2, a4)
-    rhs1 = u1 - b * w1 - f * math.tanh(w1 / eps_f) - c * w2
-    rhs2 = u2 - b * w2 - f * math.tanh(w2 / eps_f) + c * w1
+    rhs1 = u1 - b * w1 - f * tanh(w1 / eps_f) - c * w2
+    rhs2 = u2 - b * w2 - f * tanh(w2 / eps_f) + c * w1
     return i11 * rhs1 + i12 * rhs2, i11 * rhs2 + i12 * rhs1
 
 
@@ -117,6 +141,7 @@ def rk4_robot(x, y, beta, q1, q2, w1, w2, u1, u2, a4, b, f, i11, i12, r, l, eps_
     sixth = dt / 6.0
     kv = 0.5 * r
     kb = r / (2.0 * l)
+    cb, sb = math.cos(beta), math.sin(beta)
     for _ in range(n_steps):
         w11, w12 = w1, w2
         a11, a12 = wheel_acc(w11, w12, u1, u2, a4, b, f, i11, i12, eps_f)
@@ -128,13 +153,16 @@ def rk4_robot(x, y, beta, q1, q2, w1, w2, u1, u2, a4, b, f, i11, i12, r, l, eps_
         a41, a42 = wheel_acc(w41, w42, u1, u2, a4, b, f, i11, i12, eps_f)
         v1, v2, v3, v4 = kv * (w11 + w12), kv * (w21 + w22), kv * (w31 + w32), kv * (w41 + w42)
         d1, d2, d3, d4 = kb * (w11 - w12), kb * (w21 - w22), kb * (w31 - w32), kb * (w41 - w42)
-        b2 = beta + half * d1
-        b3 = beta + half * d2
-        b4 = beta + dt * d3
+        # the stage headings β, β + h/2·d1, β + h/2·d2, β + h·d3 (cosines by addition)
+        c2, s2 = cos_sin_shifted(cb, sb, half * d1)
+        c3, s3 = cos_sin_shifted(cb, sb, half * d2)
+        c4, s4 = cos_sin_shifted(cb, sb, dt * d3)
         vw1, vw2, vw3, vw4 = v1 * 1.0, v2 * 2.0, v3 * 2.0, v4 * 1.0
-        x = x + sixth * (vw1 * math.cos(beta) + vw2 * math.cos(b2) + vw3 * math.cos(b3) + vw4 * math.cos(b4))
-        y = y + sixth * (vw1 * math.sin(beta) + vw2 * math.sin(b2) + vw3 * math.sin(b3) + vw4 * math.sin(b4))
-        beta = beta + sixth * (d1 * 1.0 + d2 * 2.0 + d3 * 2.0 + d4 * 1.0)
+        x = x + sixth * (vw1 * cb + vw2 * c2 + vw3 * c3 + vw4 * c4)
+        y = y + sixth * (vw1 * sb + vw2 * s2 + vw3 * s3 + vw4 * s4)
+        turn = sixth * (d1 * 1.0 + d2 * 2.0 + d3 * 2.0 + d4 * 1.0)
+        beta = beta + turn
+        cb, sb = cos_sin_shifted(cb, sb, turn)
         q1 = q1 + sixth * (w11 + 2.0 * (w21 + w31) + w41)
         q2 = q2 + sixth * (w12 + 2.0 * (w22 + w32) + w42)
         w1 = w11 + sixth * (a11 + 2.0 * (a21 + a31) + a41)

@@ -16,6 +16,7 @@ a single world seeded alike.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,7 +27,7 @@ from . import kernel as K
 from .dynamics import CMD, POS, Q_D, QDOT, QDOT_D, STATE_DIM, Q, check_step, pack_coefficients
 from .metrics import EDGE_BAND, convergence_tolerance
 from .observation import ObsLayout
-from .sensing import ALL_PAIRS_MAX_N, contact_capacity, sensing_params
+from .sensing import ALL_PAIRS_MAX_N, empty_contacts, sensing_params
 
 __all__ = [
     "Engine", "SwarmState", "PeriodOutput", "sample_positions", "initial_state", "reset",
@@ -48,8 +49,8 @@ class SwarmState:
         x: robot state ``(E, N, STATE_DIM)``: pose, wheels, desired wheel angles and
             speeds, the command in force (columns of :mod:`swarm_env.dynamics`).
         coef: per-robot coefficients of eq. (26) ``(E, N, COEF_DIM)`` (randomised at reset).
-        contacts: each robot's contact partners, ``-1`` padded ``(E, N, C)`` int32 (for
-            collision onsets).
+        contacts: each robot's contact partners ``(E, N, C)`` int64, for collision onsets
+            (:func:`swarm_env.sensing.partner_sets` reads them).
         acc: running metrics of each world ``(E, len(kernel.ACC_COLUMNS))`` (steps first).
         keys: noise key of each world ``(E,)`` uint64.
     """
@@ -112,21 +113,20 @@ class PeriodOutput:
 
     Attributes:
         obs: observations ``(E, N, D)`` float32 (empty ``D = 0`` when not asked for).
-        robot: per-robot quantities ``(E, N, len(kernel.ROBOT_COLUMNS))``, read with :meth:`column`.
+        reward: rewards ``(E, N)`` (0 after a reset).
+        robot: per-robot quantities ``(E, N, len(kernel.ROBOT_COLUMNS))``, read with
+            :meth:`column`; ``None`` when not asked for (``info=False``).
         world: per-world metrics ``(E, len(kernel.WORLD_COLUMNS))``, read with :meth:`world_info`.
     """
 
     obs: np.ndarray
-    robot: np.ndarray
+    reward: np.ndarray
+    robot: np.ndarray | None
     world: np.ndarray
 
     def column(self, name: str) -> np.ndarray:
         """One per-robot quantity ``(E, N)`` by its name in :data:`kernel.ROBOT_COLUMNS`."""
         return self.robot[..., K.ROBOT_COLUMNS.index(name)]
-
-    @property
-    def reward(self) -> np.ndarray:
-        return self.robot[..., K.R_REWARD]
 
     @property
     def e_delta(self) -> np.ndarray:
@@ -152,7 +152,7 @@ class Engine:
     Attributes:
         P, I: the float and int parameter vectors of :mod:`swarm_env.kernel`.
         layout: the observation layout.
-        capacity: contact partners stored per robot.
+        capacity: slots of a robot's contact record.
     """
 
     def __init__(self, task: Any):
@@ -186,27 +186,34 @@ class Engine:
                           (K.I_O_MASK, "neighbour_mask")):
             I[idx] = L.start(name)
         I[K.I_OBS_DIM] = L.size
-        self.P, self.I = P, I
-        self.I_no_obs = I.copy()
-        self.I_no_obs[K.I_OBS_DIM] = 0
+        I[K.I_INFO] = 1
+        self.P = P
+        self._I = {}
+        for observe in (False, True):
+            for info in (False, True):
+                v = I.copy()
+                v[K.I_OBS_DIM] = L.size if observe else 0
+                v[K.I_INFO] = int(info)
+                self._I[observe, info] = v
+        self.I = self._I[True, True]
         self.mode = K.MODE_TORQUE if task.action_level == "torque" else K.MODE_VELOCITY
-        self.capacity = contact_capacity(self.n)
+        self.capacity = empty_contacts(1, self.n).shape[-1]
 
     def run(self, mode: int, advance: bool, state: SwarmState, action: np.ndarray,
-            observe: bool = True) -> tuple[SwarmState, PeriodOutput]:
+            observe: bool = True, info: bool = True) -> tuple[SwarmState, PeriodOutput]:
         """One compiled call: a period (``advance``) or a reset's sensing and command."""
         E, N = state.x.shape[:2]
         x_out = np.empty_like(state.x)
         contacts_out = np.empty_like(state.contacts)
         acc_out = np.empty_like(state.acc)
-        D = self.layout.size if observe else 0
-        obs = np.empty((E, N, D), dtype=np.float32)
-        robot = np.empty((E, N, K.ROBOT_DIM))
+        obs = np.empty((E, N, self.layout.size if observe else 0), dtype=np.float32)
+        reward = np.empty((E, N))
+        robot = np.empty((E, N, K.ROBOT_DIM) if info else (1, 1, K.ROBOT_DIM))
         world = np.empty((E, K.WORLD_DIM))
         L = self.layout
         args = (mode, advance, state.x, state.coef, action, state.contacts, state.acc, state.keys, self.P,
-                self.I if observe else self.I_no_obs, L.entry_scale, L.entry_low, L.entry_high, x_out,
-                contacts_out, acc_out, obs, robot, world)
+                self._I[observe, info], L.entry_scale, L.entry_low, L.entry_high, x_out, contacts_out,
+                acc_out, obs, reward, robot, world)
         threads = numba.get_num_threads()
         if E * N <= SERIAL_MAX_AGENTS or threads == 1:
             K.run_serial(*args)
@@ -215,7 +222,7 @@ class Engine:
         else:
             K.run_robots(*args)
         new = SwarmState(x=x_out, coef=state.coef, contacts=contacts_out, acc=acc_out, keys=state.keys)
-        return new, PeriodOutput(obs=obs, robot=robot, world=world)
+        return new, PeriodOutput(obs=obs, reward=reward, robot=robot if info else None, world=world)
 
 
 _NO_ACTION = np.zeros((1, 1, 2))
@@ -298,22 +305,21 @@ def initial_state(task: Any, rngs: list[np.random.Generator], positions: np.ndar
     acc = np.zeros((E, K.ACC_DIM))
     acc[:, K.A_MIN_DIST] = np.inf
     acc[:, K.A_CONVERGED] = np.nan
-    cap = contact_capacity(N)
-    contacts = np.full((E, N, cap), -1, np.int32)
+    contacts = empty_contacts(E, N)
     return SwarmState(x=x, coef=pack_coefficients(coef, (E, N)), contacts=contacts, acc=acc, keys=keys)
 
 
-def reset(task: Any, state: SwarmState, *, reference: bool = False,
-          observe: bool = True) -> tuple[SwarmState, PeriodOutput]:
+def reset(task: Any, state: SwarmState, *, reference: bool = False, observe: bool = True,
+          info: bool = True) -> tuple[SwarmState, PeriodOutput]:
     """Sense the initial swarm and, at the torque level or for the reference controller,
     set the first DPD command; returns the state and the first observations."""
     eng = task.engine
     mode = K.MODE_REFERENCE if reference else eng.mode
-    return eng.run(mode, False, state, _NO_ACTION, observe)
+    return eng.run(mode, False, state, _NO_ACTION, observe, info)
 
 
-def control_period(task: Any, state: SwarmState, action: np.ndarray | None = None, *,
-                   observe: bool = True) -> tuple[SwarmState, PeriodOutput]:
+def control_period(task: Any, state: SwarmState, action: np.ndarray | None = None, *, observe: bool = True,
+                   info: bool = True) -> tuple[SwarmState, PeriodOutput]:
     """Advance every world by one control period (the module docstring).
 
     Args:
@@ -323,15 +329,16 @@ def control_period(task: Any, state: SwarmState, action: np.ndarray | None = Non
             ``[-1, 1]`` are clipped and counted), or ``None`` for the paper's controller
             (DPD and PD inside, the reference of :func:`swarm_env.sim.simulate`).
         observe: write observations (skip them for the simulator).
+        info: write the per-robot infos ``output.robot`` (skip them in training).
     """
     eng = task.engine
     if action is None:
-        return eng.run(K.MODE_REFERENCE, True, state, _NO_ACTION, observe)
+        return eng.run(K.MODE_REFERENCE, True, state, _NO_ACTION, observe, info)
     a = np.asarray(action, dtype=np.float64)
     E, N = state.x.shape[:2]
     if a.shape != (E, N, 2):
         raise ValueError(f"actions must have shape {(E, N, 2)}, got {a.shape}")
-    if not np.isfinite(a).all():
+    if not math.isfinite(a.sum()) and not np.isfinite(a).all():  # one call when all is well
         w, i = np.argwhere(~np.all(np.isfinite(a), axis=-1))[0]
         raise ValueError(f"action of robot_{i} (world {w}) is not finite: {a[w, i].tolist()}")
-    return eng.run(eng.mode, True, state, np.ascontiguousarray(a), observe)
+    return eng.run(eng.mode, True, state, np.ascontiguousarray(a), observe, info)

@@ -90,8 +90,8 @@ P_DIM = 35
 P_SENSING = slice(P_DELTA, P_BAND + 1)  # the sensing vector ``sp`` of swarm_env.sensing
 # int parameters I
 (I_SUBSTEPS, I_K, I_GRID, I_NOISY, I_O_ET, I_O_W, I_O_WD, I_O_CMD, I_O_EV, I_O_PSI, I_O_NB,
- I_O_MASK, I_OBS_DIM) = range(13)
-I_DIM = 13
+ I_O_MASK, I_OBS_DIM, I_INFO) = range(14)
+I_DIM = 14
 
 # per-robot info columns (robot)
 ROBOT_COLUMNS = (
@@ -120,9 +120,9 @@ WORLD_COLUMNS = (
  W_RMSE_SPEED, W_RMSE_ANGLE, W_EFFORT, W_CLIP_ACT, W_CLIP_VOLT, W_RG) = range(15)
 WORLD_DIM = 15
 
-# per-robot scratch of phase A
-(T_SE1, T_SE2, T_AE1, T_AE2, T_ASQ) = range(5)
-SCRATCH_DIM = 5
+# per-robot scratch of one world (work space, never returned)
+(T_SE1, T_SE2, T_AE1, T_AE2, T_ASQ, T_ACT_CLIP, T_VOLT_CLIP, T_U1, T_U2, T_E_DELTA) = range(10)
+SCRATCH_DIM = 10
 
 
 @jit
@@ -136,56 +136,52 @@ def _clip1(v):
 
 
 @jit
-def _act(mode, advance_, w, i, x_in, x, coef, act, P, I, rinfo, scratch):
-    """Phase A for robot ``i`` of world ``w``: input stage, voltage limit, RK4 of eq. (26)."""
-    for col in range(x.shape[2]):
-        x[w, i, col] = x_in[w, i, col]
-    if not advance_:
-        rinfo[w, i, R_ACT_CLIP] = 0.0
-        rinfo[w, i, R_VOLT_CLIP] = 0.0
-        rinfo[w, i, R_U1] = 0.0
-        rinfo[w, i, R_U2] = 0.0
-        for col in range(SCRATCH_DIM):
-            scratch[i, col] = 0.0
-        return
-    a1 = a2 = 0.0
-    act_clipped = False
-    if mode != MODE_REFERENCE:  # (the reference mode passes no action array of full shape)
-        a1, c1 = _clip1(act[w, i, 0])
-        a2, c2 = _clip1(act[w, i, 1])
-        act_clipped = c1 or c2
-    u_max = coef[w, i, C_UPV] * P[P_V_MAX_VOLT]
-    r, l = P[P_R], P[P_L]
-    if mode == MODE_TORQUE:
-        u1, u2 = a1 * u_max, a2 * u_max  # V = a V_max, u = K_M / (r_k R) V (26)
-    else:
-        if mode == MODE_VELOCITY:
-            v, b = shape(a1 * P[P_V_MAX], a2 * P[P_BD_MAX], x[w, i, UV], P[P_V_MAX], P[P_ACC_MAX],
-                         P[P_PERIOD], P[P_WS_MAX], r, l)
-            x[w, i, UV], x[w, i, UB] = v, b
-            x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2] = advance(
-                x[w, i, QD1], x[w, i, QD2], x[w, i, Q1], x[w, i, Q2], v, b, r, l, P[P_PERIOD], P[P_ET_MAX])
-        u1, u2 = pd(x[w, i, QD1] - x[w, i, Q1], x[w, i, QD2] - x[w, i, Q2], x[w, i, W1], x[w, i, W2],
-                    P[P_K_P], P[P_K_D])
-    v1 = min(max(u1, -u_max), u_max)
-    v2 = min(max(u2, -u_max), u_max)
-    volt_clipped = v1 != u1 or v2 != u2
-    # the desired values in force during the period
-    qd1, qd2, wd1, wd2 = x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2]
-    (x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2], x[w, i, W1],
-     x[w, i, W2]) = rk4_robot(x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2], x[w, i, W1],
-                              x[w, i, W2], v1, v2, coef[w, i, C_A4], coef[w, i, C_B], coef[w, i, C_F],
-                              coef[w, i, C_INV11], coef[w, i, C_INV12], r, l, P[P_EPS_F], P[P_DT],
-                              I[I_SUBSTEPS])
-    scratch[i, T_SE1] = wd1 - x[w, i, W1]
-    scratch[i, T_SE2] = wd2 - x[w, i, W2]
-    scratch[i, T_AE1] = qd1 - x[w, i, Q1]
-    scratch[i, T_AE2] = qd2 - x[w, i, Q2]
-    scratch[i, T_ASQ] = a1 * a1 + a2 * a2 if mode != MODE_REFERENCE else 0.0
-    rinfo[w, i, R_ACT_CLIP] = 1.0 if act_clipped else 0.0
-    rinfo[w, i, R_VOLT_CLIP] = 1.0 if volt_clipped else 0.0
-    rinfo[w, i, R_U1] = v1
-    rinfo[w, i, R_U2] = v2
+def _act(mode, advance_, w, i, x_in, x, coef, act, P, I, scratch):
+    """Phase A for robot ``i`` of world ``w``: input stage, voltage limit, RK4 of eq. (26).
+
+    The robot's state is read into locals once and written back once (every array may
+    alias every other for the compiler, so repeated element access would not be kept in
+    registers)."""
+    px, py, beta, q1, q2, w1, w2 = (x_in[w, i, X], x_in[w, i, Y], x_in[w, i, BETA], x_in[w, i, Q1],
+                                    x_in[w, i, Q2], x_in[w, i, W1], x_in[w, i, W2])
+    qd1, qd2, wd1, wd2, uv, ub = (x_in[w, i, QD1], x_in[w, i, QD2], x_in[w, i, WD1], x_in[w, i, WD2],
+                                  x_in[w, i, UV], x_in[w, i, UB])
+    a1 = a2 = v1 = v2 = 0.0
+    act_clipped = volt_clipped = False
+    se1 = se2 = ae1 = ae2 = 0.0
+    if advance_:
+        if mode != MODE_REFERENCE:  # (the reference mode passes no action array of full shape)
+            a1, c1 = _clip1(act[w, i, 0])
+            a2, c2 = _clip1(act[w, i, 1])
+            act_clipped = c1 or c2
+        u_max = coef[w, i, C_UPV] * P[P_V_MAX_VOLT]
+        r, l = P[P_R], P[P_L]
+        if mode == MODE_TORQUE:
+            u1, u2 = a1 * u_max, a2 * u_max  # V = a V_max, u = K_M / (r_k R) V (26)
+        else:
+            if mode == MODE_VELOCITY:
+                uv, ub = shape(a1 * P[P_V_MAX], a2 * P[P_BD_MAX], uv, P[P_V_MAX], P[P_ACC_MAX], P[P_PERIOD],
+                               P[P_WS_MAX], r, l)
+                qd1, qd2, wd1, wd2 = advance(qd1, qd2, q1, q2, uv, ub, r, l, P[P_PERIOD], P[P_ET_MAX])
+            u1, u2 = pd(qd1 - q1, qd2 - q2, w1, w2, P[P_K_P], P[P_K_D])
+        v1 = min(max(u1, -u_max), u_max)
+        v2 = min(max(u2, -u_max), u_max)
+        volt_clipped = v1 != u1 or v2 != u2
+        px, py, beta, q1, q2, w1, w2 = rk4_robot(px, py, beta, q1, q2, w1, w2, v1, v2, coef[w, i, C_A4],
+                                                 coef[w, i, C_B], coef[w, i, C_F], coef[w, i, C_INV11],
+                                                 coef[w, i, C_INV12], r, l, P[P_EPS_F], P[P_DT],
+                                                 I[I_SUBSTEPS])
+        # errors against the desired values in force during the period
+        se1, se2, ae1, ae2 = wd1 - w1, wd2 - w2, qd1 - q1, qd2 - q2
+    x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2], x[w, i, W1], x[w, i, W2] = (
+        px, py, beta, q1, q2, w1, w2)
+    x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2], x[w, i, UV], x[w, i, UB] = (
+        qd1, qd2, wd1, wd2, uv, ub)
+    scratch[i, T_SE1], scratch[i, T_SE2], scratch[i, T_AE1], scratch[i, T_AE2] = se1, se2, ae1, ae2
+    scratch[i, T_ASQ] = a1 * a1 + a2 * a2
+    scratch[i, T_ACT_CLIP] = 1.0 if act_clipped else 0.0
+    scratch[i, T_VOLT_CLIP] = 1.0 if volt_clipped else 0.0
+    scratch[i, T_U1], scratch[i, T_U2] = v1, v2
 
 
 @jit
@@ -195,33 +191,36 @@ def _encode(obs, w, i, o, value, scale, lo, hi):
 
 
 @jit
-def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi, obs, rinfo, scratch):
+def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi, obs, reward, rinfo, scratch):
     """Phase C for robot ``i`` of world ``w``: stage 1 (DPD) for the next period, the
-    observation, the reward terms and the robot's infos."""
-    beta = x[w, i, BETA]
-    e_delta, psi = polar(sensed[i, S_EX], sensed[i, S_EY], beta)  # (5)
+    observation, the reward and, if asked (``I_INFO``), the robot's infos."""
+    beta, q1, q2, w1, w2 = x[w, i, BETA], x[w, i, Q1], x[w, i, Q2], x[w, i, W1], x[w, i, W2]
+    qd1, qd2, wd1, wd2 = x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2]
+    uv, ub = x[w, i, UV], x[w, i, UB]
+    ex, ey = sensed[i, S_EX], sensed[i, S_EY]
+    contacts, count = sensed[i, S_CONTACTS], sensed[i, S_COUNT]
+    e_delta, psi = polar(ex, ey, beta)  # (5)
     r, l = P[P_R], P[P_L]
     if mode != MODE_VELOCITY:
         raw_v, raw_b = dpd(e_delta, psi, P[P_K_DP], P[P_K_DD], P[P_LAM], P[P_EPS_P])  # (14), (16)
-        v, b = shape(raw_v, raw_b, x[w, i, UV], P[P_V_MAX], P[P_ACC_MAX], P[P_PERIOD], P[P_WS_MAX], r, l)
-        x[w, i, UV], x[w, i, UB] = v, b
-        x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2] = advance(
-            x[w, i, QD1], x[w, i, QD2], x[w, i, Q1], x[w, i, Q2], v, b, r, l, P[P_PERIOD], P[P_ET_MAX])
+        uv, ub = shape(raw_v, raw_b, uv, P[P_V_MAX], P[P_ACC_MAX], P[P_PERIOD], P[P_WS_MAX], r, l)
+        qd1, qd2, wd1, wd2 = advance(qd1, qd2, q1, q2, uv, ub, r, l, P[P_PERIOD], P[P_ET_MAX])
+        x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2], x[w, i, UV], x[w, i, UB] = (
+            qd1, qd2, wd1, wd2, uv, ub)
     if I[I_OBS_DIM] > 0:  # the observation, robot frame (swarm_env.observation.ObsLayout)
         c, s = math.cos(beta), math.sin(beta)
         o = I[I_O_ET]
-        _encode(obs, w, i, o, x[w, i, QD1] - x[w, i, Q1], scale, lo, hi)
-        _encode(obs, w, i, o + 1, x[w, i, QD2] - x[w, i, Q2], scale, lo, hi)
+        _encode(obs, w, i, o, qd1 - q1, scale, lo, hi)
+        _encode(obs, w, i, o + 1, qd2 - q2, scale, lo, hi)
         o = I[I_O_W]
-        _encode(obs, w, i, o, x[w, i, W1], scale, lo, hi)
-        _encode(obs, w, i, o + 1, x[w, i, W2], scale, lo, hi)
+        _encode(obs, w, i, o, w1, scale, lo, hi)
+        _encode(obs, w, i, o + 1, w2, scale, lo, hi)
         o = I[I_O_WD]
-        _encode(obs, w, i, o, x[w, i, WD1], scale, lo, hi)
-        _encode(obs, w, i, o + 1, x[w, i, WD2], scale, lo, hi)
+        _encode(obs, w, i, o, wd1, scale, lo, hi)
+        _encode(obs, w, i, o + 1, wd2, scale, lo, hi)
         o = I[I_O_CMD]
-        _encode(obs, w, i, o, x[w, i, UV], scale, lo, hi)
-        _encode(obs, w, i, o + 1, x[w, i, UB], scale, lo, hi)
-        ex, ey = sensed[i, S_EX], sensed[i, S_EY]
+        _encode(obs, w, i, o, uv, scale, lo, hi)
+        _encode(obs, w, i, o + 1, ub, scale, lo, hi)
         o = I[I_O_EV]
         _encode(obs, w, i, o, c * ex + s * ey, scale, lo, hi)
         _encode(obs, w, i, o + 1, -s * ex + c * ey, scale, lo, hi)
@@ -238,38 +237,45 @@ def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi,
                 obs[w, i, o + 2 * q] = np.float32(0.0)
                 obs[w, i, o + 2 * q + 1] = np.float32(0.0)
                 obs[w, i, m + q] = np.float32(0.0)
+    se1, se2 = scratch[i, T_SE1], scratch[i, T_SE2]
     # rewards (swarm_env.rewards), zero at a reset
     if not advance_:
         t0 = t1 = t2 = t3 = 0.0
     elif mode == MODE_VELOCITY:
-        t0, t1, t2, t3 = velocity_terms(e_delta, sensed[i, S_CONTACTS], sensed[i, S_COUNT],
-                                        scratch[i, T_ASQ], P[P_SR], P[P_W_FORM], P[P_W_COLL],
-                                        P[P_W_ISO], P[P_W_ACT])
+        t0, t1, t2, t3 = velocity_terms(e_delta, contacts, count, scratch[i, T_ASQ], P[P_SR], P[P_W_FORM],
+                                        P[P_W_COLL], P[P_W_ISO], P[P_W_ACT])
     else:
-        t0, t1, t2, t3 = torque_terms(scratch[i, T_SE1], scratch[i, T_SE2], scratch[i, T_AE1],
-                                      scratch[i, T_AE2], scratch[i, T_ASQ], P[P_W_SPEED],
-                                      P[P_SPEED_SCALE], P[P_W_ANGLE], P[P_ANGLE_SCALE], P[P_W_EFFORT])
-    v_a, beta_dot = body_rates(x[w, i, W1], x[w, i, W2], r, l)
-    se1, se2 = scratch[i, T_SE1], scratch[i, T_SE2]
+        t0, t1, t2, t3 = torque_terms(se1, se2, scratch[i, T_AE1], scratch[i, T_AE2], scratch[i, T_ASQ],
+                                      P[P_W_SPEED], P[P_SPEED_SCALE], P[P_W_ANGLE], P[P_ANGLE_SCALE],
+                                      P[P_W_EFFORT])
+    reward[w, i] = 0.0 + t0 + t1 + t2 + t3
+    scratch[i, T_E_DELTA] = e_delta
+    if I[I_INFO] == 0:
+        return
+    v_a, beta_dot = body_rates(w1, w2, r, l)
     rinfo[w, i, R_E_DELTA] = e_delta
     rinfo[w, i, R_PSI] = psi
     rinfo[w, i, R_LYAP] = lyapunov(e_delta, psi)
     rinfo[w, i, R_N_NEIGH] = sensed[i, S_TRUE]
-    rinfo[w, i, R_CONTACTS] = sensed[i, S_CONTACTS]
+    rinfo[w, i, R_CONTACTS] = contacts
     rinfo[w, i, R_V_A] = v_a
     rinfo[w, i, R_BETA_DOT] = beta_dot
     rinfo[w, i, R_SPEED_ERR] = math.sqrt(se1 * se1 + se2 * se2)
-    rinfo[w, i, R_REWARD] = 0.0 + t0 + t1 + t2 + t3
+    rinfo[w, i, R_REWARD] = reward[w, i]
+    rinfo[w, i, R_ACT_CLIP] = scratch[i, T_ACT_CLIP]
+    rinfo[w, i, R_VOLT_CLIP] = scratch[i, T_VOLT_CLIP]
+    rinfo[w, i, R_U1] = scratch[i, T_U1]
+    rinfo[w, i, R_U2] = scratch[i, T_U2]
     rinfo[w, i, R_T0] = t0
     rinfo[w, i, R_T1] = t1
     rinfo[w, i, R_T2] = t2
     rinfo[w, i, R_T3] = t3
-    rinfo[w, i, R_SENSED] = sensed[i, S_COUNT]
+    rinfo[w, i, R_SENSED] = count
     rinfo[w, i, R_MIN_DIST] = sensed[i, S_MIN_DIST]
 
 
 @jit
-def _summarise(advance_, w, x, sensed, scratch, rinfo, acc_in, acc, world, P):
+def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P):
     """Phase D for world ``w``: the running metrics (``acc``) and the world infos."""
     n = x.shape[1]
     for col in range(acc.shape[1]):
@@ -284,12 +290,12 @@ def _summarise(advance_, w, x, sensed, scratch, rinfo, acc_in, acc, world, P):
     for i in range(n):
         se += scratch[i, T_SE1] * scratch[i, T_SE1] + scratch[i, T_SE2] * scratch[i, T_SE2]
         ae += scratch[i, T_AE1] * scratch[i, T_AE1] + scratch[i, T_AE2] * scratch[i, T_AE2]
-        eff += rinfo[w, i, R_U1] * rinfo[w, i, R_U1] + rinfo[w, i, R_U2] * rinfo[w, i, R_U2]
-        clip_a += rinfo[w, i, R_ACT_CLIP]
-        clip_v += rinfo[w, i, R_VOLT_CLIP]
+        eff += scratch[i, T_U1] * scratch[i, T_U1] + scratch[i, T_U2] * scratch[i, T_U2]
+        clip_a += scratch[i, T_ACT_CLIP]
+        clip_v += scratch[i, T_VOLT_CLIP]
         onsets += sensed[i, S_ONSETS]
         d_min = min(d_min, sensed[i, S_MIN_DIST])
-        e_max = max(e_max, rinfo[w, i, R_E_DELTA])
+        e_max = max(e_max, scratch[i, T_E_DELTA])
         n_edges += sensed[i, S_TRUE]
         edge_err += sensed[i, S_EDGE_ERR]
         edge_ok += sensed[i, S_EDGE_OK]
@@ -339,12 +345,12 @@ def _summarise(advance_, w, x, sensed, scratch, rinfo, acc_in, acc, world, P):
 
 @jit
 def _world(w, mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-           x_out, contacts_out, acc_out, obs, rinfo, world, scratch, sensed, near, dist):
+           x_out, contacts_out, acc_out, obs, reward, rinfo, world, scratch, sensed, near, dist):
     """Phases A-D for world ``w``, serially; ``scratch``, ``sensed``, ``near`` are one world's
     work space (``(N, ...)``, reused from world to world; ``dist`` ``(N, N)`` for all pairs)."""
     n = x_in.shape[1]
     for i in range(n):
-        _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, rinfo, scratch)
+        _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
     use_grid = I[I_GRID] != 0
     if use_grid:
         geom, start, items = build_grid(x_out, w, P[P_REACH])
@@ -357,8 +363,9 @@ def _world(w, mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, 
     for i in range(n):
         n_near = sense_robot(w, i, x_out, use_grid, geom, start, items, dist, sp, noisy, keys[w], step,
                              sensed, near, I[I_K], contacts_in, contacts_out)
-        _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, rinfo, scratch)
-    _summarise(advance_, w, x_out, sensed, scratch, rinfo, acc_in, acc_out, world, P)
+        _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, reward, rinfo,
+                 scratch)
+    _summarise(advance_, w, x_out, sensed, scratch, acc_in, acc_out, world, P)
 
 
 @jit
@@ -370,17 +377,17 @@ def _workspace(n, k, use_grid):
 
 @jit
 def run_serial(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-               x_out, contacts_out, acc_out, obs, rinfo, world):
+               x_out, contacts_out, acc_out, obs, reward, rinfo, world):
     """Every world, one after another, on the calling thread."""
     scratch, sensed, near, dist = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0)
     for w in range(x_in.shape[0]):
         _world(w, mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-               x_out, contacts_out, acc_out, obs, rinfo, world, scratch, sensed, near, dist)
+               x_out, contacts_out, acc_out, obs, reward, rinfo, world, scratch, sensed, near, dist)
 
 
 @pjit
 def run_worlds(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-               x_out, contacts_out, acc_out, obs, rinfo, world, n_chunks):
+               x_out, contacts_out, acc_out, obs, reward, rinfo, world, n_chunks):
     """Worlds in parallel threads (many small worlds): ``n_chunks`` contiguous blocks of
     worlds, each with its own work space."""
     E = x_in.shape[0]
@@ -388,12 +395,12 @@ def run_worlds(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I,
         scratch, sensed, near, dist = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0)
         for w in range(c * E // n_chunks, (c + 1) * E // n_chunks):
             _world(w, mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-                   x_out, contacts_out, acc_out, obs, rinfo, world, scratch, sensed, near, dist)
+                   x_out, contacts_out, acc_out, obs, reward, rinfo, world, scratch, sensed, near, dist)
 
 
 @pjit
 def run_robots(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-               x_out, contacts_out, acc_out, obs, rinfo, world):
+               x_out, contacts_out, acc_out, obs, reward, rinfo, world):
     """Robots of each world in parallel threads (few large worlds): the phases of
     :func:`_world`, with the grid built serially between them."""
     n = x_in.shape[1]
@@ -403,7 +410,7 @@ def run_robots(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I,
     scratch, sensed, near, dist = _workspace(n, I[I_K], use_grid)
     for w in range(x_in.shape[0]):
         for i in prange(n):
-            _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, rinfo, scratch)
+            _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
         if use_grid:
             geom, start, items = build_grid(x_out, w, P[P_REACH])
         else:
@@ -414,6 +421,6 @@ def run_robots(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I,
         for i in prange(n):
             n_near = sense_robot(w, i, x_out, use_grid, geom, start, items, dist, sp, noisy, key, step,
                                  sensed, near, I[I_K], contacts_in, contacts_out)
-            _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, rinfo,
-                     scratch)
-        _summarise(advance_, w, x_out, sensed, scratch, rinfo, acc_in, acc_out, world, P)
+            _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, reward,
+                     rinfo, scratch)
+        _summarise(advance_, w, x_out, sensed, scratch, acc_in, acc_out, world, P)

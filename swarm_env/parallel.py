@@ -85,6 +85,10 @@ class SwarmParallelEnv(ParallelEnv):
         from .kernel import WORLD_COLUMNS
 
         self._world_keys = WORLD_COLUMNS
+        # a robot's info dict from its row of values and the shared swarm dict, as one dict
+        # display (twice as fast as dict(zip(...)) on this hot path)
+        body = ", ".join(f"{k!r}: row[{c}]" for c, k in enumerate(self.world.info_keys))
+        self._robot_info = eval(f"lambda row, swarm: {{{body}, 'swarm': swarm}}", {})  # noqa: S307
         self.layout = self.world.layout
         n = self.task.config.n
         self.possible_agents = [f"robot_{i}" for i in range(n)]
@@ -208,17 +212,14 @@ class SwarmParallelEnv(ParallelEnv):
         # NaN (not converged yet, no edges) and inf (no robot within reach) are reported as
         # None: comparable by PettingZoo's seed test and JSON-ready
         w = self.world
-        world = {k: (v if math.isfinite(v) else None)
-                 for k, v in zip(self._world_keys, w.out.world[0].tolist(), strict=True)}
-        # one tolist() for all robots and quantities, then plain Python
-        rows = w.out.robot[0][:, w.info_cols].tolist()
-        keys = w.info_keys
-        out = {}
-        for a, row in zip(self.possible_agents, rows, strict=True):
-            d = dict(zip(keys, row, strict=True))
-            d["swarm"] = world
-            out[a] = d
-        return out
+        world = dict(zip(self._world_keys, w.out.world[0].tolist(), strict=True))
+        for k, v in world.items():
+            if not math.isfinite(v):
+                world[k] = None
+        # one tolist() for all robots and quantities, then one dict display per robot
+        make = self._robot_info
+        return {a: make(row, world) for a, row in
+                zip(self.possible_agents, w.out.robot[0][:, w.info_cols].tolist(), strict=True)}
 
     def _get_renderer(self):
         if self._renderer is None:

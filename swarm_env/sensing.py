@@ -38,7 +38,7 @@ from ._jit import jit
 __all__ = [
     "Sensed", "sense", "ALL_PAIRS_MAX_N", "METHODS",
     "S_EX", "S_EY", "S_COUNT", "S_TRUE", "S_EDGE_ERR", "S_EDGE_OK", "S_MIN_DIST", "S_CONTACTS",
-    "S_ONSETS", "SENSED_DIM",
+    "S_ONSETS", "SENSED_DIM", "contact_capacity", "empty_contacts", "partner_sets",
 ]
 
 ALL_PAIRS_MAX_N = 64  # "auto" visits all pairs up to this many robots per world, else a grid
@@ -152,12 +152,16 @@ def sense_robot(w, i, x, use_grid, geom, start, items, dist, sp, noisy, key, ste
     ``dist`` (the same arithmetic). It writes its sensed row ``sensed[w, i]`` (columns
     ``S_*``), its K nearest measured neighbours ``near[w, i]`` (``(K, 3)``: measured
     distance, dx, dy in the world frame; nearest first; ties keep the earlier visit) and
-    its contact list ``new[w, i]`` (``-1`` padded), and returns the number of filled
-    nearest slots. Contact onsets (a pair ``i < j`` in contact now that was not in
-    ``prev[w, i]``) are counted in ``S_ONSETS``.
+    its contacts ``new[w, i]`` (:func:`empty_contacts`: a bit mask for up to 64 robots, else
+    a ``-1`` padded list), and returns the number of filled nearest slots. Contact onsets
+    (a pair ``i < j`` in contact now that was not in ``prev[w, i]``) are counted in
+    ``S_ONSETS``.
     """
     n = x.shape[1]
     cap = new.shape[2]
+    use_mask = n <= MASK_MAX_N
+    prev_mask = prev[w, i, 0]
+    new_mask = 0
     delta, sr, diam = sp[SP_DELTA], sp[SP_SR], sp[SP_DIAM]
     band = sp[SP_BAND] * delta
     drop, rstd, bstd = sp[SP_DROP], sp[SP_RSTD], sp[SP_BSTD]
@@ -177,8 +181,9 @@ def sense_robot(w, i, x, use_grid, geom, start, items, dist, sp, noisy, key, ste
     else:
         nx = 1
         gx0, gx1, gy0, gy1 = 0, 1, 0, 1
-    for m in range(cap):
-        new[w, i, m] = -1
+    if not use_mask:
+        for m in range(cap):
+            new[w, i, m] = -1
     for gy in range(gy0, gy1):
         for gx in range(gx0, gx1):
             c = gy * nx + gx
@@ -196,17 +201,22 @@ def sense_robot(w, i, x, use_grid, geom, start, items, dist, sp, noisy, key, ste
                 if d < d_min:
                     d_min = d
                 if d < diam:
-                    if contacts < cap:
-                        new[w, i, contacts] = j
                     contacts += 1
-                    if j > i:
-                        seen = False
-                        for m in range(cap):
-                            if prev[w, i, m] == j:
-                                seen = True
-                                break
-                        if not seen:
+                    if use_mask:
+                        new_mask |= 1 << j
+                        if j > i and (prev_mask >> j) & 1 == 0:
                             onsets += 1
+                    else:
+                        if contacts <= cap:
+                            new[w, i, contacts - 1] = j
+                        if j > i:
+                            seen = False
+                            for m in range(cap):
+                                if prev[w, i, m] == j:
+                                    seen = True
+                                    break
+                            if not seen:
+                                onsets += 1
                 if d >= sr:
                     continue
                 if not use_grid:
@@ -255,6 +265,8 @@ def sense_robot(w, i, x, use_grid, geom, start, items, dist, sp, noisy, key, ste
     sensed[i, S_MIN_DIST] = d_min if d_min < sp[SP_REACH] else np.inf
     sensed[i, S_CONTACTS] = contacts
     sensed[i, S_ONSETS] = onsets
+    if use_mask:
+        new[w, i, 0] = new_mask
     return n_near
 
 
@@ -295,7 +307,7 @@ class Sensed:
         true_count: robots truly within ``SR`` (before dropout) ``(..., N)``.
         edge_err_sum: ``Σ_j |l_j − δ|`` over the robots truly within ``SR`` ``(..., N)`` [m].
         edge_ok: how many of those have ``|l_j − δ| < EDGE_BAND · δ`` ``(..., N)``.
-        partners: the robots in contact, ``-1`` padded ``(..., N, C)``.
+        partners: the contact record ``(..., N, C)`` (read it with :func:`partner_sets`).
     """
 
     e_vec: np.ndarray
@@ -310,10 +322,27 @@ class Sensed:
     partners: np.ndarray
 
 
+MASK_MAX_N = 64  # up to this many robots per world, a robot's contacts are one 64-bit mask
+LIST_CAPACITY = 16  # beyond, a list of this many partners
+
+
 def contact_capacity(n: int) -> int:
-    """Contact partners stored per robot: every other robot up to 64 (then onsets beyond
-    the 64th simultaneous contact of one robot are counted again each period)."""
-    return max(1, min(n - 1, 64))
+    """Slots of a robot's contact record: one bit mask (``N ≤ 64``, exact), else a list of
+    16 partners (a robot touching more than 16 others at once, which solid bodies cannot,
+    would have the onsets beyond the 16th counted again each period)."""
+    return 1 if n <= MASK_MAX_N else LIST_CAPACITY
+
+
+def empty_contacts(E: int, n: int) -> np.ndarray:
+    """The contact record of ``E`` worlds of ``n`` robots in which nobody touches."""
+    return np.full((E, n, contact_capacity(n)), 0 if n <= MASK_MAX_N else -1, dtype=np.int64)
+
+
+def partner_sets(record: np.ndarray, n: int) -> list[set[int]]:
+    """The contact partners of each robot of one world from its record ``(n, C)``."""
+    if n <= MASK_MAX_N:
+        return [{j for j in range(n) if (int(m) >> j) & 1} for m in record[:, 0]]
+    return [set(r[r >= 0].tolist()) for r in record]
 
 
 def sense(
@@ -361,12 +390,11 @@ def sense(
     key_arr = np.broadcast_to(np.asarray(0 if keys is None else keys, dtype=np.uint64), (E,))
     use_grid = method == "grid" or (method == "auto" and n > ALL_PAIRS_MAX_N)
     sp = sensing_params(delta, sr, diameter, noise, EDGE_BAND if edge_band is None else edge_band)
-    cap = contact_capacity(n)
     rows = np.empty((E, n, SENSED_DIM))
     near = np.zeros((E, n, max(k, 1), 3))
     n_near = np.zeros((E, n), dtype=np.int64)
-    prev = np.full((E, n, cap), -1, dtype=np.int32)
-    new = np.full((E, n, cap), -1, dtype=np.int32)
+    prev = empty_contacts(E, n)
+    new = empty_contacts(E, n)
     _sense_worlds(np.ascontiguousarray(flat), sp, noisy, np.ascontiguousarray(key_arr), int(step), int(k),
                   use_grid, prev, rows, near, n_near, new)
     mask = np.arange(k)[None, None, :] < n_near[..., None]
@@ -382,5 +410,5 @@ def sense(
         true_count=rows[..., S_TRUE].astype(np.int64).reshape(shp),
         edge_err_sum=rows[..., S_EDGE_ERR].reshape(shp),
         edge_ok=rows[..., S_EDGE_OK].astype(np.int64).reshape(shp),
-        partners=new.reshape(shp + (cap,)),
+        partners=new.reshape(shp + (new.shape[-1],)),
     )

@@ -121,7 +121,7 @@ class SwarmVecEnv(VecEnv):
         if a.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
         self._actions = None
-        res = self.world.step(a.reshape(self.n_worlds, self.n_robots, 2))
+        res = self.world.step(a.reshape(self.n_worlds, self.n_robots, 2), info=False)
         obs = res.obs.reshape(self.num_envs, -1)
         rewards = res.reward.reshape(-1).astype(np.float32)
         self._returns += rewards

@@ -16,6 +16,7 @@ from oracle.controllers import polar_error
 import swarm_env as se
 from swarm_env import engine
 from swarm_env import kernel as K
+from swarm_env.sensing import partner_sets
 
 CFG = se.SwarmConfig.scenario("formation")
 
@@ -48,7 +49,7 @@ def test_neighbour_sets_in_the_kernel_are_the_oracles():
     d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
     np.fill_diagonal(d, np.inf)
     touching = [set(np.flatnonzero(row < CFG.robot.diameter)) for row in d]
-    partners = [set(p[p >= 0].tolist()) for p in state.contacts[0]]
+    partners = partner_sets(state.contacts[0], task.config.n)
     assert partners == touching and sum(map(len, touching)) > 10
     ref = oracle_sensing.sense(pos, task.config.swarm.delta, task.config.swarm.sr, k=6,
                                diameter=CFG.robot.diameter, method="dense")
@@ -93,7 +94,8 @@ def _kernel_args(task, state, action, mode):
     E, N = state.x.shape[:2]
     L = eng.layout
     outs = (np.empty_like(state.x), np.empty_like(state.contacts), np.empty_like(state.acc),
-            np.empty((E, N, L.size), np.float32), np.empty((E, N, K.ROBOT_DIM)), np.empty((E, K.WORLD_DIM)))
+            np.empty((E, N, L.size), np.float32), np.empty((E, N)), np.empty((E, N, K.ROBOT_DIM)),
+            np.empty((E, K.WORLD_DIM)))
     args = (mode, True, state.x, state.coef, action, state.contacts, state.acc, state.keys, eng.P, eng.I,
             L.entry_scale, L.entry_low, L.entry_high) + outs
     return args, outs
@@ -140,23 +142,27 @@ def test_results_are_identical_across_processes_and_thread_counts():
         assert out.stdout.strip() == here
 
 
-def test_contacts_are_credited_to_their_own_world():
-    """Of 256 worlds only world 200 has two robots touching: only it counts a collision."""
-    task = se.make_task(n_robots=3, init_radius=1.0)
-    E = 256
-    pos = np.zeros((E, 3, 2))
-    pos[:, :, 0] = [0.0, 1.5, 3.0]
-    pos[200, 1, 0] = 0.1  # robot 1 of world 200 touches robot 0
+@pytest.mark.parametrize("n_robots", [3, 100])
+def test_contacts_are_credited_to_their_own_world(n_robots):
+    """Of 256 worlds only world 200 has two robots touching: only it counts a collision
+    (with the bit-mask record of small worlds and the list record of large ones)."""
+    task = se.make_task(n_robots=n_robots, init_radius=1.0, delta=0.5, sensing_method="all_pairs")
+    E = 256 if n_robots == 3 else 8
+    hit = 200 if n_robots == 3 else 5
+    pos = np.zeros((E, n_robots, 2))
+    pos[:, :, 0] = 0.5 * np.arange(n_robots)
+    pos[hit, 1, 0] = 0.1  # robot 1 of world `hit` touches robot 0
     state = engine.initial_state(task, [np.random.default_rng(w) for w in range(E)], positions=pos,
-                                 headings=np.zeros((E, 3)))
+                                 headings=np.zeros((E, n_robots)))
     state, out = engine.reset(task, state)
     collisions = out.world_info()["collisions"]
-    assert collisions[200] == 1 and collisions.sum() == 1
+    assert collisions[hit] == 1 and collisions.sum() == 1
     contacts = out.robot[..., K.R_CONTACTS]
-    assert contacts[200].tolist() == [1, 1, 0] and contacts.sum() == 2
-    assert state.contacts[200, 0, 0] == 1 and state.contacts[200, 1, 0] == 0
+    assert contacts[hit, :3].tolist() == [1, 1, 0] and contacts.sum() == 2
+    sets = partner_sets(state.contacts[hit], n_robots)
+    assert sets[0] == {1} and sets[1] == {0} and not any(sets[2:])
     # the contact persists: no new onset in the next period
-    state, out = engine.control_period(task, state, np.zeros((E, 3, 2)))
+    state, out = engine.control_period(task, state, np.zeros((E, n_robots, 2)))
     assert out.world_info()["collisions"].sum() == 1
 
 

@@ -6,7 +6,7 @@ import pytest
 from oracle import sensing as oracle
 
 from swarm_env.config import SensorNoise
-from swarm_env.sensing import normal, sense, uniform
+from swarm_env.sensing import normal, partner_sets, sense, uniform
 
 METHODS = ["all_pairs", "grid"]
 
@@ -86,7 +86,7 @@ def test_grid_equals_all_pairs_for_batches_and_large_swarms():
     for w in range(3):
         sets = neighbour_sets(pos[w], 1.5)
         np.testing.assert_array_equal(b.count[w], [len(s) for s in sets])
-        partners = [set(p[p >= 0].tolist()) for p in b.partners[w]]
+        partners = partner_sets(b.partners[w], 400)
         assert partners == neighbour_sets(pos[w], 0.15)
     assert a.count.sum() > 0 and a.contacts.sum() > 0
 
