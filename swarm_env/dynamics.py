@@ -57,7 +57,8 @@ RK4_STEP_LIMIT = 2.0  # |h λ| allowed; RK4's real-axis stability limit is 2.785
 __all__ = [
     "STATE_DIM", "COEF_DIM", "POS", "Q", "QDOT", "Q_D", "QDOT_D", "CMD", "PHYS",
     "RK4_STEP_LIMIT",
-    "wrap", "tanh", "cos_sin_shifted", "body_rates", "wheel_speeds", "coriolis", "wheel_acc", "rk4_robot", "energy",
+    "wrap", "tanh", "cos_sin_shifted", "body_rates", "wheel_speeds", "coriolis", "wheel_acc", "rk4_robot",
+    "energy",
     "wrap_angle", "wheel_to_body", "body_to_wheel", "coriolis_matrix", "wheel_acceleration",
     "integrate", "kinetic_energy", "clip_input", "pack_coefficients", "stiffness", "check_step",
 ]
