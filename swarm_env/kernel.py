@@ -353,15 +353,15 @@ def _world(w, mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, 
         _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
     use_grid = I[I_GRID] != 0
     if use_grid:
-        geom, start, items = build_grid(x_out, w, P[P_REACH])
+        geom, start, items, cpos = build_grid(x_out, w, P[P_REACH])
     else:
-        geom, start, items = no_grid()
+        geom, start, items, cpos = no_grid()
         pair_distances(x_out, w, dist)
     step = int(acc_in[w, A_STEPS]) + (1 if advance_ else 0)
     noisy = I[I_NOISY] != 0
     sp = P[P_SENSING]
     for i in range(n):
-        n_near = sense_robot(w, i, x_out, use_grid, geom, start, items, dist, sp, noisy, keys[w], step,
+        n_near = sense_robot(w, i, x_out, use_grid, geom, start, items, cpos, dist, sp, noisy, keys[w], step,
                              sensed, near, I[I_K], contacts_in, contacts_out)
         _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, reward, rinfo,
                  scratch)
@@ -371,7 +371,7 @@ def _world(w, mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, 
 @jit
 def _workspace(n, k, use_grid):
     m = 1 if use_grid else n
-    return (np.empty((n, SCRATCH_DIM)), np.empty((n, SENSED_DIM)), np.empty((n, max(k, 1), 3)),
+    return (np.empty((n, SCRATCH_DIM)), np.empty((n, SENSED_DIM)), np.empty((n, max(k, 1), 4)),
             np.empty((m, m)))
 
 
@@ -412,14 +412,14 @@ def run_robots(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I,
         for i in prange(n):
             _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
         if use_grid:
-            geom, start, items = build_grid(x_out, w, P[P_REACH])
+            geom, start, items, cpos = build_grid(x_out, w, P[P_REACH])
         else:
-            geom, start, items = no_grid()
+            geom, start, items, cpos = no_grid()
             pair_distances(x_out, w, dist)
         step = int(acc_in[w, A_STEPS]) + (1 if advance_ else 0)
         key = keys[w]
         for i in prange(n):
-            n_near = sense_robot(w, i, x_out, use_grid, geom, start, items, dist, sp, noisy, key, step,
+            n_near = sense_robot(w, i, x_out, use_grid, geom, start, items, cpos, dist, sp, noisy, key, step,
                                  sensed, near, I[I_K], contacts_in, contacts_out)
             _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, reward,
                      rinfo, scratch)

@@ -82,10 +82,11 @@ def normal(key, step, i, j, stream):
 def build_grid(x, w, reach):
     """A cell grid over world ``w`` of positions ``x[w, :, 0:2]`` by counting sort.
 
-    Returns ``(geom, start, items)``: ``geom = (x0, y0, h, nx, ny)``; the robots of cell
-    ``c`` are ``items[start[c]:start[c+1]]`` in index order. The cell size is ``h ≥ reach``;
-    it grows when the swarm is spread so wide that more than ``4 N`` cells would be
-    needed. Memory is ``O(N)``.
+    Returns ``(geom, start, items, cpos)``: ``geom = (x0, y0, h, nx, ny)``; the robots of
+    cell ``c`` are ``items[start[c]:start[c+1]]`` in index order, and ``cpos`` holds their
+    positions in the same order (so a robot's candidates are read from contiguous memory).
+    The cell size is ``h ≥ reach``; it grows when the swarm is spread so wide that more
+    than ``4 N`` cells would be needed. Memory is ``O(N)``.
     """
     n = x.shape[1]
     x0 = x1 = x[w, 0, 0]
@@ -111,17 +112,22 @@ def build_grid(x, w, reach):
         start[c + 1] += start[c]
     fill = start[:-1].copy()
     items = np.empty(n, dtype=np.int64)
+    cpos = np.empty((n, 2))
     for i in range(n):
-        items[fill[cell[i]]] = i
+        slot = fill[cell[i]]
+        items[slot] = i
+        cpos[slot, 0] = x[w, i, 0]
+        cpos[slot, 1] = x[w, i, 1]
         fill[cell[i]] += 1
     geom = np.array([x0, y0, h, nx, ny])
-    return geom, start, items
+    return geom, start, items, cpos
 
 
 #: The stand-in grid of the all-pairs path (one cell holding every robot).
 @jit
 def no_grid():
-    return np.array([0.0, 0.0, np.inf, 1.0, 1.0]), np.zeros(2, dtype=np.int64), np.zeros(1, dtype=np.int64)
+    return (np.array([0.0, 0.0, np.inf, 1.0, 1.0]), np.zeros(2, dtype=np.int64), np.zeros(1, dtype=np.int64),
+            np.zeros((1, 2)))
 
 
 @jit
@@ -143,8 +149,8 @@ def pair_distances(x, w, dist):
 
 
 @jit
-def sense_robot(w, i, x, use_grid, geom, start, items, dist, sp, noisy, key, step, sensed, near, k, prev,
-                new):
+def sense_robot(w, i, x, use_grid, geom, start, items, cpos, dist, sp, noisy, key, step, sensed, near, k,
+                prev, new):
     """What robot ``i`` of world ``w`` senses (positions ``x[w, :, 0:2]``).
 
     With ``use_grid`` it visits the robots of the 3 × 3 cells around its own, else every
@@ -165,12 +171,14 @@ def sense_robot(w, i, x, use_grid, geom, start, items, dist, sp, noisy, key, ste
     delta, sr, diam = sp[SP_DELTA], sp[SP_SR], sp[SP_DIAM]
     band = sp[SP_BAND] * delta
     drop, rstd, bstd = sp[SP_DROP], sp[SP_RSTD], sp[SP_BSTD]
+    far2 = sp[SP_REACH] * sp[SP_REACH] * (1.0 + 1e-9)
     ex = ey = 0.0
     count = true = edge_ok = 0
     edge_err = 0.0
     contacts = onsets = 0
     d_min = np.inf
     n_near = 0
+    top = 0
     xi, yi = x[w, i, 0], x[w, i, 1]
     if use_grid:
         x0, y0, h = geom[0], geom[1], geom[2]
@@ -193,9 +201,12 @@ def sense_robot(w, i, x, use_grid, geom, start, items, dist, sp, noisy, key, ste
                 if j == i:
                     continue
                 if use_grid:
-                    dx = x[w, j, 0] - xi
-                    dy = x[w, j, 1] - yi
-                    d = math.sqrt(dx * dx + dy * dy)
+                    dx = cpos[slot, 0] - xi
+                    dy = cpos[slot, 1] - yi
+                    d2 = dx * dx + dy * dy
+                    if d2 > far2:  # surely beyond reach: nothing to record (the margin keeps it exact)
+                        continue
+                    d = math.sqrt(d2)
                 else:
                     d = dist[i, j]
                 if d < d_min:
@@ -246,16 +257,28 @@ def sense_robot(w, i, x, use_grid, geom, start, items, dist, sp, noisy, key, ste
                     wgt = (md - delta) / md  # e_j (cos γ_j, sin γ_j) = wgt · (dx, dy)
                     ex += wgt * mx
                     ey += wgt * my
-                if k > 0 and (n_near < k or md < near[i, n_near - 1, 0]):
-                    p = n_near if n_near < k else k - 1
-                    while p > 0 and near[i, p - 1, 0] > md:
-                        near[i, p, 0] = near[i, p - 1, 0]
-                        near[i, p, 1] = near[i, p - 1, 1]
-                        near[i, p, 2] = near[i, p - 1, 2]
-                        p -= 1
-                    near[i, p, 0], near[i, p, 1], near[i, p, 2] = md, mx, my
+                if k > 0:  # keep the K nearest, unsorted, with the farthest of them at `top`
                     if n_near < k:
+                        near[i, n_near, 0], near[i, n_near, 1], near[i, n_near, 2] = md, mx, my
+                        near[i, n_near, 3] = j
+                        if n_near == 0 or md > near[i, top, 0]:
+                            top = n_near
                         n_near += 1
+                    elif md < near[i, top, 0] or (md == near[i, top, 0] and j < near[i, top, 3]):
+                        near[i, top, 0], near[i, top, 1], near[i, top, 2], near[i, top, 3] = md, mx, my, j
+                        for q in range(k):
+                            if near[i, q, 0] > near[i, top, 0] or (near[i, q, 0] == near[i, top, 0]
+                                                                  and near[i, q, 3] > near[i, top, 3]):
+                                top = q
+    for a in range(1, n_near):  # sort them by distance, ties by index (insertion sort of K)
+        d0, x0_, y0_, j0 = near[i, a, 0], near[i, a, 1], near[i, a, 2], near[i, a, 3]
+        b = a
+        while b > 0 and (near[i, b - 1, 0] > d0
+                         or (near[i, b - 1, 0] == d0 and near[i, b - 1, 3] > j0)):
+            near[i, b, 0], near[i, b, 1] = near[i, b - 1, 0], near[i, b - 1, 1]
+            near[i, b, 2], near[i, b, 3] = near[i, b - 1, 2], near[i, b - 1, 3]
+            b -= 1
+        near[i, b, 0], near[i, b, 1], near[i, b, 2], near[i, b, 3] = d0, x0_, y0_, j0
     sensed[i, S_EX] = ex
     sensed[i, S_EY] = ey
     sensed[i, S_COUNT] = count
@@ -275,13 +298,13 @@ def _sense_worlds(x, sp, noisy, keys, step, k, use_grid, prev, sensed, near, n_n
     dist = np.empty((1, 1)) if use_grid else np.empty((x.shape[1], x.shape[1]))
     for w in range(x.shape[0]):
         if use_grid:
-            geom, start, items = build_grid(x, w, sp[SP_REACH])
+            geom, start, items, cpos = build_grid(x, w, sp[SP_REACH])
         else:
-            geom, start, items = no_grid()
+            geom, start, items, cpos = no_grid()
             pair_distances(x, w, dist)
         for i in range(x.shape[1]):
-            n_near[w, i] = sense_robot(w, i, x, use_grid, geom, start, items, dist, sp, noisy, keys[w], step,
-                                       sensed[w], near[w], k, prev, new)
+            n_near[w, i] = sense_robot(w, i, x, use_grid, geom, start, items, cpos, dist, sp, noisy, keys[w],
+                                       step, sensed[w], near[w], k, prev, new)
 
 
 def sensing_params(delta: float, sr: float, diameter: float, noise: Any, edge_band: float) -> np.ndarray:
@@ -323,13 +346,13 @@ class Sensed:
 
 
 MASK_MAX_N = 64  # up to this many robots per world, a robot's contacts are one 64-bit mask
-LIST_CAPACITY = 16  # beyond, a list of this many partners
+LIST_CAPACITY = 8  # beyond, a list of this many partners
 
 
 def contact_capacity(n: int) -> int:
     """Slots of a robot's contact record: one bit mask (``N ≤ 64``, exact), else a list of
-    16 partners (a robot touching more than 16 others at once, which solid bodies cannot,
-    would have the onsets beyond the 16th counted again each period)."""
+    8 partners (a robot touching more than 8 others at once, which solid discs of one size
+    cannot, would have the onsets beyond the 8th counted again each period)."""
     return 1 if n <= MASK_MAX_N else LIST_CAPACITY
 
 
@@ -391,7 +414,7 @@ def sense(
     use_grid = method == "grid" or (method == "auto" and n > ALL_PAIRS_MAX_N)
     sp = sensing_params(delta, sr, diameter, noise, EDGE_BAND if edge_band is None else edge_band)
     rows = np.empty((E, n, SENSED_DIM))
-    near = np.zeros((E, n, max(k, 1), 3))
+    near = np.zeros((E, n, max(k, 1), 4))
     n_near = np.zeros((E, n), dtype=np.int64)
     prev = empty_contacts(E, n)
     new = empty_contacts(E, n)
