@@ -31,7 +31,6 @@ import argparse
 import json
 import os
 import platform
-import resource
 import subprocess
 import sys
 import tempfile
@@ -192,21 +191,34 @@ def bench_compile() -> dict[str, float]:
     return out
 
 
+def _rss_kib(field: str) -> int:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1])
+    raise RuntimeError(f"no {field} in /proc/self/status")
+
+
 def memory_probe(n_robots: int = 10_000) -> float:
-    """Peak resident memory [MiB] that stepping one world of ``n_robots`` adds to a process
-    in which everything is already compiled (numba allocates outside tracemalloc's view)."""
+    """Peak resident memory [MiB] that one world of ``n_robots`` (reset and five steps)
+    adds to a process in which everything is already compiled. numba allocates outside
+    tracemalloc's view, so the kernel's own peak (VmHWM) is read, after resetting it to the
+    current resident size (``/proc/self/clear_refs``, Linux)."""
     task = se.make_task(n_robots=200, init_radius=radius_for(200), max_cycles=10**9)
     world = BatchedSwarm(task, 1)
     world.reset([np.random.default_rng(0)])
     world.step(np.zeros((1, 200, 2)))
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    del world
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")
+    before = _rss_kib("VmRSS")
     task = se.make_task(n_robots=n_robots, init_radius=radius_for(n_robots), max_cycles=10**9)
     world = BatchedSwarm(task, 1)
     pol = ReferencePolicy(task)
     obs = world.reset([np.random.default_rng(0)])
     for _ in range(5):
         obs = world.step(pol.act(obs)).obs
-    return (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
+    return (_rss_kib("VmHWM") - before) / 1024
 
 
 def main(argv=None) -> int:

@@ -220,7 +220,7 @@ class Engine:
         elif E >= WORLDS_PER_THREAD * threads:
             K.run_worlds(*args, min(E, threads))
         else:
-            K.run_robots(*args)
+            K.run_robots(*args, threads)
         new = SwarmState(x=x_out, coef=state.coef, contacts=contacts_out, acc=acc_out, keys=state.keys)
         return new, PeriodOutput(obs=obs, reward=reward, robot=robot if info else None, world=world)
 

@@ -345,9 +345,10 @@ def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P):
 
 @jit
 def _world(w, mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-           x_out, contacts_out, acc_out, obs, reward, rinfo, world, scratch, sensed, near, dist):
-    """Phases A-D for world ``w``, serially; ``scratch``, ``sensed``, ``near`` are one world's
-    work space (``(N, ...)``, reused from world to world; ``dist`` ``(N, N)`` for all pairs)."""
+           x_out, contacts_out, acc_out, obs, reward, rinfo, world, scratch, sensed, near, dist, cand):
+    """Phases A-D for world ``w``, serially; ``scratch``, ``sensed``, ``near``, ``cand`` are
+    one world's work space (``(N, ...)``, reused from world to world; ``dist`` ``(N, N)``
+    for all pairs)."""
     n = x_in.shape[1]
     for i in range(n):
         _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
@@ -362,7 +363,7 @@ def _world(w, mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, 
     sp = P[P_SENSING]
     for i in range(n):
         n_near = sense_robot(w, i, x_out, use_grid, geom, start, items, cpos, dist, sp, noisy, keys[w], step,
-                             sensed, near, I[I_K], contacts_in, contacts_out)
+                             sensed, near, I[I_K], contacts_in, contacts_out, cand)
         _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, reward, rinfo,
                  scratch)
     _summarise(advance_, w, x_out, sensed, scratch, acc_in, acc_out, world, P)
@@ -370,6 +371,7 @@ def _world(w, mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, 
 
 @jit
 def _workspace(n, k, use_grid):
+    """One world's work space: scratch, sensed rows, K nearest, all-pairs distances."""
     m = 1 if use_grid else n
     return (np.empty((n, SCRATCH_DIM)), np.empty((n, SENSED_DIM)), np.empty((n, max(k, 1), 4)),
             np.empty((m, m)))
@@ -380,9 +382,10 @@ def run_serial(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I,
                x_out, contacts_out, acc_out, obs, reward, rinfo, world):
     """Every world, one after another, on the calling thread."""
     scratch, sensed, near, dist = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0)
+    cand = np.empty((x_in.shape[1], 4))
     for w in range(x_in.shape[0]):
         _world(w, mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-               x_out, contacts_out, acc_out, obs, reward, rinfo, world, scratch, sensed, near, dist)
+               x_out, contacts_out, acc_out, obs, reward, rinfo, world, scratch, sensed, near, dist, cand)
 
 
 @pjit
@@ -393,21 +396,24 @@ def run_worlds(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I,
     E = x_in.shape[0]
     for c in prange(n_chunks):
         scratch, sensed, near, dist = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0)
+        cand = np.empty((x_in.shape[1], 4))
         for w in range(c * E // n_chunks, (c + 1) * E // n_chunks):
             _world(w, mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-                   x_out, contacts_out, acc_out, obs, reward, rinfo, world, scratch, sensed, near, dist)
+                   x_out, contacts_out, acc_out, obs, reward, rinfo, world, scratch, sensed, near, dist, cand)
 
 
 @pjit
 def run_robots(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-               x_out, contacts_out, acc_out, obs, reward, rinfo, world):
+               x_out, contacts_out, acc_out, obs, reward, rinfo, world, n_chunks):
     """Robots of each world in parallel threads (few large worlds): the phases of
-    :func:`_world`, with the grid built serially between them."""
+    :func:`_world` on ``n_chunks`` contiguous blocks of robots, with the grid built
+    serially between them."""
     n = x_in.shape[1]
     use_grid = I[I_GRID] != 0
     noisy = I[I_NOISY] != 0
     sp = P[P_SENSING]
     scratch, sensed, near, dist = _workspace(n, I[I_K], use_grid)
+    cand = np.empty((n_chunks, n, 4))
     for w in range(x_in.shape[0]):
         for i in prange(n):
             _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
@@ -418,9 +424,10 @@ def run_robots(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I,
             pair_distances(x_out, w, dist)
         step = int(acc_in[w, A_STEPS]) + (1 if advance_ else 0)
         key = keys[w]
-        for i in prange(n):
-            n_near = sense_robot(w, i, x_out, use_grid, geom, start, items, cpos, dist, sp, noisy, key, step,
-                                 sensed, near, I[I_K], contacts_in, contacts_out)
-            _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, reward,
-                     rinfo, scratch)
+        for c in prange(n_chunks):
+            for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
+                n_near = sense_robot(w, i, x_out, use_grid, geom, start, items, cpos, dist, sp, noisy, key,
+                                     step, sensed, near, I[I_K], contacts_in, contacts_out, cand[c])
+                _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, reward,
+                         rinfo, scratch)
         _summarise(advance_, w, x_out, sensed, scratch, acc_in, acc_out, world, P)

@@ -150,142 +150,138 @@ def pair_distances(x, w, dist):
 
 @jit
 def sense_robot(w, i, x, use_grid, geom, start, items, cpos, dist, sp, noisy, key, step, sensed, near, k,
-                prev, new):
+                prev, new, cand):
     """What robot ``i`` of world ``w`` senses (positions ``x[w, :, 0:2]``).
 
-    With ``use_grid`` it visits the robots of the 3 × 3 cells around its own, else every
-    other robot in index order, reading the distances of :func:`pair_distances` from
-    ``dist`` (the same arithmetic). It writes its sensed row ``sensed[w, i]`` (columns
-    ``S_*``), its K nearest measured neighbours ``near[w, i]`` (``(K, 3)``: measured
-    distance, dx, dy in the world frame; nearest first; ties keep the earlier visit) and
-    its contacts ``new[w, i]`` (:func:`empty_contacts`: a bit mask for up to 64 robots, else
-    a ``-1`` padded list), and returns the number of filled nearest slots. Contact onsets
-    (a pair ``i < j`` in contact now that was not in ``prev[w, i]``) are counted in
-    ``S_ONSETS``.
+    Two passes. First the candidates within reach (``max(SR, diameter)``) are collected in
+    the scratch ``cand`` (``(N, 4)``): with ``use_grid`` from the 3 × 3 cells around the
+    robot's own, else from every other robot in index order with the distances of
+    :func:`pair_distances` (the same arithmetic). Then each candidate is measured: the
+    least distance, contacts and their onsets (a pair ``i < j`` in contact now that was
+    not in ``prev[w, i]``), the true edge statistics, and for those within ``SR`` the noisy
+    measurement, the spring sum of eq. (1)-(3) and the K nearest.
+
+    Writes robot ``i``'s sensed row ``sensed[i]`` (columns ``S_*``; ``sensed`` and ``near``
+    are one world's work space), its K nearest measured neighbours ``near[i]`` (``(K, 4)``:
+    measured distance, dx, dy in the world frame, index; nearest first, ties by index) and
+    its contact record ``new[w, i]`` (:func:`empty_contacts`), and returns the number of
+    filled nearest slots.
     """
     n = x.shape[1]
     cap = new.shape[2]
     use_mask = n <= MASK_MAX_N
-    prev_mask = prev[w, i, 0]
-    new_mask = 0
-    delta, sr, diam = sp[SP_DELTA], sp[SP_SR], sp[SP_DIAM]
+    delta, sr, diam, reach = sp[SP_DELTA], sp[SP_SR], sp[SP_DIAM], sp[SP_REACH]
     band = sp[SP_BAND] * delta
     drop, rstd, bstd = sp[SP_DROP], sp[SP_RSTD], sp[SP_BSTD]
-    far2 = sp[SP_REACH] * sp[SP_REACH] * (1.0 + 1e-9)
-    ex = ey = 0.0
-    count = true = edge_ok = 0
-    edge_err = 0.0
-    contacts = onsets = 0
-    d_min = np.inf
-    n_near = 0
-    top = 0
     xi, yi = x[w, i, 0], x[w, i, 1]
+    # pass 1: candidates within reach -> cand[:m] = (distance, dx, dy, j)
+    m = 0
     if use_grid:
+        far2 = reach * reach * (1.0 + 1e-9)  # a margin keeps the rejection exact
         x0, y0, h = geom[0], geom[1], geom[2]
         nx, ny = int(geom[3]), int(geom[4])
         cx = min(int((xi - x0) / h), nx - 1)
         cy = min(int((yi - y0) / h), ny - 1)
-        gx0, gx1, gy0, gy1 = max(cx - 1, 0), min(cx + 2, nx), max(cy - 1, 0), min(cy + 2, ny)
-    else:
-        nx = 1
-        gx0, gx1, gy0, gy1 = 0, 1, 0, 1
-    if not use_mask:
-        for m in range(cap):
-            new[w, i, m] = -1
-    for gy in range(gy0, gy1):
-        for gx in range(gx0, gx1):
-            c = gy * nx + gx
-            lo, hi = (start[c], start[c + 1]) if use_grid else (0, n)
-            for slot in range(lo, hi):
-                j = items[slot] if use_grid else slot
-                if j == i:
-                    continue
-                if use_grid:
+        for gy in range(max(cy - 1, 0), min(cy + 2, ny)):
+            for gx in range(max(cx - 1, 0), min(cx + 2, nx)):
+                c = gy * nx + gx
+                for slot in range(start[c], start[c + 1]):
                     dx = cpos[slot, 0] - xi
                     dy = cpos[slot, 1] - yi
                     d2 = dx * dx + dy * dy
-                    if d2 > far2:  # surely beyond reach: nothing to record (the margin keeps it exact)
+                    if d2 > far2 or items[slot] == i:
                         continue
                     d = math.sqrt(d2)
-                else:
-                    d = dist[i, j]
-                if d < d_min:
-                    d_min = d
-                if d < diam:
-                    contacts += 1
-                    if use_mask:
-                        new_mask |= 1 << j
-                        if j > i and (prev_mask >> j) & 1 == 0:
-                            onsets += 1
-                    else:
-                        if contacts <= cap:
-                            new[w, i, contacts - 1] = j
-                        if j > i:
-                            seen = False
-                            for m in range(cap):
-                                if prev[w, i, m] == j:
-                                    seen = True
-                                    break
-                            if not seen:
-                                onsets += 1
-                if d >= sr:
-                    continue
-                if not use_grid:
-                    dx = x[w, j, 0] - xi
-                    dy = x[w, j, 1] - yi
-                true += 1
-                err = abs(d - delta)
-                edge_err += err
-                if err < band:
-                    edge_ok += 1
-                md, mx, my = d, dx, dy
-                if noisy:
-                    if drop > 0.0 and uniform(key, step, i, j, 0) < drop:
-                        continue
-                    if rstd > 0.0 or bstd > 0.0:
-                        ux = dx / d if d > 0.0 else 0.0
-                        uy = dy / d if d > 0.0 else 0.0
-                        if rstd > 0.0:
-                            md = max(d + rstd * normal(key, step, i, j, 1), 0.0)
-                        if bstd > 0.0:
-                            ang = bstd * normal(key, step, i, j, 2)
-                            ca, sa = math.cos(ang), math.sin(ang)
-                            ux, uy = ca * ux - sa * uy, sa * ux + ca * uy
-                        mx, my = ux * md, uy * md
-                count += 1
-                if md > 0.0:
-                    wgt = (md - delta) / md  # e_j (cos γ_j, sin γ_j) = wgt · (dx, dy)
-                    ex += wgt * mx
-                    ey += wgt * my
-                if k > 0:  # keep the K nearest, unsorted, with the farthest of them at `top`
-                    if n_near < k:
-                        near[i, n_near, 0], near[i, n_near, 1], near[i, n_near, 2] = md, mx, my
-                        near[i, n_near, 3] = j
-                        if n_near == 0 or md > near[i, top, 0]:
-                            top = n_near
-                        n_near += 1
-                    elif md < near[i, top, 0] or (md == near[i, top, 0] and j < near[i, top, 3]):
-                        near[i, top, 0], near[i, top, 1], near[i, top, 2], near[i, top, 3] = md, mx, my, j
-                        for q in range(k):
-                            if near[i, q, 0] > near[i, top, 0] or (near[i, q, 0] == near[i, top, 0]
-                                                                  and near[i, q, 3] > near[i, top, 3]):
-                                top = q
-    for a in range(1, n_near):  # sort them by distance, ties by index (insertion sort of K)
-        d0, x0_, y0_, j0 = near[i, a, 0], near[i, a, 1], near[i, a, 2], near[i, a, 3]
-        b = a
-        while b > 0 and (near[i, b - 1, 0] > d0
-                         or (near[i, b - 1, 0] == d0 and near[i, b - 1, 3] > j0)):
-            near[i, b, 0], near[i, b, 1] = near[i, b - 1, 0], near[i, b - 1, 1]
-            near[i, b, 2], near[i, b, 3] = near[i, b - 1, 2], near[i, b - 1, 3]
-            b -= 1
-        near[i, b, 0], near[i, b, 1], near[i, b, 2], near[i, b, 3] = d0, x0_, y0_, j0
+                    if d < reach:
+                        cand[m, 0], cand[m, 1], cand[m, 2], cand[m, 3] = d, dx, dy, items[slot]
+                        m += 1
+    else:
+        for j in range(n):
+            d = dist[i, j]
+            if d < reach and j != i:
+                cand[m, 0], cand[m, 3] = d, j
+                m += 1
+        for c in range(m):
+            j = int(cand[c, 3])
+            cand[c, 1] = x[w, j, 0] - xi
+            cand[c, 2] = x[w, j, 1] - yi
+    # pass 2: measure each candidate; the kept measurements go back into cand[:kept]
+    prev_mask = prev[w, i, 0]
+    new_mask = 0
+    if not use_mask:
+        for q in range(cap):
+            new[w, i, q] = -1
+    ex = ey = edge_err = 0.0
+    count = true = edge_ok = contacts = onsets = 0
+    d_min = np.inf
+    kept = 0
+    for c in range(m):
+        d, dx, dy = cand[c, 0], cand[c, 1], cand[c, 2]
+        j = int(cand[c, 3])
+        if d < d_min:
+            d_min = d
+        if d < diam:
+            contacts += 1
+            if use_mask:
+                new_mask |= 1 << j
+                if j > i and (prev_mask >> j) & 1 == 0:
+                    onsets += 1
+            else:
+                if contacts <= cap:
+                    new[w, i, contacts - 1] = j
+                if j > i:
+                    seen = False
+                    for q in range(cap):
+                        if prev[w, i, q] == j:
+                            seen = True
+                            break
+                    if not seen:
+                        onsets += 1
+        if d >= sr:
+            continue
+        true += 1
+        err = abs(d - delta)
+        edge_err += err
+        if err < band:
+            edge_ok += 1
+        md, mx, my = d, dx, dy
+        if noisy:
+            if drop > 0.0 and uniform(key, step, i, j, 0) < drop:
+                continue
+            if rstd > 0.0 or bstd > 0.0:
+                ux = dx / d if d > 0.0 else 0.0
+                uy = dy / d if d > 0.0 else 0.0
+                if rstd > 0.0:
+                    md = max(d + rstd * normal(key, step, i, j, 1), 0.0)
+                if bstd > 0.0:
+                    ang = bstd * normal(key, step, i, j, 2)
+                    ca, sa = math.cos(ang), math.sin(ang)
+                    ux, uy = ca * ux - sa * uy, sa * ux + ca * uy
+                mx, my = ux * md, uy * md
+        count += 1
+        if md > 0.0:
+            wgt = (md - delta) / md  # e_j (cos γ_j, sin γ_j) = wgt · (dx, dy)
+            ex += wgt * mx
+            ey += wgt * my
+        cand[kept, 0], cand[kept, 1], cand[kept, 2], cand[kept, 3] = md, mx, my, j
+        kept += 1
+    # the K nearest of the kept measurements, by selection (nearest first, ties by index)
+    n_near = min(k, kept)
+    for q in range(n_near):
+        best = q
+        for c in range(q + 1, kept):
+            if cand[c, 0] < cand[best, 0] or (cand[c, 0] == cand[best, 0] and cand[c, 3] < cand[best, 3]):
+                best = c
+        for col in range(4):
+            near[i, q, col] = cand[best, col]
+            cand[best, col] = cand[q, col]
     sensed[i, S_EX] = ex
     sensed[i, S_EY] = ey
     sensed[i, S_COUNT] = count
     sensed[i, S_TRUE] = true
     sensed[i, S_EDGE_ERR] = edge_err
     sensed[i, S_EDGE_OK] = edge_ok
-    sensed[i, S_MIN_DIST] = d_min if d_min < sp[SP_REACH] else np.inf
+    sensed[i, S_MIN_DIST] = d_min
     sensed[i, S_CONTACTS] = contacts
     sensed[i, S_ONSETS] = onsets
     if use_mask:
@@ -296,6 +292,7 @@ def sense_robot(w, i, x, use_grid, geom, start, items, cpos, dist, sp, noisy, ke
 @jit
 def _sense_worlds(x, sp, noisy, keys, step, k, use_grid, prev, sensed, near, n_near, new):
     dist = np.empty((1, 1)) if use_grid else np.empty((x.shape[1], x.shape[1]))
+    cand = np.empty((x.shape[1], 4))
     for w in range(x.shape[0]):
         if use_grid:
             geom, start, items, cpos = build_grid(x, w, sp[SP_REACH])
@@ -304,7 +301,7 @@ def _sense_worlds(x, sp, noisy, keys, step, k, use_grid, prev, sensed, near, n_n
             pair_distances(x, w, dist)
         for i in range(x.shape[1]):
             n_near[w, i] = sense_robot(w, i, x, use_grid, geom, start, items, cpos, dist, sp, noisy, keys[w],
-                                       step, sensed[w], near[w], k, prev, new)
+                                       step, sensed[w], near[w], k, prev, new, cand)
 
 
 def sensing_params(delta: float, sr: float, diameter: float, noise: Any, edge_band: float) -> np.ndarray:

@@ -10,7 +10,9 @@ next reset, so it equals ``parallel_env(**options).reset(seed=seed + w)``), auto
 initial swarm per world), ``get_attr`` / ``set_attr`` / ``env_method`` and ``render``.
 
 All worlds step in lock-step and share the episode length, so they all truncate (and
-auto-reset) together. Needs the ``train`` extra (stable-baselines3).
+auto-reset) together. Between episode ends ``infos`` holds one shared read-only empty
+mapping per sub-env (writing to it raises); at an episode end each sub-env gets its own
+dict. Needs the ``train`` extra (stable-baselines3).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Sequence
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -59,6 +62,7 @@ class SwarmVecEnv(VecEnv):
         self._actions: np.ndarray | None = None
         self._renderer = None
         self.last_world_info: dict[str, np.ndarray] = {}
+        self._no_infos = [MappingProxyType({})] * self.num_envs
 
     # ----------------------------------------------------------------- seeding
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
@@ -127,6 +131,12 @@ class SwarmVecEnv(VecEnv):
         self._returns += rewards
         done_w = res.truncated
         dones = np.repeat(done_w, self.n_robots)
+        if not done_w.any():
+            if self._renderer is not None:
+                self._record()
+            # no news: one shared, read-only empty mapping per sub-env (SB3 only reads infos
+            # between episode ends; building E·N fresh dicts would cost ~2 ms a step at E = 1024)
+            return obs, rewards, dones, list(self._no_infos)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if done_w.any():
             self.last_world_info = {k: v.copy() for k, v in self.world.world_info().items()}
@@ -145,8 +155,6 @@ class SwarmVecEnv(VecEnv):
                 for i in range(self.n_robots):
                     infos[w * self.n_robots + i]["swarm"] = summary
             obs = self.reset()
-        elif self._renderer is not None:
-            self._record()
         return obs, rewards, dones, infos
 
     # ------------------------------------------------------------ SB3 plumbing

@@ -113,7 +113,7 @@ def test_every_driver_and_thread_count_gives_the_same_bits(n_robots, n_worlds, m
     try:
         for t in sorted({1, threads}):
             numba.set_num_threads(t)
-            for run, extra in ((K.run_serial, ()), (K.run_worlds, (min(n_worlds, t),)), (K.run_robots, ())):
+            for run, extra in ((K.run_serial, ()), (K.run_worlds, (min(n_worlds, t),)), (K.run_robots, (t,))):
                 args, outs = _kernel_args(task, state, action, K.MODE_TORQUE)
                 run(*args, *extra)
                 results.append(outs)
