@@ -384,3 +384,13 @@ def test_episode_video_helper(tmp_path):
 
     with Image.open(path) as im:
         assert im.n_frames == 5
+
+
+def test_the_aec_function_and_the_parallel_module_have_distinct_names():
+    """``swarm_env.env`` is the AEC constructor; no module shadows it any more."""
+    import importlib
+
+    assert callable(se.env)
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("swarm_env.env")
+    assert importlib.import_module("swarm_env.parallel").SwarmParallelEnv is se.SwarmParallelEnv
