@@ -58,7 +58,7 @@ __all__ = [
     "STATE_DIM", "COEF_DIM", "POS", "Q", "QDOT", "Q_D", "QDOT_D", "CMD", "PHYS",
     "RK4_STEP_LIMIT",
     "wrap", "tanh", "cos_sin_shifted", "body_rates", "wheel_speeds", "coriolis", "wheel_acc", "rk4_robot",
-    "energy",
+    "voltage_limit", "energy",
     "wrap_angle", "wheel_to_body", "body_to_wheel", "coriolis_matrix", "wheel_acceleration",
     "integrate", "kinetic_energy", "clip_input", "pack_coefficients", "stiffness", "check_step",
 ]
@@ -169,6 +169,23 @@ def rk4_robot(x, y, beta, q1, q2, w1, w2, u1, u2, a4, b, f, i11, i12, r, l, eps_
         w1 = w11 + sixth * (a11 + 2.0 * (a21 + a31) + a41)
         w2 = w12 + sixth * (a12 + 2.0 * (a22 + a32) + a42)
     return x, y, beta, q1, q2, w1, w2
+
+
+@jit
+def voltage_limit(u1, u2, u_max):
+    """The voltage limit ``|V_k| ≤ V_max`` as ``|u_k| ≤ u_max``: ``(u1, u2, clipped)``."""
+    v1 = min(max(u1, -u_max), u_max)
+    v2 = min(max(u2, -u_max), u_max)
+    return v1, v2, v1 != u1 or v2 != u2
+
+
+@jit
+def _clip_many(u, u_max):
+    out = np.empty_like(u)
+    hit = np.empty(u.shape[0], dtype=np.bool_)
+    for k in range(u.shape[0]):
+        out[k, 0], out[k, 1], hit[k] = voltage_limit(u[k, 0], u[k, 1], u_max[k])
+    return out, hit
 
 
 @jit
@@ -305,13 +322,13 @@ def kinetic_energy(q_dot: np.ndarray, coef: Coefficients) -> np.ndarray:
 def clip_input(u: np.ndarray, coef: Coefficients) -> tuple[np.ndarray, np.ndarray]:
     """Saturate ``u`` at the voltage limit ``|V_k| ≤ V_max``, i.e. ``|u_k| ≤ u_max``.
 
-    Returns the clipped input and a boolean array ``(..., N)`` of robots clipped. The kernel
-    applies the same limit per robot (:func:`swarm_env.kernel` ``_input``).
+    Returns the clipped input and a boolean array ``(..., N)`` of robots clipped; the kernel
+    applies the same :func:`voltage_limit` per robot.
     """
     u = np.asarray(u, dtype=np.float64)
-    u_max = np.asarray(coef.u_max)[..., None]
-    clipped = np.minimum(np.maximum(u, -u_max), u_max)
-    return clipped, np.any(clipped != u, axis=-1)
+    u_max = np.ascontiguousarray(np.broadcast_to(coef.u_max, u.shape[:-1]), dtype=np.float64).reshape(-1)
+    out, hit = _clip_many(_flat(u, 2), u_max)
+    return out.reshape(u.shape), hit.reshape(u.shape[:-1])
 
 
 def stiffness(coef: Coefficients) -> float:

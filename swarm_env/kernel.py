@@ -60,6 +60,7 @@ from .dynamics import (
     Y,
     body_rates,
     rk4_robot,
+    voltage_limit,
 )
 from .rewards import torque_terms, velocity_terms
 from .sensing import (
@@ -164,9 +165,7 @@ def _act(mode, advance_, w, i, x_in, x, coef, act, P, I, scratch):
                                P[P_WS_MAX], r, l)
                 qd1, qd2, wd1, wd2 = advance(qd1, qd2, q1, q2, uv, ub, r, l, P[P_PERIOD], P[P_ET_MAX])
             u1, u2 = pd(qd1 - q1, qd2 - q2, w1, w2, P[P_K_P], P[P_K_D])
-        v1 = min(max(u1, -u_max), u_max)
-        v2 = min(max(u2, -u_max), u_max)
-        volt_clipped = v1 != u1 or v2 != u2
+        v1, v2, volt_clipped = voltage_limit(u1, u2, u_max)
         px, py, beta, q1, q2, w1, w2 = rk4_robot(px, py, beta, q1, q2, w1, w2, v1, v2, coef[w, i, C_A4],
                                                  coef[w, i, C_B], coef[w, i, C_F], coef[w, i, C_INV11],
                                                  coef[w, i, C_INV12], r, l, P[P_EPS_F], P[P_DT],
