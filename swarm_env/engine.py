@@ -334,7 +334,10 @@ def control_period(task: Any, state: SwarmState, action: np.ndarray | None = Non
     eng = task.engine
     if action is None:
         return eng.run(K.MODE_REFERENCE, True, state, _NO_ACTION, observe, info)
-    a = np.asarray(action, dtype=np.float64)
+    a = np.asarray(action)
+    if a.dtype.kind not in "fiu":  # bools and strings are refused, not converted
+        raise TypeError(f"actions must be numeric, got dtype {a.dtype}")
+    a = a.astype(np.float64, copy=False)
     E, N = state.x.shape[:2]
     if a.shape != (E, N, 2):
         raise ValueError(f"actions must have shape {(E, N, 2)}, got {a.shape}")

@@ -170,6 +170,8 @@ class SwarmParallelEnv(ParallelEnv):
 
         Columns: :data:`swarm_env.batched.STATE_COLUMNS`.
         """
+        if self.world.state is None:
+            raise RuntimeError("state() called before reset()")
         return self.world.global_state()[0]
 
     def render(self):
@@ -177,6 +179,8 @@ class SwarmParallelEnv(ParallelEnv):
             warnings.warn("render() called without a render_mode; pass render_mode='rgb_array'",
                           stacklevel=2)
             return None
+        if self.world.state is None:
+            raise RuntimeError("render() called before reset()")
         frame = self._get_renderer().frame()
         if self.render_mode == "rgb_array":
             return frame
@@ -191,19 +195,22 @@ class SwarmParallelEnv(ParallelEnv):
     # ------------------------------------------------------------------ helpers
     def _action_array(self, acts: list[Any]) -> np.ndarray:
         """The actions as one ``(N, 2)`` float64 array; one numpy call when they are well formed."""
+        for agent, act in zip(self.possible_agents, acts, strict=True):
+            kind = getattr(getattr(act, "dtype", None), "kind", None) or np.asarray(act).dtype.kind
+            if kind not in "fiu":  # bools and strings are refused, not converted
+                raise TypeError(f"action of {agent} is not numeric: {act!r}")
         try:
-            a = np.array(acts, dtype=np.float64)
-        except (TypeError, ValueError):
+            a = np.asarray(acts)
+        except (TypeError, ValueError):  # ragged
             a = None
-        if a is None or a.shape != (len(acts), 2):  # find the culprit for the message
+        if a is None or a.shape != (len(acts), 2) or a.dtype.kind not in "fiu":  # find the culprit
             for agent, act in zip(self.possible_agents, acts, strict=True):
-                try:
-                    v = np.asarray(act, dtype=np.float64)
-                except (TypeError, ValueError):
-                    raise TypeError(f"action of {agent} is not numeric: {act!r}") from None
+                v = np.asarray(act)
+                if v.dtype.kind not in "fiu":  # bools and strings are refused, not converted
+                    raise TypeError(f"action of {agent} is not numeric: {act!r} (dtype {v.dtype})")
                 if v.shape != (2,):
                     raise ValueError(f"action of {agent} must have shape (2,), got {v.shape}")
-        return a
+        return a.astype(np.float64)
 
     def _obs_dict(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         return dict(zip(self.possible_agents, obs, strict=True))

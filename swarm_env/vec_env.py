@@ -121,7 +121,7 @@ class SwarmVecEnv(VecEnv):
     def step_wait(self):
         if self._actions is None:
             raise RuntimeError("step_wait() without step_async()")
-        a = np.asarray(self._actions, dtype=np.float64)
+        a = np.asarray(self._actions)
         if a.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
         self._actions = None

@@ -394,3 +394,21 @@ def test_the_aec_function_and_the_parallel_module_have_distinct_names():
     with pytest.raises(ModuleNotFoundError):
         importlib.import_module("swarm_env.env")
     assert importlib.import_module("swarm_env.parallel").SwarmParallelEnv is se.SwarmParallelEnv
+
+
+@pytest.mark.parametrize("bad", [np.array([True, False]), np.array(["0.1", "0.2"]), ["a", "b"]])
+def test_actions_of_bools_or_strings_raise_naming_the_robot(bad):
+    e = small()
+    e.reset(seed=0)
+    act = {a: np.zeros(2) for a in e.agents}
+    act["robot_4"] = bad
+    with pytest.raises(TypeError, match="robot_4"):
+        e.step(act)
+
+
+def test_state_and_render_before_reset_raise():
+    e = small(render_mode="rgb_array")
+    with pytest.raises(RuntimeError, match="reset"):
+        e.state()
+    with pytest.raises(RuntimeError, match="reset"):
+        e.render()
