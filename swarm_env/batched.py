@@ -118,7 +118,9 @@ class BatchedSwarm:
         return self.out.world_info()
 
     def robot_info(self) -> dict[str, np.ndarray]:
-        """The per-robot infos ``(E, N)`` by name (:attr:`info_keys`)."""
+        """The per-robot infos ``(E, N)`` by name (:attr:`info_keys`) of the last period."""
+        if self.out is None or self.out.robot is None:
+            raise RuntimeError("robot_info(): the last period was stepped with info=False")
         return {k: self.out.robot[..., c] for k, c in zip(self.info_keys, self.info_cols, strict=True)}
 
     def global_state(self) -> np.ndarray:

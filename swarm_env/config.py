@@ -122,7 +122,9 @@ class SwarmConfig:
     @property
     def beta_dot_max(self) -> float:
         """Largest commanded ``|u_β|`` (wheel-speed limit at ``u_v = 0``) [rad/s]."""
-        return self.dpd.wheel_speed_max * self.robot.r / self.robot.l
+        from .controllers import beta_dot_max
+
+        return beta_dot_max(self.dpd, self.robot.r, self.robot.l)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready nested dict of every parameter."""

@@ -140,8 +140,6 @@ def rk4_robot(x, y, beta, q1, q2, w1, w2, u1, u2, a4, b, f, i11, i12, r, l, eps_
     """
     half = 0.5 * dt
     sixth = dt / 6.0
-    kv = 0.5 * r
-    kb = r / (2.0 * l)
     cb, sb = math.cos(beta), math.sin(beta)
     for _ in range(n_steps):
         w11, w12 = w1, w2
@@ -152,8 +150,10 @@ def rk4_robot(x, y, beta, q1, q2, w1, w2, u1, u2, a4, b, f, i11, i12, r, l, eps_
         a31, a32 = wheel_acc(w31, w32, u1, u2, a4, b, f, i11, i12, eps_f)
         w41, w42 = w11 + dt * a31, w12 + dt * a32
         a41, a42 = wheel_acc(w41, w42, u1, u2, a4, b, f, i11, i12, eps_f)
-        v1, v2, v3, v4 = kv * (w11 + w12), kv * (w21 + w22), kv * (w31 + w32), kv * (w41 + w42)
-        d1, d2, d3, d4 = kb * (w11 - w12), kb * (w21 - w22), kb * (w31 - w32), kb * (w41 - w42)
+        v1, d1 = body_rates(w11, w12, r, l)  # the kinematics at the four stages
+        v2, d2 = body_rates(w21, w22, r, l)
+        v3, d3 = body_rates(w31, w32, r, l)
+        v4, d4 = body_rates(w41, w42, r, l)
         # the stage headings β, β + h/2·d1, β + h/2·d2, β + h·d3 (cosines by addition)
         c2, s2 = cos_sin_shifted(cb, sb, half * d1)
         c3, s3 = cos_sin_shifted(cb, sb, half * d2)

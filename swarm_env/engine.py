@@ -4,7 +4,7 @@ This is the one implementation of a control period, used by :func:`swarm_env.sim
 (the paper's controller, ``action=None``), by :class:`swarm_env.batched.BatchedSwarm`
 (behind the ParallelEnv and the SB3 VecEnv) and by the evaluator. It is a pure function:
 the state is a frozen :class:`SwarmState` of arrays (robots, per-robot coefficients,
-contact lists, running metrics, noise keys), and a new state is returned. All of it runs
+running metrics, noise keys), and a new state is returned. All of it runs
 in one compiled call (:mod:`swarm_env.kernel`).
 
 Randomness: :func:`initial_state` draws world ``w`` from ``rngs[w]``: its initial swarm,
@@ -27,7 +27,7 @@ from . import kernel as K
 from .dynamics import CMD, POS, Q_D, QDOT, QDOT_D, STATE_DIM, Q, check_step, pack_coefficients
 from .metrics import EDGE_BAND, convergence_tolerance
 from .observation import ObsLayout
-from .sensing import ALL_PAIRS_MAX_N, empty_contacts, sensing_params
+from .sensing import sensing_params, uses_grid
 
 __all__ = [
     "Engine", "SwarmState", "PeriodOutput", "sample_positions", "initial_state", "reset",
@@ -37,6 +37,8 @@ __all__ = [
 #: Below this many robots in a call the kernel runs on the calling thread: starting the
 #: threads costs more than they give (measured in benchmarks/bench_step.py).
 SERIAL_MAX_AGENTS = 512
+#: Largest |x|, |y| of an initial position [m] (the cell grid sizes itself in floats).
+POSITION_LIMIT = 1e7
 #: With fewer worlds than this per thread, robots (not worlds) are shared out.
 WORLDS_PER_THREAD = 2
 
@@ -49,15 +51,12 @@ class SwarmState:
         x: robot state ``(E, N, STATE_DIM)``: pose, wheels, desired wheel angles and
             speeds, the command in force (columns of :mod:`swarm_env.dynamics`).
         coef: per-robot coefficients of eq. (26) ``(E, N, COEF_DIM)`` (randomised at reset).
-        contacts: each robot's contact partners ``(E, N, C)`` int64, for collision onsets
-            (:func:`swarm_env.sensing.partner_sets` reads them).
         acc: running metrics of each world ``(E, len(kernel.ACC_COLUMNS))`` (steps first).
         keys: noise key of each world ``(E,)`` uint64.
     """
 
     x: np.ndarray
     coef: np.ndarray
-    contacts: np.ndarray
     acc: np.ndarray
     keys: np.ndarray
 
@@ -113,14 +112,15 @@ class PeriodOutput:
 
     Attributes:
         obs: observations ``(E, N, D)`` float32 (empty ``D = 0`` when not asked for).
-        reward: rewards ``(E, N)`` (0 after a reset).
+        core: reward, e_δ [m] and ψ [rad] of every robot ``(E, N, 3)`` (read them as
+            :attr:`reward`, :attr:`e_delta`, :attr:`psi`; the reward is 0 after a reset).
         robot: per-robot quantities ``(E, N, len(kernel.ROBOT_COLUMNS))``, read with
             :meth:`column`; ``None`` when not asked for (``info=False``).
         world: per-world metrics ``(E, len(kernel.WORLD_COLUMNS))``, read with :meth:`world_info`.
     """
 
     obs: np.ndarray
-    reward: np.ndarray
+    core: np.ndarray
     robot: np.ndarray | None
     world: np.ndarray
 
@@ -129,12 +129,19 @@ class PeriodOutput:
         return self.robot[..., K.ROBOT_COLUMNS.index(name)]
 
     @property
+    def reward(self) -> np.ndarray:
+        """Rewards ``(E, N)``."""
+        return self.core[..., K.C_REWARD]
+
+    @property
     def e_delta(self) -> np.ndarray:
-        return self.robot[..., K.R_E_DELTA]
+        """The distance error e_δ of eq. (1) ``(E, N)`` [m]."""
+        return self.core[..., K.C_E_DELTA]
 
     @property
     def psi(self) -> np.ndarray:
-        return self.robot[..., K.R_PSI]
+        """The heading error ψ of eq. (5) ``(E, N)`` [rad]."""
+        return self.core[..., K.C_PSI]
 
     @property
     def u(self) -> np.ndarray:
@@ -152,7 +159,6 @@ class Engine:
     Attributes:
         P, I: the float and int parameter vectors of :mod:`swarm_env.kernel`.
         layout: the observation layout.
-        capacity: slots of a robot's contact record.
     """
 
     def __init__(self, task: Any):
@@ -179,7 +185,7 @@ class Engine:
         I = np.zeros(K.I_DIM, dtype=np.int64)
         I[K.I_SUBSTEPS], I[K.I_K] = sim.substeps, task.k_nearest
         method = cfg.sensing_method
-        I[K.I_GRID] = int(method == "grid" or (method == "auto" and self.n > ALL_PAIRS_MAX_N))
+        I[K.I_GRID] = int(uses_grid(method, self.n))
         I[K.I_NOISY] = int(task.noise.active)
         for idx, name in ((K.I_O_ET, "e_t"), (K.I_O_W, "q_dot"), (K.I_O_WD, "q_dot_d"), (K.I_O_CMD, "cmd"),
                           (K.I_O_EV, "e_vec"), (K.I_O_PSI, "psi"), (K.I_O_NB, "neighbours"),
@@ -197,23 +203,21 @@ class Engine:
                 self._I[observe, info] = v
         self.I = self._I[True, True]
         self.mode = K.MODE_TORQUE if task.action_level == "torque" else K.MODE_VELOCITY
-        self.capacity = empty_contacts(1, self.n).shape[-1]
 
     def run(self, mode: int, advance: bool, state: SwarmState, action: np.ndarray,
             observe: bool = True, info: bool = True) -> tuple[SwarmState, PeriodOutput]:
         """One compiled call: a period (``advance``) or a reset's sensing and command."""
         E, N = state.x.shape[:2]
         x_out = np.empty_like(state.x)
-        contacts_out = np.empty_like(state.contacts)
         acc_out = np.empty_like(state.acc)
         obs = np.empty((E, N, self.layout.size if observe else 0), dtype=np.float32)
-        reward = np.empty((E, N))
+        core = np.empty((E, N, K.CORE_DIM))
         robot = np.empty((E, N, K.ROBOT_DIM) if info else (1, 1, K.ROBOT_DIM))
         world = np.empty((E, K.WORLD_DIM))
         L = self.layout
-        args = (mode, advance, state.x, state.coef, action, state.contacts, state.acc, state.keys, self.P,
-                self._I[observe, info], L.entry_scale, L.entry_low, L.entry_high, x_out, contacts_out,
-                acc_out, obs, reward, robot, world)
+        args = (mode, advance, state.x, state.coef, action, state.acc, state.keys, self.P,
+                self._I[observe, info], L.entry_scale, L.entry_low, L.entry_high, x_out, acc_out, obs, core,
+                robot, world)
         threads = numba.get_num_threads()
         if E * N <= SERIAL_MAX_AGENTS or threads == 1:
             K.run_serial(*args)
@@ -221,8 +225,8 @@ class Engine:
             K.run_worlds(*args, min(E, threads))
         else:
             K.run_robots(*args, threads)
-        new = SwarmState(x=x_out, coef=state.coef, contacts=contacts_out, acc=acc_out, keys=state.keys)
-        return new, PeriodOutput(obs=obs, reward=reward, robot=robot if info else None, world=world)
+        new = SwarmState(x=x_out, coef=state.coef, acc=acc_out, keys=state.keys)
+        return new, PeriodOutput(obs=obs, core=core, robot=robot if info else None, world=world)
 
 
 _NO_ACTION = np.zeros((1, 1, 2))
@@ -295,6 +299,8 @@ def initial_state(task: Any, rngs: list[np.random.Generator], positions: np.ndar
         keys[w] = g.integers(0, 2**63, dtype=np.uint64)
     if not np.all(np.isfinite(x)):
         raise ValueError("initial positions and headings must be finite")
+    if np.abs(x[..., 0:2]).max() > POSITION_LIMIT:
+        raise ValueError(f"initial positions must lie within ±{POSITION_LIMIT:g} m of the origin")
     if coef_scale is not None:
         coef = cfg.robot.coefficients(**coef_scale)
     elif scales[0]:
@@ -305,8 +311,7 @@ def initial_state(task: Any, rngs: list[np.random.Generator], positions: np.ndar
     acc = np.zeros((E, K.ACC_DIM))
     acc[:, K.A_MIN_DIST] = np.inf
     acc[:, K.A_CONVERGED] = np.nan
-    contacts = empty_contacts(E, N)
-    return SwarmState(x=x, coef=pack_coefficients(coef, (E, N)), contacts=contacts, acc=acc, keys=keys)
+    return SwarmState(x=x, coef=pack_coefficients(coef, (E, N)), acc=acc, keys=keys)
 
 
 def reset(task: Any, state: SwarmState, *, reference: bool = False, observe: bool = True,

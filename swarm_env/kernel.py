@@ -121,6 +121,10 @@ WORLD_COLUMNS = (
  W_RMSE_SPEED, W_RMSE_ANGLE, W_EFFORT, W_CLIP_ACT, W_CLIP_VOLT, W_RG) = range(15)
 WORLD_DIM = 15
 
+# the per-robot outputs written every period (core)
+C_REWARD, C_E_DELTA, C_PSI = range(3)
+CORE_DIM = 3
+
 # per-robot scratch of one world (work space, never returned)
 (T_SE1, T_SE2, T_AE1, T_AE2, T_ASQ, T_ACT_CLIP, T_VOLT_CLIP, T_U1, T_U2, T_E_DELTA) = range(10)
 SCRATCH_DIM = 10
@@ -190,9 +194,10 @@ def _encode(obs, w, i, o, value, scale, lo, hi):
 
 
 @jit
-def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi, obs, reward, rinfo, scratch):
+def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi, obs, core, rinfo, scratch):
     """Phase C for robot ``i`` of world ``w``: stage 1 (DPD) for the next period, the
-    observation, the reward and, if asked (``I_INFO``), the robot's infos."""
+    observation, the reward, e_δ and ψ (``core``) and, if asked (``I_INFO``), the robot's
+    infos."""
     beta, q1, q2, w1, w2 = x[w, i, BETA], x[w, i, Q1], x[w, i, Q2], x[w, i, W1], x[w, i, W2]
     qd1, qd2, wd1, wd2 = x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2]
     uv, ub = x[w, i, UV], x[w, i, UB]
@@ -247,7 +252,8 @@ def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi,
         t0, t1, t2, t3 = torque_terms(se1, se2, scratch[i, T_AE1], scratch[i, T_AE2], scratch[i, T_ASQ],
                                       P[P_W_SPEED], P[P_SPEED_SCALE], P[P_W_ANGLE], P[P_ANGLE_SCALE],
                                       P[P_W_EFFORT])
-    reward[w, i] = 0.0 + t0 + t1 + t2 + t3
+    reward = 0.0 + t0 + t1 + t2 + t3
+    core[w, i, C_REWARD], core[w, i, C_E_DELTA], core[w, i, C_PSI] = reward, e_delta, psi
     scratch[i, T_E_DELTA] = e_delta
     if I[I_INFO] == 0:
         return
@@ -260,7 +266,7 @@ def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi,
     rinfo[w, i, R_V_A] = v_a
     rinfo[w, i, R_BETA_DOT] = beta_dot
     rinfo[w, i, R_SPEED_ERR] = math.sqrt(se1 * se1 + se2 * se2)
-    rinfo[w, i, R_REWARD] = reward[w, i]
+    rinfo[w, i, R_REWARD] = reward
     rinfo[w, i, R_ACT_CLIP] = scratch[i, T_ACT_CLIP]
     rinfo[w, i, R_VOLT_CLIP] = scratch[i, T_VOLT_CLIP]
     rinfo[w, i, R_U1] = scratch[i, T_U1]
@@ -343,8 +349,8 @@ def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P):
 
 
 @jit
-def _world(w, mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-           x_out, contacts_out, acc_out, obs, reward, rinfo, world, scratch, sensed, near, dist, cand):
+def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, hi,
+           x_out, acc_out, obs, core, rinfo, world, scratch, sensed, near, dist, cand):
     """Phases A-D for world ``w``, serially; ``scratch``, ``sensed``, ``near``, ``cand`` are
     one world's work space (``(N, ...)``, reused from world to world; ``dist`` ``(N, N)``
     for all pairs)."""
@@ -361,9 +367,9 @@ def _world(w, mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, 
     noisy = I[I_NOISY] != 0
     sp = P[P_SENSING]
     for i in range(n):
-        n_near = sense_robot(w, i, x_out, use_grid, geom, start, items, cpos, dist, sp, noisy, keys[w], step,
-                             sensed, near, I[I_K], contacts_in, contacts_out, cand)
-        _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, reward, rinfo,
+        n_near = sense_robot(w, i, x_out, x_in, not advance_, use_grid, geom, start, items, cpos, dist, sp,
+                             noisy, keys[w], step, sensed, near, I[I_K], cand)
+        _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, core, rinfo,
                  scratch)
     _summarise(advance_, w, x_out, sensed, scratch, acc_in, acc_out, world, P)
 
@@ -377,19 +383,19 @@ def _workspace(n, k, use_grid):
 
 
 @jit
-def run_serial(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-               x_out, contacts_out, acc_out, obs, reward, rinfo, world):
+def run_serial(mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, hi,
+               x_out, acc_out, obs, core, rinfo, world):
     """Every world, one after another, on the calling thread."""
     scratch, sensed, near, dist = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0)
     cand = np.empty((x_in.shape[1], 4))
     for w in range(x_in.shape[0]):
-        _world(w, mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-               x_out, contacts_out, acc_out, obs, reward, rinfo, world, scratch, sensed, near, dist, cand)
+        _world(w, mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, hi,
+               x_out, acc_out, obs, core, rinfo, world, scratch, sensed, near, dist, cand)
 
 
 @pjit
-def run_worlds(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-               x_out, contacts_out, acc_out, obs, reward, rinfo, world, n_chunks):
+def run_worlds(mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, hi,
+               x_out, acc_out, obs, core, rinfo, world, n_chunks):
     """Worlds in parallel threads (many small worlds): ``n_chunks`` contiguous blocks of
     worlds, each with its own work space."""
     E = x_in.shape[0]
@@ -397,13 +403,13 @@ def run_worlds(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I,
         scratch, sensed, near, dist = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0)
         cand = np.empty((x_in.shape[1], 4))
         for w in range(c * E // n_chunks, (c + 1) * E // n_chunks):
-            _world(w, mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-                   x_out, contacts_out, acc_out, obs, reward, rinfo, world, scratch, sensed, near, dist, cand)
+            _world(w, mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, hi,
+                   x_out, acc_out, obs, core, rinfo, world, scratch, sensed, near, dist, cand)
 
 
 @pjit
-def run_robots(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I, scale, lo, hi,
-               x_out, contacts_out, acc_out, obs, reward, rinfo, world, n_chunks):
+def run_robots(mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, hi,
+               x_out, acc_out, obs, core, rinfo, world, n_chunks):
     """Robots of each world in parallel threads (few large worlds): the phases of
     :func:`_world` on ``n_chunks`` contiguous blocks of robots, with the grid built
     serially between them."""
@@ -425,8 +431,8 @@ def run_robots(mode, advance_, x_in, coef, act, contacts_in, acc_in, keys, P, I,
         key = keys[w]
         for c in prange(n_chunks):
             for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
-                n_near = sense_robot(w, i, x_out, use_grid, geom, start, items, cpos, dist, sp, noisy, key,
-                                     step, sensed, near, I[I_K], contacts_in, contacts_out, cand[c])
-                _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, reward,
+                n_near = sense_robot(w, i, x_out, x_in, not advance_, use_grid, geom, start, items, cpos,
+                                     dist, sp, noisy, key, step, sensed, near, I[I_K], cand[c])
+                _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, core,
                          rinfo, scratch)
         _summarise(advance_, w, x_out, sensed, scratch, acc_in, acc_out, world, P)

@@ -38,7 +38,7 @@ from ._jit import jit
 __all__ = [
     "Sensed", "sense", "ALL_PAIRS_MAX_N", "METHODS",
     "S_EX", "S_EY", "S_COUNT", "S_TRUE", "S_EDGE_ERR", "S_EDGE_OK", "S_MIN_DIST", "S_CONTACTS",
-    "S_ONSETS", "SENSED_DIM", "contact_capacity", "empty_contacts", "partner_sets",
+    "S_ONSETS", "SENSED_DIM", "uses_grid",
 ]
 
 ALL_PAIRS_MAX_N = 64  # "auto" visits all pairs up to this many robots per world, else a grid
@@ -96,16 +96,16 @@ def build_grid(x, w, reach):
         y0, y1 = min(y0, x[w, i, 1]), max(y1, x[w, i, 1])
     h = max(reach, 1e-9)
     cap = max(4 * n, 16)
-    while True:
-        nx = int((x1 - x0) / h) + 1
-        ny = int((y1 - y0) / h) + 1
-        if nx * ny <= cap:
-            break
+    if not (math.isfinite(x1 - x0) and math.isfinite(y1 - y0)):  # guarded upstream; never index past
+        h = np.inf
+    while ((x1 - x0) / h + 1.0) * ((y1 - y0) / h + 1.0) > cap:  # in floats: no integer overflow
         h *= 1.5
+    nx = min(int((x1 - x0) / h) + 1, cap) if math.isfinite(h) else 1
+    ny = min(int((y1 - y0) / h) + 1, cap) if math.isfinite(h) else 1
     start = np.zeros(nx * ny + 1, dtype=np.int64)
     cell = np.empty(n, dtype=np.int64)
     for i in range(n):
-        c = min(int((x[w, i, 1] - y0) / h), ny - 1) * nx + min(int((x[w, i, 0] - x0) / h), nx - 1)
+        c = cell_of(x[w, i, 0], x[w, i, 1], x0, y0, h, nx, ny)
         cell[i] = c
         start[c + 1] += 1
     for c in range(nx * ny):
@@ -121,6 +121,14 @@ def build_grid(x, w, reach):
         fill[cell[i]] += 1
     geom = np.array([x0, y0, h, nx, ny])
     return geom, start, items, cpos
+
+
+@jit
+def cell_of(px, py, x0, y0, h, nx, ny):
+    """The cell index of a position (clamped to the grid)."""
+    gx = min(max(int((px - x0) / h), 0), nx - 1)
+    gy = min(max(int((py - y0) / h), 0), ny - 1)
+    return gy * nx + gx
 
 
 #: The stand-in grid of the all-pairs path (one cell holding every robot).
@@ -149,27 +157,28 @@ def pair_distances(x, w, dist):
 
 
 @jit
-def sense_robot(w, i, x, use_grid, geom, start, items, cpos, dist, sp, noisy, key, step, sensed, near, k,
-                prev, new, cand):
+def sense_robot(w, i, x, x_prev, fresh, use_grid, geom, start, items, cpos, dist, sp, noisy, key, step,
+                sensed, near, k, cand):
     """What robot ``i`` of world ``w`` senses (positions ``x[w, :, 0:2]``).
 
     Two passes. First the candidates within reach (``max(SR, diameter)``) are collected in
     the scratch ``cand`` (``(N, 4)``): with ``use_grid`` from the 3 × 3 cells around the
     robot's own, else from every other robot in index order with the distances of
     :func:`pair_distances` (the same arithmetic). Then each candidate is measured: the
-    least distance, contacts and their onsets (a pair ``i < j`` in contact now that was
-    not in ``prev[w, i]``), the true edge statistics, and for those within ``SR`` the noisy
-    measurement, the spring sum of eq. (1)-(3) and the K nearest.
+    least distance, contacts and their onsets, the true edge statistics, and for those
+    within ``SR`` the noisy measurement, the spring sum of eq. (1)-(3) and the K nearest.
+
+    A contact onset is a pair ``i < j`` closer than one diameter now that was not at the
+    previous sample, whose positions are ``x_prev`` (the same subtraction and square root,
+    so the test repeats last period's bit for bit); with ``fresh`` (a reset) every
+    contact is an onset.
 
     Writes robot ``i``'s sensed row ``sensed[i]`` (columns ``S_*``; ``sensed`` and ``near``
-    are one world's work space), its K nearest measured neighbours ``near[i]`` (``(K, 4)``:
-    measured distance, dx, dy in the world frame, index; nearest first, ties by index) and
-    its contact record ``new[w, i]`` (:func:`empty_contacts`), and returns the number of
-    filled nearest slots.
+    are one world's work space) and its K nearest measured neighbours ``near[i]``
+    (``(K, 4)``: measured distance, dx, dy in the world frame, index; nearest first, ties by
+    index), and returns the number of filled nearest slots.
     """
     n = x.shape[1]
-    cap = new.shape[2]
-    use_mask = n <= MASK_MAX_N
     delta, sr, diam, reach = sp[SP_DELTA], sp[SP_SR], sp[SP_DIAM], sp[SP_REACH]
     band = sp[SP_BAND] * delta
     drop, rstd, bstd = sp[SP_DROP], sp[SP_RSTD], sp[SP_BSTD]
@@ -180,8 +189,8 @@ def sense_robot(w, i, x, use_grid, geom, start, items, cpos, dist, sp, noisy, ke
         far2 = reach * reach * (1.0 + 1e-9)  # a margin keeps the rejection exact
         x0, y0, h = geom[0], geom[1], geom[2]
         nx, ny = int(geom[3]), int(geom[4])
-        cx = min(int((xi - x0) / h), nx - 1)
-        cy = min(int((yi - y0) / h), ny - 1)
+        home = cell_of(xi, yi, x0, y0, h, nx, ny)
+        cx, cy = home % nx, home // nx
         for gy in range(max(cy - 1, 0), min(cy + 2, ny)):
             for gx in range(max(cx - 1, 0), min(cx + 2, nx)):
                 c = gy * nx + gx
@@ -206,11 +215,7 @@ def sense_robot(w, i, x, use_grid, geom, start, items, cpos, dist, sp, noisy, ke
             cand[c, 1] = x[w, j, 0] - xi
             cand[c, 2] = x[w, j, 1] - yi
     # pass 2: measure each candidate; the kept measurements go back into cand[:kept]
-    prev_mask = prev[w, i, 0]
-    new_mask = 0
-    if not use_mask:
-        for q in range(cap):
-            new[w, i, q] = -1
+    pxi, pyi = x_prev[w, i, 0], x_prev[w, i, 1]
     ex = ey = edge_err = 0.0
     count = true = edge_ok = contacts = onsets = 0
     d_min = np.inf
@@ -222,20 +227,13 @@ def sense_robot(w, i, x, use_grid, geom, start, items, cpos, dist, sp, noisy, ke
             d_min = d
         if d < diam:
             contacts += 1
-            if use_mask:
-                new_mask |= 1 << j
-                if j > i and (prev_mask >> j) & 1 == 0:
+            if j > i:
+                if fresh:
                     onsets += 1
-            else:
-                if contacts <= cap:
-                    new[w, i, contacts - 1] = j
-                if j > i:
-                    seen = False
-                    for q in range(cap):
-                        if prev[w, i, q] == j:
-                            seen = True
-                            break
-                    if not seen:
+                else:
+                    qx = x_prev[w, j, 0] - pxi
+                    qy = x_prev[w, j, 1] - pyi
+                    if not math.sqrt(qx * qx + qy * qy) < diam:
                         onsets += 1
         if d >= sr:
             continue
@@ -284,13 +282,11 @@ def sense_robot(w, i, x, use_grid, geom, start, items, cpos, dist, sp, noisy, ke
     sensed[i, S_MIN_DIST] = d_min
     sensed[i, S_CONTACTS] = contacts
     sensed[i, S_ONSETS] = onsets
-    if use_mask:
-        new[w, i, 0] = new_mask
     return n_near
 
 
 @jit
-def _sense_worlds(x, sp, noisy, keys, step, k, use_grid, prev, sensed, near, n_near, new):
+def _sense_worlds(x, x_prev, fresh, sp, noisy, keys, step, k, use_grid, sensed, near, n_near):
     dist = np.empty((1, 1)) if use_grid else np.empty((x.shape[1], x.shape[1]))
     cand = np.empty((x.shape[1], 4))
     for w in range(x.shape[0]):
@@ -300,8 +296,13 @@ def _sense_worlds(x, sp, noisy, keys, step, k, use_grid, prev, sensed, near, n_n
             geom, start, items, cpos = no_grid()
             pair_distances(x, w, dist)
         for i in range(x.shape[1]):
-            n_near[w, i] = sense_robot(w, i, x, use_grid, geom, start, items, cpos, dist, sp, noisy, keys[w],
-                                       step, sensed[w], near[w], k, prev, new, cand)
+            n_near[w, i] = sense_robot(w, i, x, x_prev, fresh, use_grid, geom, start, items, cpos, dist, sp,
+                                       noisy, keys[w], step, sensed[w], near[w], k, cand)
+
+
+def uses_grid(method: str, n: int) -> bool:
+    """Whether ``method`` (``"auto"``, ``"all_pairs"``, ``"grid"``) visits a grid for ``n`` robots."""
+    return method == "grid" or (method == "auto" and n > ALL_PAIRS_MAX_N)
 
 
 def sensing_params(delta: float, sr: float, diameter: float, noise: Any, edge_band: float) -> np.ndarray:
@@ -327,7 +328,8 @@ class Sensed:
         true_count: robots truly within ``SR`` (before dropout) ``(..., N)``.
         edge_err_sum: ``Σ_j |l_j − δ|`` over the robots truly within ``SR`` ``(..., N)`` [m].
         edge_ok: how many of those have ``|l_j − δ| < EDGE_BAND · δ`` ``(..., N)``.
-        partners: the contact record ``(..., N, C)`` (read it with :func:`partner_sets`).
+        onsets: contacts with a higher-index robot that begin here ``(..., N)`` (all of them
+            without ``prev_pos``).
     """
 
     e_vec: np.ndarray
@@ -339,30 +341,7 @@ class Sensed:
     true_count: np.ndarray
     edge_err_sum: np.ndarray
     edge_ok: np.ndarray
-    partners: np.ndarray
-
-
-MASK_MAX_N = 64  # up to this many robots per world, a robot's contacts are one 64-bit mask
-LIST_CAPACITY = 8  # beyond, a list of this many partners
-
-
-def contact_capacity(n: int) -> int:
-    """Slots of a robot's contact record: one bit mask (``N ≤ 64``, exact), else a list of
-    8 partners (a robot touching more than 8 others at once, which solid discs of one size
-    cannot, would have the onsets beyond the 8th counted again each period)."""
-    return 1 if n <= MASK_MAX_N else LIST_CAPACITY
-
-
-def empty_contacts(E: int, n: int) -> np.ndarray:
-    """The contact record of ``E`` worlds of ``n`` robots in which nobody touches."""
-    return np.full((E, n, contact_capacity(n)), 0 if n <= MASK_MAX_N else -1, dtype=np.int64)
-
-
-def partner_sets(record: np.ndarray, n: int) -> list[set[int]]:
-    """The contact partners of each robot of one world from its record ``(n, C)``."""
-    if n <= MASK_MAX_N:
-        return [{j for j in range(n) if (int(m) >> j) & 1} for m in record[:, 0]]
-    return [set(r[r >= 0].tolist()) for r in record]
+    onsets: np.ndarray
 
 
 def sense(
@@ -377,6 +356,7 @@ def sense(
     step: int = 0,
     method: str = "auto",
     edge_band: float | None = None,
+    prev_pos: np.ndarray | None = None,
 ) -> Sensed:
     """Sense the neighbours of every robot (the kernel's sensing, for Python callers).
 
@@ -391,6 +371,8 @@ def sense(
         step: the period counter that the noise draws depend on.
         method: ``"all_pairs"``, ``"grid"`` or ``"auto"`` (all pairs up to ``ALL_PAIRS_MAX_N``).
         edge_band: relative band of a good edge; default :data:`swarm_env.metrics.EDGE_BAND`.
+        prev_pos: positions at the previous sample, for contact onsets (none: every contact
+            is an onset).
     """
     from .metrics import EDGE_BAND
 
@@ -408,15 +390,15 @@ def sense(
     flat = pos.reshape(-1, n, 2)
     E = flat.shape[0]
     key_arr = np.broadcast_to(np.asarray(0 if keys is None else keys, dtype=np.uint64), (E,))
-    use_grid = method == "grid" or (method == "auto" and n > ALL_PAIRS_MAX_N)
+    use_grid = uses_grid(method, n)
     sp = sensing_params(delta, sr, diameter, noise, EDGE_BAND if edge_band is None else edge_band)
     rows = np.empty((E, n, SENSED_DIM))
     near = np.zeros((E, n, max(k, 1), 4))
     n_near = np.zeros((E, n), dtype=np.int64)
-    prev = empty_contacts(E, n)
-    new = empty_contacts(E, n)
-    _sense_worlds(np.ascontiguousarray(flat), sp, noisy, np.ascontiguousarray(key_arr), int(step), int(k),
-                  use_grid, prev, rows, near, n_near, new)
+    flat = np.ascontiguousarray(flat)
+    prev = flat if prev_pos is None else np.ascontiguousarray(np.asarray(prev_pos, float).reshape(flat.shape))
+    _sense_worlds(flat, prev, prev_pos is None, sp, noisy, np.ascontiguousarray(key_arr), int(step), int(k),
+                  use_grid, rows, near, n_near)
     mask = np.arange(k)[None, None, :] < n_near[..., None]
     nearest = np.where(mask[..., None], near[..., :k, 1:3], 0.0)
     shp = batch + (n,)
@@ -430,5 +412,5 @@ def sense(
         true_count=rows[..., S_TRUE].astype(np.int64).reshape(shp),
         edge_err_sum=rows[..., S_EDGE_ERR].reshape(shp),
         edge_ok=rows[..., S_EDGE_OK].astype(np.int64).reshape(shp),
-        partners=new.reshape(shp + (new.shape[-1],)),
+        onsets=rows[..., S_ONSETS].astype(np.int64).reshape(shp),
     )

@@ -10,9 +10,9 @@ next reset, so it equals ``parallel_env(**options).reset(seed=seed + w)``), auto
 initial swarm per world), ``get_attr`` / ``set_attr`` / ``env_method`` and ``render``.
 
 All worlds step in lock-step and share the episode length, so they all truncate (and
-auto-reset) together. Between episode ends ``infos`` holds one shared read-only empty
-mapping per sub-env (writing to it raises); at an episode end each sub-env gets its own
-dict. Needs the ``train`` extra (stable-baselines3).
+auto-reset) together. Between episode ends ``infos`` holds one shared, read-only empty
+``dict`` per sub-env (writing to it raises ``TypeError``); at an episode end each sub-env
+gets a dict of its own. Needs the ``train`` extra (stable-baselines3).
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Sequence
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -32,6 +31,25 @@ from .batched import BatchedSwarm
 from .config import TaskParams, make_task
 
 __all__ = ["SwarmVecEnv"]
+
+
+class _EmptyInfo(dict):
+    """An empty ``dict`` that refuses to be written (shared by all sub-envs between episode
+    ends); it copies and pickles as a plain empty dict."""
+
+    def _refuse(self, *args, **kwargs):
+        raise TypeError("SwarmVecEnv infos between episode ends are shared and read-only; copy them first")
+
+    __setitem__ = __delitem__ = update = setdefault = pop = popitem = clear = __ior__ = _refuse
+
+    def __reduce__(self):
+        return dict, ()
+
+    def copy(self) -> dict:
+        return {}
+
+
+_NO_INFO = _EmptyInfo()
 
 
 class SwarmVecEnv(VecEnv):
@@ -62,7 +80,7 @@ class SwarmVecEnv(VecEnv):
         self._actions: np.ndarray | None = None
         self._renderer = None
         self.last_world_info: dict[str, np.ndarray] = {}
-        self._no_infos = [MappingProxyType({})] * self.num_envs
+        self._no_infos = [_NO_INFO] * self.num_envs
 
     # ----------------------------------------------------------------- seeding
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
@@ -134,7 +152,7 @@ class SwarmVecEnv(VecEnv):
         if not done_w.any():
             if self._renderer is not None:
                 self._record()
-            # no news: one shared, read-only empty mapping per sub-env (SB3 only reads infos
+            # no news: one shared, read-only empty dict per sub-env (SB3 only reads infos
             # between episode ends; building E·N fresh dicts would cost ~2 ms a step at E = 1024)
             return obs, rewards, dones, list(self._no_infos)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]

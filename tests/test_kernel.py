@@ -16,7 +16,6 @@ from oracle.controllers import polar_error
 import swarm_env as se
 from swarm_env import engine
 from swarm_env import kernel as K
-from swarm_env.sensing import partner_sets
 
 CFG = se.SwarmConfig.scenario("formation")
 
@@ -37,9 +36,9 @@ def test_kernel_equals_the_numpy_oracle_over_a_60s_formation(seed):
     assert np.ptp(tr.x) > 1.0  # the swarm really moved
 
 
-def test_neighbour_sets_in_the_kernel_are_the_oracles():
-    """The contact partners the kernel keeps in its state are the oracle's pairs within one
-    diameter, for the aggregation, where robots pile up."""
+def test_contacts_and_neighbours_in_the_kernel_are_the_oracles():
+    """In the aggregation, where robots pile up, the kernel's contacts and sensed neighbours
+    per robot are the oracle's and brute force's."""
     task = se.make_task(scenario="aggregation", k_nearest=6)
     state = engine.initial_state(task, [np.random.default_rng(0)])
     state, _ = engine.reset(task, state, reference=True)
@@ -49,8 +48,8 @@ def test_neighbour_sets_in_the_kernel_are_the_oracles():
     d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
     np.fill_diagonal(d, np.inf)
     touching = [set(np.flatnonzero(row < CFG.robot.diameter)) for row in d]
-    partners = partner_sets(state.contacts[0], task.config.n)
-    assert partners == touching and sum(map(len, touching)) > 10
+    assert out.robot[0, :, K.R_CONTACTS].tolist() == [len(t) for t in touching]
+    assert sum(map(len, touching)) > 10
     ref = oracle_sensing.sense(pos, task.config.swarm.delta, task.config.swarm.sr, k=6,
                                diameter=CFG.robot.diameter, method="dense")
     np.testing.assert_array_equal(out.robot[0, :, K.R_CONTACTS], ref.contacts)
@@ -93,10 +92,9 @@ def _kernel_args(task, state, action, mode):
     eng = task.engine
     E, N = state.x.shape[:2]
     L = eng.layout
-    outs = (np.empty_like(state.x), np.empty_like(state.contacts), np.empty_like(state.acc),
-            np.empty((E, N, L.size), np.float32), np.empty((E, N)), np.empty((E, N, K.ROBOT_DIM)),
-            np.empty((E, K.WORLD_DIM)))
-    args = (mode, True, state.x, state.coef, action, state.contacts, state.acc, state.keys, eng.P, eng.I,
+    outs = (np.empty_like(state.x), np.empty_like(state.acc), np.empty((E, N, L.size), np.float32),
+            np.empty((E, N, K.CORE_DIM)), np.empty((E, N, K.ROBOT_DIM)), np.empty((E, K.WORLD_DIM)))
+    args = (mode, True, state.x, state.coef, action, state.acc, state.keys, eng.P, eng.I,
             L.entry_scale, L.entry_low, L.entry_high) + outs
     return args, outs
 
@@ -145,8 +143,9 @@ def test_results_are_identical_across_processes_and_thread_counts():
 @pytest.mark.parametrize("n_robots", [3, 100])
 def test_contacts_are_credited_to_their_own_world(n_robots):
     """Of 256 worlds only world 200 has two robots touching: only it counts a collision
-    (with the bit-mask record of small worlds and the list record of large ones)."""
-    task = se.make_task(n_robots=n_robots, init_radius=1.0, delta=0.5, sensing_method="all_pairs")
+    (all pairs and grid)."""
+    task = se.make_task(n_robots=n_robots, init_radius=1.0, delta=0.5,
+                        sensing_method="all_pairs" if n_robots == 3 else "grid")
     E = 256 if n_robots == 3 else 8
     hit = 200 if n_robots == 3 else 5
     pos = np.zeros((E, n_robots, 2))
@@ -159,11 +158,26 @@ def test_contacts_are_credited_to_their_own_world(n_robots):
     assert collisions[hit] == 1 and collisions.sum() == 1
     contacts = out.robot[..., K.R_CONTACTS]
     assert contacts[hit, :3].tolist() == [1, 1, 0] and contacts.sum() == 2
-    sets = partner_sets(state.contacts[hit], n_robots)
-    assert sets[0] == {1} and sets[1] == {0} and not any(sets[2:])
     # the contact persists: no new onset in the next period
     state, out = engine.control_period(task, state, np.zeros((E, n_robots, 2)))
     assert out.world_info()["collisions"].sum() == 1
+
+
+@pytest.mark.parametrize("method", ["all_pairs", "grid"])
+def test_collisions_equal_the_offline_count_when_robots_pile_up(method):
+    """100 robots aggregating (each touching dozens of others): the online count of contact
+    onsets equals safety_metrics on the recorded positions."""
+    from swarm_env.metrics import safety_metrics
+
+    task = se.make_task(scenario="aggregation", n_robots=100, init_radius=4.0, sensing_method=method)
+    state, out = engine.reset(task, engine.initial_state(task, [np.random.default_rng(1)]), reference=True)
+    pos = [state.pos[0].copy()]
+    for _ in range(800):
+        state, out = engine.control_period(task, state)
+        pos.append(state.pos[0].copy())
+    offline = safety_metrics(np.array(pos), CFG.robot.diameter)
+    assert out.world_info()["collisions"][0] == offline["collisions"] > 300
+    assert out.robot[0, :, K.R_CONTACTS].max() > 8
 
 
 def test_compiled_code_is_cached_in_numba_cache_dir(tmp_path):

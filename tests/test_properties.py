@@ -8,7 +8,7 @@ from hypothesis.extra.numpy import arrays
 import swarm_env as se
 from swarm_env import controllers as ctl
 from swarm_env.dynamics import body_to_wheel, coriolis_matrix
-from swarm_env.sensing import partner_sets, sense
+from swarm_env.sensing import sense
 
 finite = st.floats(-50, 50, allow_nan=False, allow_infinity=False)
 
@@ -23,7 +23,7 @@ def test_all_pairs_and_grid_sensing_agree(pos, delta, ratio):
     np.testing.assert_allclose(a.e_vec, b.e_vec, atol=1e-9)
     np.testing.assert_array_equal(a.count, b.count)
     np.testing.assert_array_equal(a.contacts, b.contacts)
-    assert partner_sets(a.partners, len(pos)) == partner_sets(b.partners, len(pos))
+    np.testing.assert_array_equal(a.onsets, b.onsets)
     assert np.all(np.isfinite(a.e_vec))
 
 

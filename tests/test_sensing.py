@@ -6,7 +6,7 @@ import pytest
 from oracle import sensing as oracle
 
 from swarm_env.config import SensorNoise
-from swarm_env.sensing import normal, partner_sets, sense, uniform
+from swarm_env.sensing import normal, sense, uniform
 
 METHODS = ["all_pairs", "grid"]
 
@@ -86,8 +86,7 @@ def test_grid_equals_all_pairs_for_batches_and_large_swarms():
     for w in range(3):
         sets = neighbour_sets(pos[w], 1.5)
         np.testing.assert_array_equal(b.count[w], [len(s) for s in sets])
-        partners = partner_sets(b.partners[w], 400)
-        assert partners == neighbour_sets(pos[w], 0.15)
+        np.testing.assert_array_equal(b.contacts[w], [len(t) for t in neighbour_sets(pos[w], 0.15)])
     assert a.count.sum() > 0 and a.contacts.sum() > 0
 
 
@@ -124,6 +123,17 @@ def test_large_swarm_grid_builds_no_n_squared_array():
         expect = ((lj[sel] - 1.0) / lj[sel])[:, None] * d[sel]
         np.testing.assert_allclose(s.e_vec[i], expect.sum(axis=0), atol=1e-10)
         assert s.count[i] == sel.sum()
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_contact_onsets_are_the_pairs_that_were_apart_before(method):
+    pos = np.array([[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [5.0, 5.0]])
+    prev = np.array([[0.0, 0.0], [0.1, 0.0], [0.4, 0.0], [5.0, 5.0]])  # robot 2 has just arrived
+    fresh = sense(pos, 1.0, 1.2, diameter=0.15, method=method)
+    later = sense(pos, 1.0, 1.2, diameter=0.15, method=method, prev_pos=prev)
+    assert fresh.contacts.tolist() == [1, 2, 1, 0]
+    assert fresh.onsets.tolist() == [1, 1, 0, 0]  # without a previous sample every contact begins
+    assert later.onsets.tolist() == [0, 1, 0, 0]  # only 1-2 is new (counted by the lower index)
 
 
 def test_fewer_neighbours_than_k_and_lonely_robots():
@@ -233,3 +243,22 @@ def test_true_edge_statistics():
         assert s.true_count.tolist() == [2, 1, 1, 0]
         np.testing.assert_allclose(s.edge_err_sum, [0.2, 0.0, 0.2, 0.0], atol=1e-12)
         assert s.edge_ok.tolist() == [1, 1, 0, 0]
+
+
+@pytest.mark.parametrize("far", [5153960754.6, 1e300])
+def test_a_grid_over_astronomical_spreads_stays_in_bounds(far):
+    """A spread so wide that the cell count would overflow an integer coarsens the grid
+    (found by review: it used to write out of bounds)."""
+    pos = np.array([[0.0, 0.0], [0.1, 0.0], [far, -far]])
+    s = sense(pos, 1.0, 1.2, diameter=0.15, method="grid")
+    assert s.count.tolist() == [1, 1, 0] and s.contacts.tolist() == [1, 1, 0]
+
+
+def test_initial_positions_beyond_the_limit_are_refused():
+    import swarm_env as se
+    from swarm_env import engine
+
+    task = se.make_task(n_robots=3, init_radius=1.0)
+    pos = np.array([[[0.0, 0.0], [1.0, 0.0], [2e7, 0.0]]])
+    with pytest.raises(ValueError, match="within"):
+        engine.initial_state(task, [np.random.default_rng(0)], positions=pos)

@@ -100,3 +100,25 @@ def test_options_and_plumbing():
         venv.step(bad)
     with pytest.raises(TypeError):
         SwarmVecEnv(n_worlds=1, task=venv.task, n_robots=3)
+
+
+def test_infos_between_episode_ends_are_read_only_empty_dicts():
+    """One shared empty dict per sub-env between episode ends: a dict for isinstance, copy
+    and pickle, and writing to it raises instead of leaking into every sub-env."""
+    import copy
+    import pickle
+
+    venv = SwarmVecEnv(n_worlds=2, n_robots=4, init_radius=1.0, max_cycles=3)
+    venv.seed(0)
+    venv.reset()
+    _, _, dones, infos = venv.step(np.zeros((8, 2), dtype=np.float32))
+    assert not dones.any() and len(infos) == 8
+    assert all(isinstance(i, dict) and not i for i in infos)
+    assert pickle.loads(pickle.dumps(infos)) == [{}] * 8 and copy.deepcopy(infos) == [{}] * 8
+    with pytest.raises(TypeError, match="read-only"):
+        infos[0]["x"] = 1
+    venv.step(np.zeros((8, 2), dtype=np.float32))
+    _, _, dones, infos = venv.step(np.zeros((8, 2), dtype=np.float32))
+    assert dones.all() and "terminal_observation" in infos[3]
+    infos[3]["mine"] = 1  # the episode-end dicts are the sub-env's own
+    assert "mine" not in infos[4]
