@@ -187,3 +187,9 @@ def test_compiled_code_is_cached_in_numba_cache_dir(tmp_path):
     subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=600, capture_output=True)
     cached = [p.name for p in tmp_path.rglob("*.nbi")]
     assert any("kernel" in name for name in cached), cached
+    # a stamp of other sources marks the cache stale: this package's files are dropped
+    (tmp_path / "swarm_env_sources.sha256").write_text("an older version")
+    stale = next(tmp_path.rglob("kernel.*.nbi"))
+    subprocess.run([sys.executable, "-c", "import swarm_env"], env=env, check=True, timeout=600)
+    assert not stale.exists()
+    assert (tmp_path / "swarm_env_sources.sha256").read_text() != "an older version"
