@@ -144,45 +144,47 @@ def _clip1(v):
 def _act(mode, advance_, w, i, x_in, x, coef, act, P, I, scratch):
     """Phase A for robot ``i`` of world ``w``: input stage, voltage limit, RK4 of eq. (26).
 
-    The robot's state is read into locals once and written back once (every array may
-    alias every other for the compiler, so repeated element access would not be kept in
-    registers)."""
+    Straight-line code on locals: the robot's state is read once and written once (every
+    array may alias every other for the compiler, and branches that leave variables
+    undefined on some paths cost numba more than the arithmetic)."""
     px, py, beta, q1, q2, w1, w2 = (x_in[w, i, X], x_in[w, i, Y], x_in[w, i, BETA], x_in[w, i, Q1],
                                     x_in[w, i, Q2], x_in[w, i, W1], x_in[w, i, W2])
     qd1, qd2, wd1, wd2, uv, ub = (x_in[w, i, QD1], x_in[w, i, QD2], x_in[w, i, WD1], x_in[w, i, WD2],
                                   x_in[w, i, UV], x_in[w, i, UB])
-    a1 = a2 = v1 = v2 = 0.0
-    act_clipped = volt_clipped = False
-    se1 = se2 = ae1 = ae2 = 0.0
-    if advance_:
-        if mode != MODE_REFERENCE:  # (the reference mode passes no action array of full shape)
-            a1, c1 = _clip1(act[w, i, 0])
-            a2, c2 = _clip1(act[w, i, 1])
-            act_clipped = c1 or c2
-        u_max = coef[w, i, C_UPV] * P[P_V_MAX_VOLT]
-        r, l = P[P_R], P[P_L]
-        if mode == MODE_TORQUE:
-            u1, u2 = a1 * u_max, a2 * u_max  # V = a V_max, u = K_M / (r_k R) V (26)
-        else:
-            if mode == MODE_VELOCITY:
-                uv, ub = shape(a1 * P[P_V_MAX], a2 * P[P_BD_MAX], uv, P[P_V_MAX], P[P_ACC_MAX], P[P_PERIOD],
-                               P[P_WS_MAX], r, l)
-                qd1, qd2, wd1, wd2 = advance(qd1, qd2, q1, q2, uv, ub, r, l, P[P_PERIOD], P[P_ET_MAX])
-            u1, u2 = pd(qd1 - q1, qd2 - q2, w1, w2, P[P_K_P], P[P_K_D])
-        v1, v2, volt_clipped = voltage_limit(u1, u2, u_max)
-        px, py, beta, q1, q2, w1, w2 = rk4_robot(px, py, beta, q1, q2, w1, w2, v1, v2, coef[w, i, C_A4],
-                                                 coef[w, i, C_B], coef[w, i, C_F], coef[w, i, C_INV11],
-                                                 coef[w, i, C_INV12], r, l, P[P_EPS_F], P[P_DT],
-                                                 I[I_SUBSTEPS])
-        # errors against the desired values in force during the period
-        se1, se2, ae1, ae2 = wd1 - w1, wd2 - w2, qd1 - q1, qd2 - q2
-    x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2], x[w, i, W1], x[w, i, W2] = (
-        px, py, beta, q1, q2, w1, w2)
-    x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2], x[w, i, UV], x[w, i, UB] = (
-        qd1, qd2, wd1, wd2, uv, ub)
-    scratch[i, T_SE1], scratch[i, T_SE2], scratch[i, T_AE1], scratch[i, T_AE2] = se1, se2, ae1, ae2
+    if not advance_:  # a reset: nothing moves, nothing was applied
+        x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2] = px, py, beta, q1, q2
+        x[w, i, W1], x[w, i, W2], x[w, i, QD1], x[w, i, QD2] = w1, w2, qd1, qd2
+        x[w, i, WD1], x[w, i, WD2], x[w, i, UV], x[w, i, UB] = wd1, wd2, uv, ub
+        for col in range(SCRATCH_DIM):
+            scratch[i, col] = 0.0
+        return
+    r, l = P[P_R], P[P_L]
+    u_max = coef[w, i, C_UPV] * P[P_V_MAX_VOLT]
+    if mode != MODE_REFERENCE:  # (the reference mode passes no action array of full shape)
+        a1, c1 = _clip1(act[w, i, 0])
+        a2, c2 = _clip1(act[w, i, 1])
+    else:
+        a1, c1, a2, c2 = 0.0, False, 0.0, False
+    if mode == MODE_TORQUE:
+        u1, u2 = a1 * u_max, a2 * u_max  # V = a V_max, u = K_M / (r_k R) V (26)
+    else:
+        if mode == MODE_VELOCITY:
+            uv, ub = shape(a1 * P[P_V_MAX], a2 * P[P_BD_MAX], uv, P[P_V_MAX], P[P_ACC_MAX], P[P_PERIOD],
+                           P[P_WS_MAX], r, l)
+            qd1, qd2, wd1, wd2 = advance(qd1, qd2, q1, q2, uv, ub, r, l, P[P_PERIOD], P[P_ET_MAX])
+        u1, u2 = pd(qd1 - q1, qd2 - q2, w1, w2, P[P_K_P], P[P_K_D])
+    v1, v2, volt_clipped = voltage_limit(u1, u2, u_max)
+    px, py, beta, q1, q2, w1, w2 = rk4_robot(px, py, beta, q1, q2, w1, w2, v1, v2, coef[w, i, C_A4],
+                                             coef[w, i, C_B], coef[w, i, C_F], coef[w, i, C_INV11],
+                                             coef[w, i, C_INV12], r, l, P[P_EPS_F], P[P_DT], I[I_SUBSTEPS])
+    x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2] = px, py, beta, q1, q2
+    x[w, i, W1], x[w, i, W2], x[w, i, QD1], x[w, i, QD2] = w1, w2, qd1, qd2
+    x[w, i, WD1], x[w, i, WD2], x[w, i, UV], x[w, i, UB] = wd1, wd2, uv, ub
+    # errors against the desired values in force during the period
+    scratch[i, T_SE1], scratch[i, T_SE2] = wd1 - w1, wd2 - w2
+    scratch[i, T_AE1], scratch[i, T_AE2] = qd1 - q1, qd2 - q2
     scratch[i, T_ASQ] = a1 * a1 + a2 * a2
-    scratch[i, T_ACT_CLIP] = 1.0 if act_clipped else 0.0
+    scratch[i, T_ACT_CLIP] = 1.0 if (c1 or c2) else 0.0
     scratch[i, T_VOLT_CLIP] = 1.0 if volt_clipped else 0.0
     scratch[i, T_U1], scratch[i, T_U2] = v1, v2
 
