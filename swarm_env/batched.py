@@ -74,6 +74,9 @@ class BatchedSwarm:
         cols += [K.R_T0 + q for q in range(len(self.reward_terms))]
         self.info_keys: tuple[str, ...] = tuple(keys)
         self.info_cols = np.array(cols)
+        if cols != list(range(len(cols))):  # pragma: no cover - kernel.ROBOT_COLUMNS puts them first
+            raise RuntimeError("the info columns must lead kernel.ROBOT_COLUMNS")
+        self.info_width = len(cols)
 
     def reset(self, rngs: list[np.random.Generator], positions: np.ndarray | None = None,
               headings: np.ndarray | None = None) -> np.ndarray:

@@ -218,8 +218,8 @@ class Engine:
         args = (mode, advance, state.x, state.coef, action, state.acc, state.keys, self.P,
                 self._I[observe, info], L.entry_scale, L.entry_low, L.entry_high, x_out, acc_out, obs, core,
                 robot, world)
-        threads = numba.get_num_threads()
-        if E * N <= SERIAL_MAX_AGENTS or threads == 1:
+        threads = 1 if E * N <= SERIAL_MAX_AGENTS else numba.get_num_threads()
+        if threads == 1:
             K.run_serial(*args)
         elif E >= WORLDS_PER_THREAD * threads:
             K.run_worlds(*args, min(E, threads))

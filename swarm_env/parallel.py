@@ -24,6 +24,9 @@ from .config import make_task
 
 __all__ = ["SwarmParallelEnv", "parallel_env", "env", "raw_env", "register_envs"]
 
+_NUMERIC = frozenset(np.dtype(t) for t in ("float16", "float32", "float64", "int8", "int16", "int32", "int64",
+                                           "uint8", "uint16", "uint32", "uint64"))
+
 
 class SwarmParallelEnv(ParallelEnv):
     """A swarm of differential-drive robots under the paper's DPD + PD controller, where
@@ -94,6 +97,7 @@ class SwarmParallelEnv(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(n)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._agent_set = frozenset(self.possible_agents)
         self._obs_space = spaces.Box(self.layout.low, self.layout.high, dtype=np.float32)
         self._act_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.state_space = spaces.Box(-np.inf, np.inf, shape=(n, len(STATE_COLUMNS)), dtype=np.float32)
@@ -146,9 +150,9 @@ class SwarmParallelEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode; call reset() first")
         if not isinstance(actions, dict):
             raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
-        missing = [a for a in self.agents if a not in actions]
-        extra = [a for a in actions if a not in self._index]
-        if missing or extra:
+        if actions.keys() != self._agent_set:  # one C-level comparison when all is well
+            missing = [a for a in self.agents if a not in actions]
+            extra = [a for a in actions if a not in self._index]
             raise ValueError(f"actions: missing agents {missing}, unknown agents {extra}")
         a = self._action_array([actions[agent] for agent in self.possible_agents])
         res = self.world.step(a[None])
@@ -195,10 +199,10 @@ class SwarmParallelEnv(ParallelEnv):
     # ------------------------------------------------------------------ helpers
     def _action_array(self, acts: list[Any]) -> np.ndarray:
         """The actions as one ``(N, 2)`` float64 array; one numpy call when they are well formed."""
+        numeric = _NUMERIC
         for agent, act in zip(self.possible_agents, acts, strict=True):
-            kind = getattr(getattr(act, "dtype", None), "kind", None) or np.asarray(act).dtype.kind
-            if kind not in "fiu":  # bools and strings are refused, not converted
-                raise TypeError(f"action of {agent} is not numeric: {act!r}")
+            if getattr(act, "dtype", None) not in numeric and np.asarray(act).dtype.kind not in "fiu":
+                raise TypeError(f"action of {agent} is not numeric: {act!r}")  # bools, strings: refused
         try:
             a = np.asarray(acts)
         except (TypeError, ValueError):  # ragged
@@ -226,7 +230,7 @@ class SwarmParallelEnv(ParallelEnv):
         # one tolist() for all robots and quantities, then one dict display per robot
         make = self._robot_info
         return {a: make(row, world) for a, row in
-                zip(self.possible_agents, w.out.robot[0][:, w.info_cols].tolist(), strict=True)}
+                zip(self.possible_agents, w.out.robot[0, :, :w.info_width].tolist(), strict=True)}
 
     def _get_renderer(self):
         if self._renderer is None:
