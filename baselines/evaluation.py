@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from gymnasium.utils import seeding
 
+from swarm_env import engine
 from swarm_env.batched import BatchedSwarm
 from swarm_env.config import TaskParams
 from swarm_env.metrics import trajectory_metrics
@@ -55,8 +56,6 @@ def evaluate(policy: Any, task: TaskParams, seeds: list[int], *, progress=None) 
             obs = world.step(act).obs
             new_state, after = world.state, world.out
         else:  # the last sample: what the policy would apply next, not applied
-            from swarm_env import engine
-
             new_state, after = engine.control_period(task, state, act)
         record_period(rec, k, state, new_state if velocity else state, out, after)
         if progress is not None and k < T - 1:

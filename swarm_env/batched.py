@@ -9,7 +9,6 @@ SB3 VecEnv many. Generators are passed in at reset (world ``w`` draws from ``rng
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -136,6 +135,3 @@ class BatchedSwarm:
         cols = [st.x[..., 0:2], wrap_angle(st.x[..., 2:3]), st.q_dot, st.e_t, st.q_dot_d, st.cmd,
                 out.e_delta[..., None], out.psi[..., None]]
         return np.concatenate(cols, axis=-1).astype(np.float32)
-
-    def describe(self) -> dict[str, Any]:
-        return {"n_worlds": self.E, "n_robots": self.N, "action_level": self.task.action_level}
