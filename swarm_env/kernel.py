@@ -351,6 +351,16 @@ def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P):
 
 
 @jit
+def _candidates(x_out, w, use_grid, P, dist):
+    """Between phases A and B: the cell grid of world ``w`` or its all-pairs distances."""
+    if use_grid:
+        return build_grid(x_out, w, P[P_REACH])
+    geom, start, items, cpos = no_grid()
+    pair_distances(x_out, w, dist)
+    return geom, start, items, cpos
+
+
+@jit
 def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, hi,
            x_out, acc_out, obs, core, rinfo, world, scratch, sensed, near, dist, cand):
     """Phases A-D for world ``w``, serially; ``scratch``, ``sensed``, ``near``, ``cand`` are
@@ -360,15 +370,11 @@ def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, hi
     for i in range(n):
         _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
     use_grid = I[I_GRID] != 0
-    if use_grid:
-        geom, start, items, cpos = build_grid(x_out, w, P[P_REACH])
-    else:
-        geom, start, items, cpos = no_grid()
-        pair_distances(x_out, w, dist)
+    geom, start, items, cpos = _candidates(x_out, w, use_grid, P, dist)
     step = int(acc_in[w, A_STEPS]) + (1 if advance_ else 0)
     noisy = I[I_NOISY] != 0
     sp = P[P_SENSING]
-    for i in range(n):
+    for i in range(n):  # (the same two calls as in run_robots: a shared helper measured 20 % slower)
         n_near = sense_robot(w, i, x_out, x_in, not advance_, use_grid, geom, start, items, cpos, dist, sp,
                              noisy, keys[w], step, sensed, near, I[I_K], cand)
         _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, core, rinfo,
@@ -424,11 +430,7 @@ def run_robots(mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, h
     for w in range(x_in.shape[0]):
         for i in prange(n):
             _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
-        if use_grid:
-            geom, start, items, cpos = build_grid(x_out, w, P[P_REACH])
-        else:
-            geom, start, items, cpos = no_grid()
-            pair_distances(x_out, w, dist)
+        geom, start, items, cpos = _candidates(x_out, w, use_grid, P, dist)
         step = int(acc_in[w, A_STEPS]) + (1 if advance_ else 0)
         key = keys[w]
         for c in prange(n_chunks):
