@@ -53,9 +53,10 @@ class ReferencePolicy:
                                   float(L.scales["q_dot"]), self.pd.k_p, self.pd.k_d, self.u_max)
         else:  # eqs. (5), (14), (16); the error vector is observed in the robot frame
             d = self.dpd
+            eps = d.zone(self.task.config.swarm.delta)
             a = ctl.policy_velocity(flat, L.start("e_vec"), float(L.scales["e_vec"]), L.start("psi"),
-                                    float(L.scales["psi"]), d.k_dp, d.k_dd, d.lam, d.eps_p,
-                                    float(self.cmd_scale[0]), float(self.cmd_scale[1]))
+                                    float(L.scales["psi"]), L.start("cmd"), d.k_dp, d.k_dd, d.lam, eps,
+                                    d.eps_p_exit * eps, float(self.cmd_scale[0]), float(self.cmd_scale[1]))
         return a.reshape(obs.shape[:-1] + (2,))
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

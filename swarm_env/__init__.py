@@ -1,8 +1,8 @@
 """swarm_env: nonholonomic robot swarms with real dynamics and the paper's DPD + PD controller.
 
 Layout (each module says its one job in its first line): ``params`` (physical and
-controller parameters) → ``dynamics``, ``sensing``, ``controllers``, ``rewards`` (the
-compiled equations) → ``kernel`` (the fused control period) → ``engine`` (the pure
+controller parameters) → ``dynamics``, ``contact``, ``sensing``, ``controllers``,
+``rewards`` (the compiled equations) → ``kernel`` (the fused control period) → ``engine`` (the pure
 ``control_period``) → ``batched`` → ``parallel`` (PettingZoo) and ``vec_env`` (SB3);
 ``config`` holds every option, ``observation`` the observation layout, ``sim`` the
 simulator and its trajectories, ``metrics`` the metrics of ``docs/model.md``.
@@ -21,7 +21,7 @@ from .config import (
 from .engine import SwarmState, control_period, initial_state
 from .observation import ObsLayout
 from .parallel import SwarmParallelEnv, env, parallel_env, raw_env, register_envs
-from .params import DPDParams, MotorParams, PDParams, RobotParams, SimParams, SwarmParams
+from .params import DPDParams, MotorParams, PDParams, PhysicsParams, RobotParams, SimParams, SwarmParams
 from .sim import Trajectory, simulate, simulate_batch
 
 register_envs()
@@ -49,6 +49,7 @@ __all__ = [
     "DPDParams",
     "MotorParams",
     "PDParams",
+    "PhysicsParams",
     "RobotParams",
     "SimParams",
     "SwarmParams",

@@ -66,8 +66,7 @@ class BatchedSwarm:
         self.out: PeriodOutput | None = None
         self.reward_terms = TERMS[task.action_level]
         #: the per-robot infos: names and their columns in ``out.robot``
-        keys = ["e_delta", "psi", "lyapunov", "n_neighbours", "contacts", "v_a", "beta_dot", "speed_error",
-                "action_clipped", "voltage_clipped", "reward"]
+        keys = list(K.ROBOT_COLUMNS[:K.R_REWARD + 1])
         cols = [K.ROBOT_COLUMNS.index(k) for k in keys]
         keys += [f"reward_{t}" for t in self.reward_terms]
         cols += [K.R_T0 + q for q in range(len(self.reward_terms))]

@@ -31,6 +31,7 @@ from .params import (
     MotorParams,
     OptionTypeError,
     PDParams,
+    PhysicsParams,
     RobotParams,
     SimParams,
     SwarmParams,
@@ -86,6 +87,7 @@ class SwarmConfig:
         pd: stage 2 of the paper's controller.
         swarm: size, desired distance, sensing range and initial distribution.
         sim: physics step and control period.
+        physics: solid bodies, wheel traction and the arena (``docs/model.md`` §5).
         sensing_method: ``"auto"``, ``"all_pairs"`` or ``"grid"`` (:mod:`swarm_env.sensing`).
     """
 
@@ -94,13 +96,30 @@ class SwarmConfig:
     pd: PDParams = field(default_factory=PDParams)
     swarm: SwarmParams = field(default_factory=SwarmParams)
     sim: SimParams = field(default_factory=SimParams)
+    physics: PhysicsParams = field(default_factory=PhysicsParams)
     sensing_method: str = "auto"
 
     def __post_init__(self) -> None:
         for name, cls in [("robot", RobotParams), ("dpd", DPDParams), ("pd", PDParams),
-                          ("swarm", SwarmParams), ("sim", SimParams)]:
+                          ("swarm", SwarmParams), ("sim", SimParams), ("physics", PhysicsParams)]:
             _need("SwarmConfig", name, getattr(self, name), cls)
         _choice("SwarmConfig", "sensing_method", self.sensing_method, SENSING_METHODS)
+        arena = self.physics.arena_size
+        if arena is not None and self.swarm.init_radius + 0.5 * self.robot.diameter > 0.5 * arena:
+            raise ValueError(
+                f"PhysicsParams.arena_size = {arena!r} is too small for init_radius = "
+                f"{self.swarm.init_radius}: allowed arena_size > "
+                f"{2.0 * self.swarm.init_radius + self.robot.diameter:.6g}"
+            )
+
+    @property
+    def eps_p(self) -> float:
+        """The proximity-zone radius in force, ``ε_p`` (``DPDParams.zone``) [m]."""
+        return self.dpd.zone(self.swarm.delta)
+
+    def coefficients(self, **scale: Any):
+        """The robots' coefficients (:meth:`RobotParams.coefficients`) with this floor's μ."""
+        return self.robot.coefficients(mu=self.physics.mu_in_force, **scale)
 
     @classmethod
     def scenario(cls, name: str, **swarm_overrides: Any) -> SwarmConfig:
@@ -142,6 +161,7 @@ class SwarmConfig:
             pd=from_kwargs(PDParams, **d.pop("pd", {})),
             swarm=from_kwargs(SwarmParams, **d.pop("swarm", {})),
             sim=from_kwargs(SimParams, **d.pop("sim", {})),
+            physics=from_kwargs(PhysicsParams, **d.pop("physics", {})),
             **d,
         )
 
@@ -184,12 +204,14 @@ class Randomization:
         inertia: the yaw inertia ``I_A`` on top of ``mass``.
         friction: rolling resistance ``a5, a6``.
         motor: motor torque and back-emf constants ``K_M, K_D`` together.
+        traction: the wheel–floor friction coefficient μ (floors differ).
     """
 
     mass: float | tuple[float, float] = 0.0
     inertia: float | tuple[float, float] = 0.0
     friction: float | tuple[float, float] = 0.0
     motor: float | tuple[float, float] = 0.0
+    traction: float | tuple[float, float] = 0.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -318,15 +340,16 @@ _TASK_OPTIONS = ("scenario", "action_level", "episode_seconds", "max_cycles", "k
 _SWARM_FIELDS = tuple(f.name for f in dataclasses.fields(SwarmParams))
 _SIM_FIELDS = tuple(f.name for f in dataclasses.fields(SimParams))
 _NOISE_FIELDS = tuple(f.name for f in dataclasses.fields(SensorNoise))
+_PHYSICS_FIELDS = tuple(f.name for f in dataclasses.fields(PhysicsParams))
 
 
 def option_names() -> tuple[str, ...]:
     """Every keyword option of :func:`make_task` (and so of the environments), sorted.
 
     Besides the task's own options they are the fields of :class:`SwarmParams`,
-    :class:`SimParams` and :class:`SensorNoise`, by their field names.
+    :class:`SimParams`, :class:`SensorNoise` and :class:`PhysicsParams`, by their field names.
     """
-    return tuple(sorted(_TASK_OPTIONS + _SWARM_FIELDS + _SIM_FIELDS + _NOISE_FIELDS))
+    return tuple(sorted(_TASK_OPTIONS + _SWARM_FIELDS + _SIM_FIELDS + _NOISE_FIELDS + _PHYSICS_FIELDS))
 
 
 def _params(owner: str, cls: type, value: Any) -> Any:
@@ -348,12 +371,13 @@ def make_task(*, scenario: str = "formation", action_level: str = "torque", epis
 
     ``fields`` are fields of :class:`SwarmParams` (``n_robots``, ``delta``, …, overriding
     the scenario's), :class:`SimParams` (``dt``, ``control_period``) and
-    :class:`SensorNoise` (``range_noise``, ``bearing_noise``, ``dropout``). Changing
+    :class:`SensorNoise` (``range_noise``, ``bearing_noise``, ``dropout``) and
+    :class:`PhysicsParams` (``contacts``, ``traction``, ``mu``, ``arena_size`` …). Changing
     ``delta`` in "formation" keeps ``SR = 1.2 δ`` unless ``sensing_range`` is given. See
     :class:`swarm_env.parallel.SwarmParallelEnv` for every option. Unknown names raise
     ``TypeError``; values are checked as described in the module docstring.
     """
-    unknown = set(fields) - set(_SWARM_FIELDS + _SIM_FIELDS + _NOISE_FIELDS)
+    unknown = set(fields) - set(_SWARM_FIELDS + _SIM_FIELDS + _NOISE_FIELDS + _PHYSICS_FIELDS)
     if unknown:
         raise TypeError(f"swarm_env: unknown option(s) {sorted(unknown)}; known: {list(option_names())}")
     _choice("swarm_env", "scenario", scenario, tuple(SCENARIOS))
@@ -362,6 +386,7 @@ def make_task(*, scenario: str = "formation", action_level: str = "torque", epis
         swarm_kw["sensing_range"] = None
     sim = SimParams(**{k: v for k, v in fields.items() if k in _SIM_FIELDS})
     noise = SensorNoise(**{k: v for k, v in fields.items() if k in _NOISE_FIELDS})
+    physics = PhysicsParams(**{k: v for k, v in fields.items() if k in _PHYSICS_FIELDS})
     if robot is not None:
         _need("swarm_env", "robot", robot, RobotParams)
     cfg = SwarmConfig(
@@ -370,6 +395,7 @@ def make_task(*, scenario: str = "formation", action_level: str = "torque", epis
         pd=_params("pd", PDParams, pd),
         swarm=SwarmParams(**swarm_kw),
         sim=sim,
+        physics=physics,
         sensing_method=sensing_method,
     )
     if max_cycles is None:

@@ -49,14 +49,21 @@ def polar(ex, ey, beta):
 
 
 @jit
-def dpd(e_delta, psi, k_dp, k_dd, lam, eps_p):
-    """Eqs. (14) and (16) with the proximity zone: ``(u_v [m/s], u_β [rad/s])``, not yet shaped."""
-    if e_delta < eps_p:
-        return 0.0, 0.0
+def dpd(e_delta, psi, k_dp, k_dd, lam, eps_p, eps_exit, in_zone):
+    """Eqs. (14) and (16) with the proximity zone: ``(u_v [m/s], u_β [rad/s], in_zone)``, not
+    yet shaped.
+
+    A robot enters the zone (and is commanded to stop) where ``e_δ < eps_p`` and leaves it
+    once ``e_δ ≥ eps_exit`` (hysteresis, ``eps_exit ≥ eps_p``); ``in_zone`` is whether it
+    stands still under a stop already (the kernel and the reference policy take it as
+    "the shaped command in force is exactly zero", which a policy can observe).
+    """
+    if e_delta < eps_p or (in_zone and e_delta < eps_exit):
+        return 0.0, 0.0, True
     c = math.cos(psi)
     s = math.sin(psi)
     den = 1.0 + k_dd * c * c
-    return k_dp * e_delta * c / den, k_dp * c * s / den + lam * psi
+    return k_dp * e_delta * c / den, k_dp * c * s / den + lam * psi, False
 
 
 @jit
@@ -65,11 +72,12 @@ def _clip(x, lo, hi):
 
 
 @jit
-def shape(u_v, u_beta, u_v_prev, v_max, accel_max, period, wheel_speed_max, r, l):
+def shape(u_v, u_beta, u_v_prev, u_beta_prev, v_max, accel_max, beta_acc_max, period, wheel_speed_max, r, l):
     """Saturate, ramp and wheel-limit a stage-1 command ``(u_v, u_β)``.
 
     1. ``|u_v| ≤ v_max``;
-    2. ramp: ``|u_v − u_v,prev| ≤ accel_max · period``;
+    2. ramps: ``|u_v − u_v,prev| ≤ accel_max · period`` and
+       ``|u_β − u_β,prev| ≤ beta_acc_max · period``;
     3. wheel-speed limit: ``|u_v|/r + |u_β| l/r ≤ wheel_speed_max``, enforced by bounding
        ``u_β`` (the linear command keeps priority); if ``u_v`` alone exceeds the wheel
        limit it is reduced too.
@@ -80,7 +88,9 @@ def shape(u_v, u_beta, u_v_prev, v_max, accel_max, period, wheel_speed_max, r, l
     rim = wheel_speed_max * r
     v = _clip(v, -rim, rim)
     b_max = (rim - abs(v)) / l
-    return v, _clip(u_beta, -b_max, b_max)
+    turn = beta_acc_max * period
+    b = _clip(u_beta, u_beta_prev - turn, u_beta_prev + turn)
+    return v, _clip(b, -b_max, b_max)
 
 
 @jit
@@ -125,17 +135,20 @@ def policy_torque(obs, o_et, s_et, o_w, s_w, k_p, k_d, u_max):
 
 
 @jit
-def policy_velocity(obs, o_ev, s_ev, o_psi, s_psi, k_dp, k_dd, lam, eps_p, v_max, b_max):
+def policy_velocity(obs, o_ev, s_ev, o_psi, s_psi, o_cmd, k_dp, k_dd, lam, eps_p, eps_exit, v_max, b_max):
     """The DPD of eqs. (5), (14), (16) on observations ``(M, D)``: normalised commands ``(M, 2)``.
 
-    The error vector is observed in the robot frame, where the heading is 0.
+    The error vector is observed in the robot frame, where the heading is 0. The zone's
+    hysteresis reads "stopped" from the observed command in force being exactly zero, as
+    the kernel's DPD does.
     """
     out = np.empty((obs.shape[0], 2), dtype=np.float32)
     for k in range(obs.shape[0]):
         ex = np.float64(obs[k, o_ev]) * s_ev
         ey = np.float64(obs[k, o_ev + 1]) * s_ev
         psi = np.float64(obs[k, o_psi]) * s_psi
-        u_v, u_b = dpd(math.hypot(ex, ey), psi, k_dp, k_dd, lam, eps_p)
+        stopped = obs[k, o_cmd] == 0.0 and obs[k, o_cmd + 1] == 0.0
+        u_v, u_b, _ = dpd(math.hypot(ex, ey), psi, k_dp, k_dd, lam, eps_p, eps_exit, stopped)
         out[k, 0] = _clip(u_v / v_max, -1.0, 1.0)
         out[k, 1] = _clip(u_b / b_max, -1.0, 1.0)
     return out
@@ -152,19 +165,20 @@ def _polar_many(ex, ey, beta):
 
 
 @jit
-def _dpd_many(e, psi, k_dp, k_dd, lam, eps_p):
+def _dpd_many(e, psi, k_dp, k_dd, lam, eps_p, eps_exit, zone):
     out = np.empty((e.size, 2))
+    stop = np.empty(e.size, dtype=np.bool_)
     for k in range(e.size):
-        out[k, 0], out[k, 1] = dpd(e[k], psi[k], k_dp, k_dd, lam, eps_p)
-    return out
+        out[k, 0], out[k, 1], stop[k] = dpd(e[k], psi[k], k_dp, k_dd, lam, eps_p, eps_exit, zone[k])
+    return out, stop
 
 
 @jit
-def _shape_many(cmd, prev, v_max, accel_max, period, wheel_speed_max, r, l):
+def _shape_many(cmd, prev, v_max, accel_max, beta_acc_max, period, wheel_speed_max, r, l):
     out = np.empty_like(cmd)
     for k in range(cmd.shape[0]):
-        out[k, 0], out[k, 1] = shape(cmd[k, 0], cmd[k, 1], prev[k, 0], v_max, accel_max, period,
-                                     wheel_speed_max, r, l)
+        out[k, 0], out[k, 1] = shape(cmd[k, 0], cmd[k, 1], prev[k, 0], prev[k, 1], v_max, accel_max,
+                                     beta_acc_max, period, wheel_speed_max, r, l)
     return out
 
 
@@ -221,10 +235,18 @@ def polar_error(e_vec: np.ndarray, beta: np.ndarray) -> tuple[np.ndarray, np.nda
     return e.reshape(e_vec.shape[:-1]), p.reshape(e_vec.shape[:-1])
 
 
-def dpd_command(e_delta: np.ndarray, psi: np.ndarray, p: DPDParams) -> np.ndarray:
-    """Eqs. (14), (16) with the proximity zone over arrays: ``(u_v, u_β)`` ``(..., 2)``."""
+def dpd_command(e_delta: np.ndarray, psi: np.ndarray, p: DPDParams, *, delta: float = 0.0,
+                in_zone: np.ndarray | None = None) -> np.ndarray:
+    """Eqs. (14), (16) with the proximity zone over arrays: ``(u_v, u_β)`` ``(..., 2)``.
+
+    ``delta`` is the desired distance (for ``DPDParams.eps_p_per_delta``); ``in_zone``
+    whether each robot was stopped in the zone the period before (default: none was).
+    """
     e_delta, psi = np.broadcast_arrays(_f(e_delta), _f(psi))
-    out = _dpd_many(_c(e_delta), _c(psi), p.k_dp, p.k_dd, p.lam, p.eps_p)
+    zone = np.zeros(e_delta.size, dtype=np.bool_) if in_zone is None else _c(
+        np.broadcast_to(in_zone, e_delta.shape)).astype(np.bool_)
+    eps = p.zone(delta)
+    out, _ = _dpd_many(_c(e_delta), _c(psi), p.k_dp, p.k_dd, p.lam, eps, p.eps_p_exit * eps, zone)
     return out.reshape(e_delta.shape + (2,))
 
 
@@ -233,7 +255,7 @@ def shape_command(cmd: np.ndarray, cmd_prev: np.ndarray, p: DPDParams, r: float,
     """:func:`shape` over arrays ``(..., 2)``."""
     cmd = _f(cmd)
     prev = np.broadcast_to(_f(cmd_prev), cmd.shape)
-    out = _shape_many(_c(cmd, 2), _c(prev, 2), p.v_max, p.accel_max, float(period),
+    out = _shape_many(_c(cmd, 2), _c(prev, 2), p.v_max, p.accel_max, p.beta_acc_max, float(period),
                       p.wheel_speed_max, float(r), float(l))
     return out.reshape(cmd.shape)
 
@@ -270,7 +292,7 @@ def lyapunov_pd(q_dot: np.ndarray, e_t: np.ndarray, coef: Coefficients, k_p: flo
     from .dynamics import pack_coefficients
 
     q_dot = _f(q_dot)
-    rows = pack_coefficients(coef, q_dot.shape[:-1]).reshape(-1, 8)
+    rows = pack_coefficients(coef, q_dot.shape[:-1]).reshape(q_dot[..., 0].size, -1)
     out = _lyapunov_pd_many(_c(q_dot, 2), _c(np.broadcast_to(e_t, q_dot.shape), 2),
                             rows, float(k_p))
     return out.reshape(q_dot.shape[:-1])

@@ -13,6 +13,11 @@ The state of every robot is one row of ``(..., N, STATE_DIM)`` float64::
     QD1, QD2          desired wheel angles q_d [rad]
     WD1, WD2          desired wheel speeds q̇_d of the command in force [rad/s]
     UV, UB            the shaped stage-1 command in force (u_v [m/s], u_β [rad/s])
+    U, V, OM          velocity of A in the robot frame, forward and to the left [m/s], and
+                      the yaw rate [rad/s]; while the wheels grip, U and OM follow from
+                      the wheel speeds and V = 0 (the kinematics below)
+    GRIP              1 while both wheels grip (eq. 26 holds), 0 while one slips
+    ZONE              1 where the DPD's last command was a stop (the proximity zone)
 
 Wheel 1 is the right wheel, wheel 2 the left one. The wheel-space dynamics with the
 servomotors is eq. (26) of the paper,
@@ -39,8 +44,8 @@ from ._jit import jit
 from .params import Coefficients
 
 # robot state columns
-X, Y, BETA, Q1, Q2, W1, W2, QD1, QD2, WD1, WD2, UV, UB = range(13)
-STATE_DIM = 13
+X, Y, BETA, Q1, Q2, W1, W2, QD1, QD2, WD1, WD2, UV, UB, U, V, OM, GRIP, ZONE = range(18)
+STATE_DIM = 18
 POS = slice(0, 2)
 Q = slice(3, 5)
 QDOT = slice(5, 7)
@@ -48,16 +53,18 @@ Q_D = slice(7, 9)
 QDOT_D = slice(9, 11)
 CMD = slice(11, 13)
 PHYS = slice(0, 7)  # the physical state (x, y, β, q, q̇)
-# per-robot coefficient columns of eq. (26)
-C_M11, C_M12, C_A4, C_B, C_F, C_UPV, C_INV11, C_INV12 = range(8)
-COEF_DIM = 8
+BODY = slice(13, 16)  # the body velocity (U, V, OM)
+# per-robot coefficient columns of eq. (26) and of the rigid body (docs/model.md §5)
+(C_M11, C_M12, C_A4, C_B, C_F, C_UPV, C_INV11, C_INV12, C_MASS, C_MD, C_IC, C_IW, C_GRIP) = range(13)
+COEF_DIM = 13
 
 RK4_STEP_LIMIT = 2.0  # |h λ| allowed; RK4's real-axis stability limit is 2.785
 
 __all__ = [
-    "STATE_DIM", "COEF_DIM", "POS", "Q", "QDOT", "Q_D", "QDOT_D", "CMD", "PHYS",
+    "STATE_DIM", "COEF_DIM", "POS", "Q", "QDOT", "Q_D", "QDOT_D", "CMD", "PHYS", "BODY",
     "RK4_STEP_LIMIT",
-    "wrap", "tanh", "cos_sin_shifted", "body_rates", "wheel_speeds", "coriolis", "wheel_acc", "rk4_robot",
+    "wrap", "tanh", "cos_sin_shifted", "body_rates", "wheel_speeds", "coriolis", "wheel_acc", "rk4_step",
+    "rk4_robot",
     "voltage_limit", "energy",
     "wrap_angle", "wheel_to_body", "body_to_wheel", "coriolis_matrix", "wheel_acceleration",
     "integrate", "kinetic_energy", "clip_input", "pack_coefficients", "stiffness", "check_step",
@@ -130,44 +137,56 @@ def wheel_acc(w1, w2, u1, u2, a4, b, f, i11, i12, eps_f):
 
 
 @jit
-def rk4_robot(x, y, beta, q1, q2, w1, w2, u1, u2, a4, b, f, i11, i12, r, l, eps_f, dt, n_steps):
-    """Advance one robot's physical state ``(x, y, β, α1, α2, α̇1, α̇2)`` by ``n_steps`` RK4 steps.
+def rk4_step(x, y, beta, cb, sb, q1, q2, w1, w2, a11, a12, u1, u2, a4, b, f, i11, i12, r, l, eps_f, dt):
+    """One classical RK4 step of eq. (26) and the kinematics with ``u`` held.
 
-    Classical RK4 with ``u`` held, arranged by stages: the wheel subsystem (26) does not
-    depend on the pose, so its four stages come first, and the pose and wheel angles are
-    integrated with the same stage values (the kinematics is linear in ``q̇`` given ``β``).
-    The arithmetic is that of ``s + dt/6 (k1 + 2k2 + 2k3 + k4)``. Returns the new 7-tuple.
+    ``(a11, a12) = wheel_acc(w1, w2, …)`` is the first stage, passed in because the
+    traction check (:func:`swarm_env.contact.grip_forces`) needs it too; ``cb, sb`` are
+    ``cos β, sin β``. Arranged by stages: the wheel subsystem (26) does not depend on the
+    pose, so its four stages come first, and the pose and wheel angles are integrated with
+    the same stage values (the kinematics is linear in ``q̇`` given ``β``). The arithmetic
+    is that of ``s + dt/6 (k1 + 2k2 + 2k3 + k4)``. Returns ``(x, y, β, cos β, sin β, α1, α2,
+    α̇1, α̇2)``.
     """
     half = 0.5 * dt
     sixth = dt / 6.0
+    w11, w12 = w1, w2
+    w21, w22 = w11 + half * a11, w12 + half * a12
+    a21, a22 = wheel_acc(w21, w22, u1, u2, a4, b, f, i11, i12, eps_f)
+    w31, w32 = w11 + half * a21, w12 + half * a22
+    a31, a32 = wheel_acc(w31, w32, u1, u2, a4, b, f, i11, i12, eps_f)
+    w41, w42 = w11 + dt * a31, w12 + dt * a32
+    a41, a42 = wheel_acc(w41, w42, u1, u2, a4, b, f, i11, i12, eps_f)
+    v1, d1 = body_rates(w11, w12, r, l)  # the kinematics at the four stages
+    v2, d2 = body_rates(w21, w22, r, l)
+    v3, d3 = body_rates(w31, w32, r, l)
+    v4, d4 = body_rates(w41, w42, r, l)
+    # the stage headings β, β + h/2·d1, β + h/2·d2, β + h·d3 (cosines by addition)
+    c2, s2 = cos_sin_shifted(cb, sb, half * d1)
+    c3, s3 = cos_sin_shifted(cb, sb, half * d2)
+    c4, s4 = cos_sin_shifted(cb, sb, dt * d3)
+    vw1, vw2, vw3, vw4 = v1 * 1.0, v2 * 2.0, v3 * 2.0, v4 * 1.0
+    x = x + sixth * (vw1 * cb + vw2 * c2 + vw3 * c3 + vw4 * c4)
+    y = y + sixth * (vw1 * sb + vw2 * s2 + vw3 * s3 + vw4 * s4)
+    turn = sixth * (d1 * 1.0 + d2 * 2.0 + d3 * 2.0 + d4 * 1.0)
+    beta = beta + turn
+    cb, sb = cos_sin_shifted(cb, sb, turn)
+    q1 = q1 + sixth * (w11 + 2.0 * (w21 + w31) + w41)
+    q2 = q2 + sixth * (w12 + 2.0 * (w22 + w32) + w42)
+    w1 = w11 + sixth * (a11 + 2.0 * (a21 + a31) + a41)
+    w2 = w12 + sixth * (a12 + 2.0 * (a22 + a32) + a42)
+    return x, y, beta, cb, sb, q1, q2, w1, w2
+
+
+@jit
+def rk4_robot(x, y, beta, q1, q2, w1, w2, u1, u2, a4, b, f, i11, i12, r, l, eps_f, dt, n_steps):
+    """Advance one robot's physical state ``(x, y, β, α1, α2, α̇1, α̇2)`` by ``n_steps`` RK4
+    steps of :func:`rk4_step` (perfect grip, no contact). Returns the new 7-tuple."""
     cb, sb = math.cos(beta), math.sin(beta)
     for _ in range(n_steps):
-        w11, w12 = w1, w2
-        a11, a12 = wheel_acc(w11, w12, u1, u2, a4, b, f, i11, i12, eps_f)
-        w21, w22 = w11 + half * a11, w12 + half * a12
-        a21, a22 = wheel_acc(w21, w22, u1, u2, a4, b, f, i11, i12, eps_f)
-        w31, w32 = w11 + half * a21, w12 + half * a22
-        a31, a32 = wheel_acc(w31, w32, u1, u2, a4, b, f, i11, i12, eps_f)
-        w41, w42 = w11 + dt * a31, w12 + dt * a32
-        a41, a42 = wheel_acc(w41, w42, u1, u2, a4, b, f, i11, i12, eps_f)
-        v1, d1 = body_rates(w11, w12, r, l)  # the kinematics at the four stages
-        v2, d2 = body_rates(w21, w22, r, l)
-        v3, d3 = body_rates(w31, w32, r, l)
-        v4, d4 = body_rates(w41, w42, r, l)
-        # the stage headings β, β + h/2·d1, β + h/2·d2, β + h·d3 (cosines by addition)
-        c2, s2 = cos_sin_shifted(cb, sb, half * d1)
-        c3, s3 = cos_sin_shifted(cb, sb, half * d2)
-        c4, s4 = cos_sin_shifted(cb, sb, dt * d3)
-        vw1, vw2, vw3, vw4 = v1 * 1.0, v2 * 2.0, v3 * 2.0, v4 * 1.0
-        x = x + sixth * (vw1 * cb + vw2 * c2 + vw3 * c3 + vw4 * c4)
-        y = y + sixth * (vw1 * sb + vw2 * s2 + vw3 * s3 + vw4 * s4)
-        turn = sixth * (d1 * 1.0 + d2 * 2.0 + d3 * 2.0 + d4 * 1.0)
-        beta = beta + turn
-        cb, sb = cos_sin_shifted(cb, sb, turn)
-        q1 = q1 + sixth * (w11 + 2.0 * (w21 + w31) + w41)
-        q2 = q2 + sixth * (w12 + 2.0 * (w22 + w32) + w42)
-        w1 = w11 + sixth * (a11 + 2.0 * (a21 + a31) + a41)
-        w2 = w12 + sixth * (a12 + 2.0 * (a22 + a32) + a42)
+        a11, a12 = wheel_acc(w1, w2, u1, u2, a4, b, f, i11, i12, eps_f)
+        x, y, beta, cb, sb, q1, q2, w1, w2 = rk4_step(x, y, beta, cb, sb, q1, q2, w1, w2, a11, a12, u1, u2,
+                                                      a4, b, f, i11, i12, r, l, eps_f, dt)
     return x, y, beta, q1, q2, w1, w2
 
 
@@ -280,9 +299,11 @@ def coriolis_matrix(q_dot: np.ndarray, a4) -> np.ndarray:
 def pack_coefficients(coef: Coefficients, shape: tuple[int, ...]) -> np.ndarray:
     """The per-robot coefficient rows ``(*shape, COEF_DIM)`` that the kernel reads."""
     out = np.empty(tuple(shape) + (COEF_DIM,))
+    i_c = coef.I_A - coef.md**2 / coef.mass  # yaw inertia about the centre of mass C
     for col, value in ((C_M11, coef.m11), (C_M12, coef.m12), (C_A4, coef.a4), (C_B, coef.b),
                        (C_F, coef.f), (C_UPV, coef.u_per_volt), (C_INV11, coef.inv11),
-                       (C_INV12, coef.inv12)):
+                       (C_INV12, coef.inv12), (C_MASS, coef.mass), (C_MD, coef.md), (C_IC, i_c),
+                       (C_IW, coef.i_wheel), (C_GRIP, coef.grip)):
         out[..., col] = np.broadcast_to(value, shape)
     return out
 

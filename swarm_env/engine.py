@@ -24,7 +24,8 @@ import numba
 import numpy as np
 
 from . import kernel as K
-from .dynamics import CMD, POS, Q_D, QDOT, QDOT_D, STATE_DIM, Q, check_step, pack_coefficients
+from .contact import CMAX, CONTACT_TOL
+from .dynamics import BODY, CMD, GRIP, POS, Q_D, QDOT, QDOT_D, STATE_DIM, Q, check_step, pack_coefficients
 from .metrics import EDGE_BAND, convergence_tolerance
 from .observation import ObsLayout
 from .sensing import sensing_params, uses_grid
@@ -53,12 +54,19 @@ class SwarmState:
         coef: per-robot coefficients of eq. (26) ``(E, N, COEF_DIM)`` (randomised at reset).
         acc: running metrics of each world ``(E, len(kernel.ACC_COLUMNS))`` (steps first).
         keys: noise key of each world ``(E,)`` uint64.
+        nbr: contact candidates of the next period ``(E, N, 1 + CMAX)`` int64 (count, then
+            indices: a robot of higher index, or ``N + g`` for static body ``g``), found by
+            the last period's sensing.
+        geo: static bodies of each world ``(E, G, 5)``: rows ``(0, x, y, radius, 0)`` for a
+            disc, ``(1, x1, y1, x2, y2)`` for a wall segment [m].
     """
 
     x: np.ndarray
     coef: np.ndarray
     acc: np.ndarray
     keys: np.ndarray
+    nbr: np.ndarray
+    geo: np.ndarray
 
     @property
     def pos(self) -> np.ndarray:
@@ -99,6 +107,17 @@ class SwarmState:
     def e_t(self) -> np.ndarray:
         """Tracking error ``e_t = q_d − q`` ``(E, N, 2)`` [rad]."""
         return self.q_d - self.q
+
+    @property
+    def body_velocity(self) -> np.ndarray:
+        """Velocity of A in the robot frame and yaw rate ``(U [m/s], V [m/s], β̇ [rad/s])``
+        ``(E, N, 3)``; ``V = 0`` while the wheels grip."""
+        return self.x[..., BODY]
+
+    @property
+    def gripping(self) -> np.ndarray:
+        """Whether both wheels of each robot grip ``(E, N)`` bool."""
+        return self.x[..., GRIP] != 0.0
 
     @property
     def steps(self) -> np.ndarray:
@@ -171,12 +190,18 @@ class Engine:
         P = np.zeros(K.P_DIM)
         P[K.P_DT], P[K.P_R], P[K.P_L], P[K.P_EPS_F] = sim.dt, rob.r, rob.l, rob.eps_f
         P[K.P_V_MAX_VOLT], P[K.P_PERIOD] = mo.V_max, sim.control_period
-        P[K.P_SENSING] = sensing_params(sw.delta, sw.sr, rob.diameter, task.noise, EDGE_BAND)
+        ph = cfg.physics
+        self.skin = contact_skin(task)
+        cand = rob.diameter + self.skin if ph.contacts else 0.0
+        P[K.P_SENSING] = sensing_params(sw.delta, sw.sr, rob.diameter * (1.0 + CONTACT_TOL), task.noise,
+                                        EDGE_BAND, cand)
         P[K.P_K_DP], P[K.P_K_DD], P[K.P_LAM], P[K.P_V_MAX] = dpd.k_dp, dpd.k_dd, dpd.lam, dpd.v_max
-        P[K.P_WS_MAX], P[K.P_ACC_MAX], P[K.P_EPS_P] = dpd.wheel_speed_max, dpd.accel_max, dpd.eps_p
+        P[K.P_WS_MAX], P[K.P_ACC_MAX], P[K.P_EPS_P] = dpd.wheel_speed_max, dpd.accel_max, cfg.eps_p
+        P[K.P_EPS_EXIT], P[K.P_BACC_MAX] = dpd.eps_p_exit * cfg.eps_p, dpd.beta_acc_max
         P[K.P_BD_MAX] = cfg.beta_dot_max
         P[K.P_K_P], P[K.P_K_D], P[K.P_ET_MAX] = pd.k_p, pd.k_d, pd.e_t_max
-        P[K.P_CONV_TOL] = convergence_tolerance(dpd.eps_p, sw.delta)
+        P[K.P_CONV_TOL] = convergence_tolerance(cfg.eps_p, sw.delta)
+        P[K.P_RADIUS], P[K.P_SLOP], P[K.P_SKIN] = 0.5 * rob.diameter, ph.contact_slop * rob.diameter, self.skin
         P[K.P_W_SPEED], P[K.P_SPEED_SCALE], P[K.P_W_ANGLE] = rw.w_speed, rw.speed_scale, rw.w_angle
         P[K.P_ANGLE_SCALE], P[K.P_W_EFFORT] = rw.angle_scale, rw.w_effort
         P[K.P_W_FORM], P[K.P_W_COLL], P[K.P_W_ISO], P[K.P_W_ACT] = (rw.w_formation, rw.w_collision,
@@ -193,6 +218,8 @@ class Engine:
             I[idx] = L.start(name)
         I[K.I_OBS_DIM] = L.size
         I[K.I_INFO] = 1
+        I[K.I_CONTACTS] = int(ph.contacts)
+        I[K.I_ITERS], I[K.I_PITERS] = ph.contact_iterations, ph.position_iterations
         self.P = P
         self._I = {}
         for observe in (False, True):
@@ -210,14 +237,15 @@ class Engine:
         E, N = state.x.shape[:2]
         x_out = np.empty_like(state.x)
         acc_out = np.empty_like(state.acc)
+        nbr_out = np.empty_like(state.nbr)
         obs = np.empty((E, N, self.layout.size if observe else 0), dtype=np.float32)
         core = np.empty((E, N, K.CORE_DIM))
         robot = np.empty((E, N, K.ROBOT_DIM) if info else (1, 1, K.ROBOT_DIM))
         world = np.empty((E, K.WORLD_DIM))
         L = self.layout
-        args = (mode, advance, state.x, state.coef, action, state.acc, state.keys, self.P,
+        args = (mode, advance, state.x, state.coef, action, state.acc, state.keys, state.nbr, state.geo, self.P,
                 self._I[observe, info], L.entry_scale, L.entry_low, L.entry_high, x_out, acc_out, obs, core,
-                robot, world)
+                robot, world, nbr_out)
         threads = 1 if E * N <= SERIAL_MAX_AGENTS else numba.get_num_threads()
         if threads == 1:
             K.run_serial(*args)
@@ -225,11 +253,36 @@ class Engine:
             K.run_worlds(*args, min(E, threads))
         else:
             K.run_robots(*args, threads)
-        new = SwarmState(x=x_out, coef=state.coef, acc=acc_out, keys=state.keys)
+        new = SwarmState(x=x_out, coef=state.coef, acc=acc_out, keys=state.keys, nbr=nbr_out, geo=state.geo)
         return new, PeriodOutput(obs=obs, core=core, robot=robot if info else None, world=world)
 
 
 _NO_ACTION = np.zeros((1, 1, 2))
+
+
+def contact_skin(task: Any) -> float:
+    """How much closer than one diameter two robots must be at the start of a period to
+    be contact candidates during it [m]: twice the distance the fastest robot the task can
+    draw covers in a period (its no-load speed at ``V_max``, with a 50 % margin), plus 1 %
+    of the diameter."""
+    cfg = task.config
+    v = 0.0
+    for corner in task.randomization.corners():
+        c = cfg.robot.coefficients(**corner)
+        v = max(v, float(np.max(cfg.robot.r * c.u_max / c.b)))
+    return 2.0 * 1.5 * v * cfg.sim.control_period + 0.01 * cfg.robot.diameter
+
+
+def static_bodies(cfg: Any, E: int) -> np.ndarray:
+    """The static bodies of ``E`` worlds ``(E, G, 5)`` (``SwarmState.geo``): the arena's four
+    walls if ``arena_size`` is set."""
+    a = cfg.physics.arena_size
+    if a is None or not cfg.physics.contacts:
+        return np.zeros((E, 0, K.GEO_DIM))
+    h = 0.5 * a
+    walls = np.array([[K.GEO_WALL, -h, -h, h, -h], [K.GEO_WALL, h, -h, h, h], [K.GEO_WALL, h, h, -h, h],
+                      [K.GEO_WALL, -h, h, -h, -h]])
+    return np.ascontiguousarray(np.broadcast_to(walls, (E, 4, K.GEO_DIM)))
 
 
 def sample_positions(swarm: Any, diameter: float, rng: np.random.Generator) -> np.ndarray:
@@ -302,16 +355,19 @@ def initial_state(task: Any, rngs: list[np.random.Generator], positions: np.ndar
     if np.abs(x[..., 0:2]).max() > POSITION_LIMIT:
         raise ValueError(f"initial positions must lie within ±{POSITION_LIMIT:g} m of the origin")
     if coef_scale is not None:
-        coef = cfg.robot.coefficients(**coef_scale)
+        coef = cfg.coefficients(**coef_scale)
     elif scales[0]:
-        coef = cfg.robot.coefficients(**{k: np.stack([s[k] for s in scales]) for k in scales[0]})
+        coef = cfg.coefficients(**{k: np.stack([s[k] for s in scales]) for k in scales[0]})
     else:
-        coef = cfg.robot.coefficients()
+        coef = cfg.coefficients()
     check_step(coef, cfg.sim.dt, where="the robots drawn")
+    x[..., GRIP] = 1.0
     acc = np.zeros((E, K.ACC_DIM))
     acc[:, K.A_MIN_DIST] = np.inf
     acc[:, K.A_CONVERGED] = np.nan
-    return SwarmState(x=x, coef=pack_coefficients(coef, (E, N)), acc=acc, keys=keys)
+    nbr = np.zeros((E, N, 1 + CMAX), dtype=np.int64)
+    return SwarmState(x=x, coef=pack_coefficients(coef, (E, N)), acc=acc, keys=keys, nbr=nbr,
+                      geo=static_bodies(cfg, E))
 
 
 def reset(task: Any, state: SwarmState, *, reference: bool = False, observe: bool = True,

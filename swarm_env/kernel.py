@@ -37,19 +37,42 @@ import math
 import numpy as np
 
 from ._jit import jit, pjit, prange
+from .contact import (
+    CMAX,
+    CONTACT_TOL,
+    body_velocity,
+    finish,
+    grip_forces,
+    grip_holds,
+    grip_split,
+    pair_push,
+    pair_row,
+    segment_point,
+    slip_free,
+    slip_speed,
+    wheel_block,
+)
 from .controllers import advance, dpd, lyapunov, pd, polar, shape
 from .dynamics import (
     BETA,
     C_A4,
     C_B,
     C_F,
+    C_GRIP,
+    C_IC,
     C_INV11,
     C_INV12,
+    C_IW,
+    C_MASS,
+    C_MD,
     C_UPV,
+    GRIP,
+    OM,
     Q1,
     Q2,
     QD1,
     QD2,
+    STATE_DIM,
     UB,
     UV,
     W1,
@@ -58,9 +81,13 @@ from .dynamics import (
     WD2,
     X,
     Y,
-    body_rates,
+    ZONE,
+    U,
+    V,
     rk4_robot,
+    rk4_step,
     voltage_limit,
+    wheel_acc,
 )
 from .rewards import torque_terms, velocity_terms
 from .sensing import (
@@ -72,6 +99,7 @@ from .sensing import (
     S_EY,
     S_MIN_DIST,
     S_ONSETS,
+    S_OVERFLOW,
     S_TRUE,
     SENSED_DIM,
     build_grid,
@@ -84,50 +112,66 @@ MODE_TORQUE, MODE_VELOCITY, MODE_REFERENCE = 0, 1, 2
 
 # float parameters P
 (P_DT, P_R, P_L, P_EPS_F, P_V_MAX_VOLT, P_PERIOD, P_DELTA, P_SR, P_DIAM, P_REACH, P_RSTD, P_BSTD,
- P_DROP, P_BAND, P_K_DP, P_K_DD, P_LAM, P_V_MAX, P_WS_MAX, P_ACC_MAX, P_EPS_P, P_BD_MAX, P_K_P, P_K_D,
- P_ET_MAX, P_CONV_TOL, P_W_SPEED, P_SPEED_SCALE, P_W_ANGLE, P_ANGLE_SCALE, P_W_EFFORT, P_W_FORM,
- P_W_COLL, P_W_ISO, P_W_ACT) = range(35)
-P_DIM = 35
-P_SENSING = slice(P_DELTA, P_BAND + 1)  # the sensing vector ``sp`` of swarm_env.sensing
+ P_DROP, P_BAND, P_CAND, P_K_DP, P_K_DD, P_LAM, P_V_MAX, P_WS_MAX, P_ACC_MAX, P_EPS_P, P_BD_MAX, P_K_P,
+ P_K_D, P_ET_MAX, P_CONV_TOL, P_W_SPEED, P_SPEED_SCALE, P_W_ANGLE, P_ANGLE_SCALE, P_W_EFFORT, P_W_FORM,
+ P_W_COLL, P_W_ISO, P_W_ACT, P_EPS_EXIT, P_BACC_MAX, P_RADIUS, P_SLOP, P_SKIN) = range(41)
+P_DIM = 41
+P_SENSING = slice(P_DELTA, P_CAND + 1)  # the sensing vector ``sp`` of swarm_env.sensing
 # int parameters I
 (I_SUBSTEPS, I_K, I_GRID, I_NOISY, I_O_ET, I_O_W, I_O_WD, I_O_CMD, I_O_EV, I_O_PSI, I_O_NB,
- I_O_MASK, I_OBS_DIM, I_INFO) = range(14)
-I_DIM = 14
+ I_O_MASK, I_OBS_DIM, I_INFO, I_CONTACTS, I_ITERS, I_PITERS) = range(17)
+I_DIM = 17
 
-# per-robot info columns (robot)
+# per-robot info columns (robot); the infos of the environments lead, up to the reward terms
 ROBOT_COLUMNS = (
     "e_delta", "psi", "lyapunov", "n_neighbours", "contacts", "v_a", "beta_dot", "speed_error",
-    "action_clipped", "voltage_clipped", "reward", "reward_0", "reward_1", "reward_2", "reward_3",
-    "sensed", "min_distance", "u_1", "u_2",
+    "action_clipped", "voltage_clipped", "slip", "slip_speed", "contact_force", "overlap",
+    "reward", "reward_0", "reward_1", "reward_2", "reward_3", "sensed", "min_distance", "u_1", "u_2",
 )
 (R_E_DELTA, R_PSI, R_LYAP, R_N_NEIGH, R_CONTACTS, R_V_A, R_BETA_DOT, R_SPEED_ERR, R_ACT_CLIP,
- R_VOLT_CLIP, R_REWARD, R_T0, R_T1, R_T2, R_T3, R_SENSED, R_MIN_DIST, R_U1, R_U2) = range(19)
-ROBOT_DIM = 19
+ R_VOLT_CLIP, R_SLIP, R_SLIP_SPEED, R_FORCE, R_OVERLAP, R_REWARD, R_T0, R_T1, R_T2, R_T3, R_SENSED,
+ R_MIN_DIST, R_U1, R_U2) = range(23)
+ROBOT_DIM = 23
 
 # running metrics of a world (acc), part of the state
 ACC_COLUMNS = ("steps", "sq_speed", "sq_angle", "effort", "collisions", "min_distance",
-               "clipped_actions", "clipped_voltage", "converged_at")
+               "clipped_actions", "clipped_voltage", "converged_at", "overlap_max", "contact_time",
+               "contact_force_max", "slip_time", "slip_speed_max", "candidates_dropped")
 (A_STEPS, A_SQ_SPEED, A_SQ_ANGLE, A_EFFORT, A_COLLISIONS, A_MIN_DIST, A_CLIP_ACT, A_CLIP_VOLT,
- A_CONVERGED) = range(9)
-ACC_DIM = 9
+ A_CONVERGED, A_OVERLAP, A_CTIME, A_FORCE, A_SLIP, A_SLIP_SPEED, A_DROPPED) = range(15)
+ACC_DIM = 15
 
 # world info columns (world)
 WORLD_COLUMNS = (
     "time", "edge_error_mean", "edge_fraction_within_10pct", "neighbours_mean", "isolated_robots",
     "e_delta_max", "convergence_time", "min_distance", "collisions", "tracking_rmse_speed",
     "tracking_rmse_angle", "effort", "clipped_actions", "clipped_voltage", "radius_of_gyration",
+    "in_contact", "overlap_max", "contact_time", "contact_force_max", "slip_fraction", "slip_speed_max",
+    "pushing", "candidates_dropped",
 )
 (W_TIME, W_EDGE_ERR, W_EDGE_FRAC, W_NEIGH, W_ISOLATED, W_E_MAX, W_CONV, W_MIN_DIST, W_COLLISIONS,
- W_RMSE_SPEED, W_RMSE_ANGLE, W_EFFORT, W_CLIP_ACT, W_CLIP_VOLT, W_RG) = range(15)
-WORLD_DIM = 15
+ W_RMSE_SPEED, W_RMSE_ANGLE, W_EFFORT, W_CLIP_ACT, W_CLIP_VOLT, W_RG, W_IN_CONTACT, W_OVERLAP, W_CTIME,
+ W_FORCE, W_SLIP_FRAC, W_SLIP_SPEED, W_PUSHING, W_DROPPED) = range(23)
+WORLD_DIM = 23
 
 # the per-robot outputs written every period (core)
 C_REWARD, C_E_DELTA, C_PSI = range(3)
 CORE_DIM = 3
 
 # per-robot scratch of one world (work space, never returned)
-(T_SE1, T_SE2, T_AE1, T_AE2, T_ASQ, T_ACT_CLIP, T_VOLT_CLIP, T_U1, T_U2, T_E_DELTA) = range(10)
-SCRATCH_DIM = 10
+(T_ASQ, T_ACT_CLIP, T_VOLT_CLIP, T_U1, T_U2, T_E_DELTA, T_COUPLED, T_SLIP, T_SLIP_SPEED, T_FORCE,
+ T_OVERLAP, T_CTIME, T_SE1, T_SE2, T_AE1, T_AE2) = range(16)
+SCRATCH_DIM = 16
+
+# the coupled solve's per-robot rows (body) and per-pair rows (pairs), swarm_env.contact
+(B_VX, B_VY, B_OM, B_W1, B_W2, B_VX0, B_VY0, B_OM0, B_W10, B_W20, B_CE, B_SE, B_INVM, B_INVI, B_DC,
+ B_IWINV, B_CONE, B_L1L, B_L1T, B_L2L, B_L2T, B_C1, B_C2) = range(23)
+BODY_DIM = 23
+(PR_I, PR_J, PR_NX, PR_NY, PR_T, PR_K, PR_LAM) = range(7)
+PAIR_DIM = 7
+#: static bodies (geo rows): a disc (centre, radius) or a wall segment (two end points)
+GEO_DISC, GEO_WALL = 0, 1
+GEO_DIM = 5
 
 
 @jit
@@ -142,22 +186,24 @@ def _clip1(v):
 
 @jit
 def _act(mode, advance_, w, i, x_in, x, coef, act, P, I, scratch):
-    """Phase A for robot ``i`` of world ``w``: input stage, voltage limit, RK4 of eq. (26).
+    """Phase A for robot ``i`` of world ``w``: the input stage and the voltage limit, then,
+    for a robot with no contact candidate, its substeps (:func:`_lone`); a robot with one
+    (``scratch[i, T_COUPLED]``) is integrated with its world in :func:`_coupled`.
 
     Straight-line code on locals: the robot's state is read once and written once (every
     array may alias every other for the compiler, and branches that leave variables
     undefined on some paths cost numba more than the arithmetic)."""
+    if not advance_:  # a reset: nothing moves, nothing was applied
+        for col in range(STATE_DIM):
+            x[w, i, col] = x_in[w, i, col]
+        for col in range(SCRATCH_DIM):
+            if col != T_COUPLED:
+                scratch[i, col] = 0.0
+        return
     px, py, beta, q1, q2, w1, w2 = (x_in[w, i, X], x_in[w, i, Y], x_in[w, i, BETA], x_in[w, i, Q1],
                                     x_in[w, i, Q2], x_in[w, i, W1], x_in[w, i, W2])
     qd1, qd2, wd1, wd2, uv, ub = (x_in[w, i, QD1], x_in[w, i, QD2], x_in[w, i, WD1], x_in[w, i, WD2],
                                   x_in[w, i, UV], x_in[w, i, UB])
-    if not advance_:  # a reset: nothing moves, nothing was applied
-        x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2] = px, py, beta, q1, q2
-        x[w, i, W1], x[w, i, W2], x[w, i, QD1], x[w, i, QD2] = w1, w2, qd1, qd2
-        x[w, i, WD1], x[w, i, WD2], x[w, i, UV], x[w, i, UB] = wd1, wd2, uv, ub
-        for col in range(SCRATCH_DIM):
-            scratch[i, col] = 0.0
-        return
     r, l = P[P_R], P[P_L]
     u_max = coef[w, i, C_UPV] * P[P_V_MAX_VOLT]
     if mode != MODE_REFERENCE:  # (the reference mode passes no action array of full shape)
@@ -169,24 +215,314 @@ def _act(mode, advance_, w, i, x_in, x, coef, act, P, I, scratch):
         u1, u2 = a1 * u_max, a2 * u_max  # V = a V_max, u = K_M / (r_k R) V (26)
     else:
         if mode == MODE_VELOCITY:
-            uv, ub = shape(a1 * P[P_V_MAX], a2 * P[P_BD_MAX], uv, P[P_V_MAX], P[P_ACC_MAX], P[P_PERIOD],
-                           P[P_WS_MAX], r, l)
+            uv, ub = shape(a1 * P[P_V_MAX], a2 * P[P_BD_MAX], uv, ub, P[P_V_MAX], P[P_ACC_MAX],
+                           P[P_BACC_MAX], P[P_PERIOD], P[P_WS_MAX], r, l)
             qd1, qd2, wd1, wd2 = advance(qd1, qd2, q1, q2, uv, ub, r, l, P[P_PERIOD], P[P_ET_MAX])
         u1, u2 = pd(qd1 - q1, qd2 - q2, w1, w2, P[P_K_P], P[P_K_D])
     v1, v2, volt_clipped = voltage_limit(u1, u2, u_max)
-    px, py, beta, q1, q2, w1, w2 = rk4_robot(px, py, beta, q1, q2, w1, w2, v1, v2, coef[w, i, C_A4],
-                                             coef[w, i, C_B], coef[w, i, C_F], coef[w, i, C_INV11],
-                                             coef[w, i, C_INV12], r, l, P[P_EPS_F], P[P_DT], I[I_SUBSTEPS])
-    x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2] = px, py, beta, q1, q2
-    x[w, i, W1], x[w, i, W2], x[w, i, QD1], x[w, i, QD2] = w1, w2, qd1, qd2
-    x[w, i, WD1], x[w, i, WD2], x[w, i, UV], x[w, i, UB] = wd1, wd2, uv, ub
-    # errors against the desired values in force during the period
-    scratch[i, T_SE1], scratch[i, T_SE2] = wd1 - w1, wd2 - w2
-    scratch[i, T_AE1], scratch[i, T_AE2] = qd1 - q1, qd2 - q2
+    x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2], x[w, i, UV], x[w, i, UB] = qd1, qd2, wd1, wd2, uv, ub
+    x[w, i, ZONE] = x_in[w, i, ZONE]
     scratch[i, T_ASQ] = a1 * a1 + a2 * a2
     scratch[i, T_ACT_CLIP] = 1.0 if (c1 or c2) else 0.0
     scratch[i, T_VOLT_CLIP] = 1.0 if volt_clipped else 0.0
     scratch[i, T_U1], scratch[i, T_U2] = v1, v2
+    scratch[i, T_SLIP] = scratch[i, T_SLIP_SPEED] = scratch[i, T_FORCE] = 0.0
+    scratch[i, T_OVERLAP] = scratch[i, T_CTIME] = 0.0
+    if scratch[i, T_COUPLED] != 0.0:  # integrated with its world in _coupled
+        x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2] = px, py, beta, q1, q2
+        x[w, i, W1], x[w, i, W2] = w1, w2
+        x[w, i, U], x[w, i, V], x[w, i, OM], x[w, i, GRIP] = (x_in[w, i, U], x_in[w, i, V], x_in[w, i, OM],
+                                                              x_in[w, i, GRIP])
+        return
+    _lone(w, i, x_in, x, coef, P, I, scratch, px, py, beta, q1, q2, w1, w2, v1, v2)
+
+
+@jit
+def _lone(w, i, x_in, x, coef, P, I, scratch, px, py, beta, q1, q2, w1, w2, u1, u2):
+    """The substeps of a robot that touches nothing this period, on locals.
+
+    Perfect grip (no traction limit) and a gripping robot: RK4 of eq. (26) over the
+    period, the paper's model. Otherwise per substep: if the wheels grip and the forces
+    the step needs fit the friction discs, one RK4 step; else a slip step
+    (:func:`swarm_env.contact.slip_free` and the two wheel blocks)."""
+    r, l, eps_f, h = P[P_R], P[P_L], P[P_EPS_F], P[P_DT]
+    a4, b, f, i11, i12 = coef[w, i, C_A4], coef[w, i, C_B], coef[w, i, C_F], coef[w, i, C_INV11], coef[w, i,
+                                                                                                       C_INV12]
+    grip_lim = coef[w, i, C_GRIP]
+    grip = x_in[w, i, GRIP]
+    n_sub = I[I_SUBSTEPS]
+    if grip != 0.0 and grip_lim == np.inf:  # the paper's model
+        px, py, beta, q1, q2, w1, w2 = rk4_robot(px, py, beta, q1, q2, w1, w2, u1, u2, a4, b, f, i11, i12, r, l,
+                                                 eps_f, h, n_sub)
+        uu, vv, om = 0.5 * r * (w1 + w2), 0.0, r / (2.0 * l) * (w1 - w2)
+    else:
+        mass, md, iw = coef[w, i, C_MASS], coef[w, i, C_MD], coef[w, i, C_IW]
+        dc = md / mass
+        invm, invi, iwinv = 1.0 / mass, 1.0 / coef[w, i, C_IC], 1.0 / (iw + h * b)
+        cone = grip_lim * h
+        uu, vv, om = x_in[w, i, U], x_in[w, i, V], x_in[w, i, OM]
+        cb, sb = math.cos(beta), math.sin(beta)
+        n_slip = 0.0
+        v_slip = 0.0
+        for _ in range(n_sub):
+            if grip != 0.0:
+                a11, a12 = wheel_acc(w1, w2, u1, u2, a4, b, f, i11, i12, eps_f)
+                f1, f2, g = grip_forces(w1, w2, a11, a12, u1, u2, b, f, eps_f, iw, mass, md, r, l)
+                if grip_holds(f1, f2, g, grip_lim):
+                    px, py, beta, cb, sb, q1, q2, w1, w2 = rk4_step(px, py, beta, cb, sb, q1, q2, w1, w2, a11, a12,
+                                                                    u1, u2, a4, b, f, i11, i12, r, l, eps_f, h)
+                    uu, vv, om = 0.5 * r * (w1 + w2), 0.0, r / (2.0 * l) * (w1 - w2)
+                    continue
+            px, py, beta, q1, q2, vx, vy, om, w1, w2 = slip_free(px, py, beta, q1, q2, w1, w2, uu, vv, om, u1,
+                                                                 u2, b, f, iw, dc, eps_f, h)
+            ce, se = math.cos(beta), math.sin(beta)
+            vx0, vy0, om0, w10, w20 = vx, vy, om, w1, w2
+            l1l = l1t = l2l = l2t = 0.0
+            k1 = k2 = False
+            for _it in range(I[I_ITERS]):
+                vx, vy, om, w1, l1l, l1t, k1 = wheel_block(vx, vy, om, w1, ce, se, -1.0, invm, invi, dc, iwinv, r,
+                                                           l, l1l, l1t, cone)
+                vx, vy, om, w2, l2l, l2t, k2 = wheel_block(vx, vy, om, w2, ce, se, 1.0, invm, invi, dc, iwinv, r,
+                                                           l, l2l, l2t, cone)
+            if k1:
+                n_slip += 1.0
+                v_slip = max(v_slip, slip_speed(vx, vy, om, w1, ce, se, -1.0, dc, r, l))
+            if k2:
+                n_slip += 1.0
+                v_slip = max(v_slip, slip_speed(vx, vy, om, w2, ce, se, 1.0, dc, r, l))
+            stuck = not (k1 or k2)
+            px, py, beta, q1, q2, w1, w2, uu, vv, om = finish(px, py, beta, q1, q2, vx, vy, om, w1, w2, vx0, vy0,
+                                                              om0, w10, w20, ce, se, dc, stuck, r, l, h)
+            cb, sb = math.cos(beta), math.sin(beta)
+            grip = 1.0 if stuck else 0.0
+        scratch[i, T_SLIP] = n_slip
+        scratch[i, T_SLIP_SPEED] = v_slip
+    x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2] = px, py, beta, q1, q2
+    x[w, i, W1], x[w, i, W2] = w1, w2
+    x[w, i, U], x[w, i, V], x[w, i, OM], x[w, i, GRIP] = uu, vv, om, grip
+
+
+@jit
+def _mark(w, nbr, scratch):
+    """Which robots of world ``w`` have a contact candidate this period (``T_COUPLED``)."""
+    n = nbr.shape[1]
+    for i in range(n):
+        scratch[i, T_COUPLED] = 0.0
+    any_pair = False
+    for i in range(n):
+        cnt = nbr[w, i, 0]
+        if cnt > 0:
+            any_pair = True
+            scratch[i, T_COUPLED] = 1.0
+            for c in range(cnt):
+                j = nbr[w, i, 1 + c]
+                if j < n:
+                    scratch[j, T_COUPLED] = 1.0
+    return any_pair
+
+
+@jit
+def _free(w, i, x, coef, P, body, h, u1, u2):
+    """The free step of coupled robot ``i`` (one substep): RK4 of eq. (26) if its wheels
+    grip and can keep gripping, with the traction impulses of that step as the solver's
+    starting point; else :func:`swarm_env.contact.slip_free`. Fills ``body[i]``."""
+    r, l, eps_f = P[P_R], P[P_L], P[P_EPS_F]
+    px, py, beta, q1, q2, w1, w2 = (x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2],
+                                    x[w, i, W1], x[w, i, W2])
+    a4, b, f, i11, i12 = coef[w, i, C_A4], coef[w, i, C_B], coef[w, i, C_F], coef[w, i, C_INV11], coef[w, i,
+                                                                                                       C_INV12]
+    mass, md, iw, grip_lim = coef[w, i, C_MASS], coef[w, i, C_MD], coef[w, i, C_IW], coef[w, i, C_GRIP]
+    dc = md / mass
+    l1l = l1t = l2l = l2t = 0.0
+    gripped = False
+    if x[w, i, GRIP] != 0.0:
+        a11, a12 = wheel_acc(w1, w2, u1, u2, a4, b, f, i11, i12, eps_f)
+        f1, f2, g = grip_forces(w1, w2, a11, a12, u1, u2, b, f, eps_f, iw, mass, md, r, l)
+        if grip_holds(f1, f2, g, grip_lim):
+            gripped = True
+            cb, sb = math.cos(beta), math.sin(beta)
+            px, py, beta, cb, sb, q1, q2, w1, w2 = rk4_step(px, py, beta, cb, sb, q1, q2, w1, w2, a11, a12, u1, u2,
+                                                            a4, b, f, i11, i12, r, l, eps_f, h)
+            g1, g2 = grip_split(f1, f2, g, grip_lim)
+            l1l, l1t, l2l, l2t = f1 * h, g1 * h, f2 * h, g2 * h
+            om = r / (2.0 * l) * (w1 - w2)
+            vx, vy = body_velocity(0.5 * r * (w1 + w2), 0.0, om, cb, sb, dc)
+            ce, se = cb, sb
+    if not gripped:
+        px, py, beta, q1, q2, vx, vy, om, w1, w2 = slip_free(px, py, beta, q1, q2, w1, w2, x[w, i, U], x[w, i, V],
+                                                             x[w, i, OM], u1, u2, b, f, iw, dc, eps_f, h)
+        ce, se = math.cos(beta), math.sin(beta)
+    x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2] = px, py, beta, q1, q2
+    body[i, B_VX], body[i, B_VY], body[i, B_OM], body[i, B_W1], body[i, B_W2] = vx, vy, om, w1, w2
+    body[i, B_VX0], body[i, B_VY0], body[i, B_OM0], body[i, B_W10], body[i, B_W20] = vx, vy, om, w1, w2
+    body[i, B_CE], body[i, B_SE] = ce, se
+    body[i, B_INVM], body[i, B_INVI], body[i, B_DC] = 1.0 / mass, 1.0 / coef[w, i, C_IC], dc
+    body[i, B_IWINV] = 1.0 / (iw + h * b)
+    body[i, B_CONE] = grip_lim * h
+    body[i, B_L1L], body[i, B_L1T], body[i, B_L2L], body[i, B_L2T] = l1l, l1t, l2l, l2t
+
+
+@jit
+def _other(w, j, n, x, geo, px, py, radius):
+    """Body ``j`` of a contact candidate seen from a robot at ``(px, py)``: the unit normal,
+    the gap and whether it is static (``j ≥ n``: ``geo[w, j − n]``, a disc or a wall)."""
+    if j < n:
+        nx, ny, gap = pair_row(x[w, j, X] - px, x[w, j, Y] - py, 2.0 * radius)
+        return nx, ny, gap
+    g = j - n
+    if geo[w, g, 0] == GEO_DISC:
+        return pair_row(geo[w, g, 1] - px, geo[w, g, 2] - py, radius + geo[w, g, 3])
+    qx, qy = segment_point(px, py, geo[w, g, 1], geo[w, g, 2], geo[w, g, 3], geo[w, g, 4])
+    return pair_row(qx - px, qy - py, radius)
+
+
+@jit
+def _va_n(body, i, nx, ny):
+    """Velocity of robot ``i``'s point A along ``(nx, ny)`` (the normal speed of its disc)."""
+    ce, se, dc, om = body[i, B_CE], body[i, B_SE], body[i, B_DC], body[i, B_OM]
+    return (body[i, B_VX] + om * dc * se) * nx + (body[i, B_VY] - om * dc * ce) * ny
+
+
+@jit
+def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
+    """The robots of world ``w`` with contact candidates, substep by substep, serially:
+    free steps (:func:`_free`), the impulse solve (wheel blocks and contact rows,
+    ``I_ITERS`` sweeps), the pose update, the position pass (``I_PITERS`` sweeps) and the
+    contact metrics of each substep (swarm_env.contact)."""
+    n = x.shape[1]
+    h, r, l, radius, slop = P[P_DT], P[P_R], P[P_L], P[P_RADIUS], P[P_SLOP]
+    touch = 2.0 * radius * CONTACT_TOL
+    n_pairs = 0
+    for i in range(n):
+        for c in range(nbr[w, i, 0]):
+            pairs[n_pairs, PR_I] = i
+            pairs[n_pairs, PR_J] = nbr[w, i, 1 + c]
+            n_pairs += 1
+    for _s in range(I[I_SUBSTEPS]):
+        for i in range(n):
+            if scratch[i, T_COUPLED] != 0.0:
+                _free(w, i, x, coef, P, body, h, scratch[i, T_U1], scratch[i, T_U2])
+        # contact rows at the positions after the free steps
+        for p in range(n_pairs):
+            i, j = int(pairs[p, PR_I]), int(pairs[p, PR_J])
+            nx, ny, gap = _other(w, j, n, x, geo, x[w, i, X], x[w, i, Y], radius)
+            vn = -_va_n(body, i, nx, ny)
+            ni = -body[i, B_SE] * nx + body[i, B_CE] * ny
+            k = body[i, B_INVM] + body[i, B_DC] * body[i, B_DC] * ni * ni * body[i, B_INVI]
+            if j < n:
+                vn += _va_n(body, j, nx, ny)
+                nj = -body[j, B_SE] * nx + body[j, B_CE] * ny
+                k += body[j, B_INVM] + body[j, B_DC] * body[j, B_DC] * nj * nj * body[j, B_INVI]
+            pairs[p, PR_NX], pairs[p, PR_NY] = nx, ny
+            pairs[p, PR_T] = min(0.0, vn - gap / h)
+            pairs[p, PR_K] = 1.0 / k
+            pairs[p, PR_LAM] = 0.0
+        for _it in range(I[I_ITERS]):
+            for i in range(n):
+                if scratch[i, T_COUPLED] == 0.0:
+                    continue
+                vx, vy, om, w1, w2 = body[i, B_VX], body[i, B_VY], body[i, B_OM], body[i, B_W1], body[i, B_W2]
+                ce, se, invm, invi, dc = body[i, B_CE], body[i, B_SE], body[i, B_INVM], body[i, B_INVI], body[i,
+                                                                                                          B_DC]
+                iwinv, cone = body[i, B_IWINV], body[i, B_CONE]
+                vx, vy, om, w1, l1l, l1t, k1 = wheel_block(vx, vy, om, w1, ce, se, -1.0, invm, invi, dc, iwinv, r, l,
+                                                           body[i, B_L1L], body[i, B_L1T], cone)
+                vx, vy, om, w2, l2l, l2t, k2 = wheel_block(vx, vy, om, w2, ce, se, 1.0, invm, invi, dc, iwinv, r, l,
+                                                           body[i, B_L2L], body[i, B_L2T], cone)
+                body[i, B_VX], body[i, B_VY], body[i, B_OM], body[i, B_W1], body[i, B_W2] = vx, vy, om, w1, w2
+                body[i, B_L1L], body[i, B_L1T], body[i, B_L2L], body[i, B_L2T] = l1l, l1t, l2l, l2t
+                body[i, B_C1] = 1.0 if k1 else 0.0
+                body[i, B_C2] = 1.0 if k2 else 0.0
+            for p in range(n_pairs):
+                i, j = int(pairs[p, PR_I]), int(pairs[p, PR_J])
+                nx, ny = pairs[p, PR_NX], pairs[p, PR_NY]
+                vn = -_va_n(body, i, nx, ny)
+                if j < n:
+                    vn += _va_n(body, j, nx, ny)
+                lam = pairs[p, PR_LAM]
+                new = max(lam + (pairs[p, PR_T] - vn) * pairs[p, PR_K], 0.0)
+                d = new - lam
+                if d == 0.0:
+                    continue
+                pairs[p, PR_LAM] = new
+                # -d n on robot i at A_i, +d n on body j at A_j (the line of centres)
+                ni = -body[i, B_SE] * nx + body[i, B_CE] * ny
+                body[i, B_VX] -= d * nx * body[i, B_INVM]
+                body[i, B_VY] -= d * ny * body[i, B_INVM]
+                body[i, B_OM] += d * body[i, B_DC] * ni * body[i, B_INVI]
+                if j < n:
+                    nj = -body[j, B_SE] * nx + body[j, B_CE] * ny
+                    body[j, B_VX] += d * nx * body[j, B_INVM]
+                    body[j, B_VY] += d * ny * body[j, B_INVM]
+                    body[j, B_OM] -= d * body[j, B_DC] * nj * body[j, B_INVI]
+        # the pose moves by h Δv; back to the robot-frame state
+        for i in range(n):
+            if scratch[i, T_COUPLED] == 0.0:
+                continue
+            vx, vy, om, w1, w2 = body[i, B_VX], body[i, B_VY], body[i, B_OM], body[i, B_W1], body[i, B_W2]
+            ce, se, dc = body[i, B_CE], body[i, B_SE], body[i, B_DC]
+            k1, k2 = body[i, B_C1] != 0.0, body[i, B_C2] != 0.0
+            if k1:
+                scratch[i, T_SLIP] += 1.0
+                scratch[i, T_SLIP_SPEED] = max(scratch[i, T_SLIP_SPEED],
+                                               slip_speed(vx, vy, om, w1, ce, se, -1.0, dc, r, l))
+            if k2:
+                scratch[i, T_SLIP] += 1.0
+                scratch[i, T_SLIP_SPEED] = max(scratch[i, T_SLIP_SPEED],
+                                               slip_speed(vx, vy, om, w2, ce, se, 1.0, dc, r, l))
+            stuck = not (k1 or k2)
+            px, py, beta, q1, q2, w1, w2, uu, vv, om = finish(
+                x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2], vx, vy, om, w1, w2, body[i, B_VX0],
+                body[i, B_VY0], body[i, B_OM0], body[i, B_W10], body[i, B_W20], ce, se, dc, stuck, r, l, h)
+            x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2] = px, py, beta, q1, q2
+            x[w, i, W1], x[w, i, W2] = w1, w2
+            x[w, i, U], x[w, i, V], x[w, i, OM] = uu, vv, om
+            x[w, i, GRIP] = 1.0 if stuck else 0.0
+        # position pass: overlap beyond the slop is pushed apart (velocities untouched)
+        for _it in range(I[I_PITERS]):
+            for p in range(n_pairs):
+                i, j = int(pairs[p, PR_I]), int(pairs[p, PR_J])
+                nx, ny, gap = _other(w, j, n, x, geo, x[w, i, X], x[w, i, Y], radius)
+                invj = body[j, B_INVM] if j < n else 0.0
+                si, sj = pair_push(gap, slop, body[i, B_INVM], invj)
+                if si == 0.0 and sj == 0.0:
+                    continue
+                x[w, i, X] -= si * nx
+                x[w, i, Y] -= si * ny
+                if j < n:
+                    x[w, j, X] += sj * nx
+                    x[w, j, Y] += sj * ny
+        # contact metrics of the substep
+        for p in range(n_pairs):
+            i, j = int(pairs[p, PR_I]), int(pairs[p, PR_J])
+            nx, ny, gap = _other(w, j, n, x, geo, x[w, i, X], x[w, i, Y], radius)
+            force = pairs[p, PR_LAM] / h
+            if gap < touch:
+                scratch[i, T_CTIME] += h
+            over = max(-gap, 0.0)
+            scratch[i, T_OVERLAP] = max(scratch[i, T_OVERLAP], over)
+            scratch[i, T_FORCE] = max(scratch[i, T_FORCE], force)
+            if j < n:
+                scratch[j, T_OVERLAP] = max(scratch[j, T_OVERLAP], over)
+                scratch[j, T_FORCE] = max(scratch[j, T_FORCE], force)
+
+
+@jit
+def _static_candidates(w, i, x, geo, nbr, P, sensed):
+    """Static bodies (discs, walls) near robot ``i``: appended to its contact candidates."""
+    n = x.shape[1]
+    px, py = x[w, i, X], x[w, i, Y]
+    reach = P[P_CAND] - 2.0 * P[P_RADIUS]  # the skin
+    cnt = nbr[w, i, 0]
+    for g in range(geo.shape[1]):
+        nx, ny, gap = _other(w, n + g, n, x, geo, px, py, P[P_RADIUS])
+        if gap < reach:
+            if cnt < nbr.shape[2] - 1:
+                nbr[w, i, 1 + cnt] = n + g
+                cnt += 1
+            else:
+                sensed[i, S_OVERFLOW] += 1.0
+    nbr[w, i, 0] = cnt
 
 
 @jit
@@ -197,22 +533,30 @@ def _encode(obs, w, i, o, value, scale, lo, hi):
 
 @jit
 def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi, obs, core, rinfo, scratch):
-    """Phase C for robot ``i`` of world ``w``: stage 1 (DPD) for the next period, the
-    observation, the reward, e_δ and ψ (``core``) and, if asked (``I_INFO``), the robot's
-    infos."""
+    """Phase C for robot ``i`` of world ``w``: the tracking errors of the period, stage 1
+    (DPD) for the next period, the observation, the reward, e_δ and ψ (``core``) and, if
+    asked (``I_INFO``), the robot's infos."""
     beta, q1, q2, w1, w2 = x[w, i, BETA], x[w, i, Q1], x[w, i, Q2], x[w, i, W1], x[w, i, W2]
     qd1, qd2, wd1, wd2 = x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2]
     uv, ub = x[w, i, UV], x[w, i, UB]
+    # errors against the desired values in force during the period (0 at a reset)
+    se1, se2 = (wd1 - w1, wd2 - w2) if advance_ else (0.0, 0.0)
+    ae1, ae2 = (qd1 - q1, qd2 - q2) if advance_ else (0.0, 0.0)
+    scratch[i, T_SE1], scratch[i, T_SE2], scratch[i, T_AE1], scratch[i, T_AE2] = se1, se2, ae1, ae2
     ex, ey = sensed[i, S_EX], sensed[i, S_EY]
     contacts, count = sensed[i, S_CONTACTS], sensed[i, S_COUNT]
     e_delta, psi = polar(ex, ey, beta)  # (5)
     r, l = P[P_R], P[P_L]
     if mode != MODE_VELOCITY:
-        raw_v, raw_b = dpd(e_delta, psi, P[P_K_DP], P[P_K_DD], P[P_LAM], P[P_EPS_P])  # (14), (16)
-        uv, ub = shape(raw_v, raw_b, uv, P[P_V_MAX], P[P_ACC_MAX], P[P_PERIOD], P[P_WS_MAX], r, l)
+        stopped = uv == 0.0 and ub == 0.0  # the zone's memory: the command in force is a standstill
+        raw_v, raw_b, zone = dpd(e_delta, psi, P[P_K_DP], P[P_K_DD], P[P_LAM], P[P_EPS_P], P[P_EPS_EXIT],
+                                 stopped)  # (14), (16)
+        uv, ub = shape(raw_v, raw_b, uv, ub, P[P_V_MAX], P[P_ACC_MAX], P[P_BACC_MAX], P[P_PERIOD], P[P_WS_MAX],
+                       r, l)
         qd1, qd2, wd1, wd2 = advance(qd1, qd2, q1, q2, uv, ub, r, l, P[P_PERIOD], P[P_ET_MAX])
         x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2], x[w, i, UV], x[w, i, UB] = (
             qd1, qd2, wd1, wd2, uv, ub)
+        x[w, i, ZONE] = 1.0 if zone else 0.0
     if I[I_OBS_DIM] > 0:  # the observation, robot frame (swarm_env.observation.ObsLayout)
         c, s = math.cos(beta), math.sin(beta)
         o = I[I_O_ET]
@@ -243,7 +587,6 @@ def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi,
                 obs[w, i, o + 2 * q] = np.float32(0.0)
                 obs[w, i, o + 2 * q + 1] = np.float32(0.0)
                 obs[w, i, m + q] = np.float32(0.0)
-    se1, se2 = scratch[i, T_SE1], scratch[i, T_SE2]
     # rewards (swarm_env.rewards), zero at a reset
     if not advance_:
         t0 = t1 = t2 = t3 = 0.0
@@ -251,7 +594,7 @@ def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi,
         t0, t1, t2, t3 = velocity_terms(e_delta, contacts, count, scratch[i, T_ASQ], P[P_SR], P[P_W_FORM],
                                         P[P_W_COLL], P[P_W_ISO], P[P_W_ACT])
     else:
-        t0, t1, t2, t3 = torque_terms(se1, se2, scratch[i, T_AE1], scratch[i, T_AE2], scratch[i, T_ASQ],
+        t0, t1, t2, t3 = torque_terms(se1, se2, ae1, ae2, scratch[i, T_ASQ],
                                       P[P_W_SPEED], P[P_SPEED_SCALE], P[P_W_ANGLE], P[P_ANGLE_SCALE],
                                       P[P_W_EFFORT])
     reward = 0.0 + t0 + t1 + t2 + t3
@@ -259,14 +602,13 @@ def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi,
     scratch[i, T_E_DELTA] = e_delta
     if I[I_INFO] == 0:
         return
-    v_a, beta_dot = body_rates(w1, w2, r, l)
     rinfo[w, i, R_E_DELTA] = e_delta
     rinfo[w, i, R_PSI] = psi
     rinfo[w, i, R_LYAP] = lyapunov(e_delta, psi)
     rinfo[w, i, R_N_NEIGH] = sensed[i, S_TRUE]
     rinfo[w, i, R_CONTACTS] = contacts
-    rinfo[w, i, R_V_A] = v_a
-    rinfo[w, i, R_BETA_DOT] = beta_dot
+    rinfo[w, i, R_V_A] = x[w, i, U]
+    rinfo[w, i, R_BETA_DOT] = x[w, i, OM]
     rinfo[w, i, R_SPEED_ERR] = math.sqrt(se1 * se1 + se2 * se2)
     rinfo[w, i, R_REWARD] = reward
     rinfo[w, i, R_ACT_CLIP] = scratch[i, T_ACT_CLIP]
@@ -277,6 +619,10 @@ def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi,
     rinfo[w, i, R_T1] = t1
     rinfo[w, i, R_T2] = t2
     rinfo[w, i, R_T3] = t3
+    rinfo[w, i, R_SLIP] = scratch[i, T_SLIP] / (2.0 * I[I_SUBSTEPS])
+    rinfo[w, i, R_SLIP_SPEED] = scratch[i, T_SLIP_SPEED]
+    rinfo[w, i, R_FORCE] = scratch[i, T_FORCE]
+    rinfo[w, i, R_OVERLAP] = scratch[i, T_OVERLAP]
     rinfo[w, i, R_SENSED] = count
     rinfo[w, i, R_MIN_DIST] = sensed[i, S_MIN_DIST]
 
@@ -294,7 +640,17 @@ def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P):
     e_max = -np.inf
     n_edges = edge_err = edge_ok = isolated = 0.0
     cx = cy = 0.0
+    in_contact = over = ctime = force = slip = v_slip = pushing = dropped = 0.0
     for i in range(n):
+        in_contact += sensed[i, S_CONTACTS]
+        dropped += sensed[i, S_OVERFLOW]
+        over = max(over, scratch[i, T_OVERLAP])
+        ctime += scratch[i, T_CTIME]
+        force = max(force, scratch[i, T_FORCE])
+        slip += scratch[i, T_SLIP]
+        v_slip = max(v_slip, scratch[i, T_SLIP_SPEED])
+        if scratch[i, T_FORCE] > 0.0:
+            pushing += 1.0
         se += scratch[i, T_SE1] * scratch[i, T_SE1] + scratch[i, T_SE2] * scratch[i, T_SE2]
         ae += scratch[i, T_AE1] * scratch[i, T_AE1] + scratch[i, T_AE2] * scratch[i, T_AE2]
         eff += scratch[i, T_U1] * scratch[i, T_U1] + scratch[i, T_U2] * scratch[i, T_U2]
@@ -317,6 +673,12 @@ def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P):
         acc[w, A_EFFORT] += eff / n * P[P_PERIOD]
         acc[w, A_CLIP_ACT] += clip_a
         acc[w, A_CLIP_VOLT] += clip_v
+        acc[w, A_CTIME] += ctime
+        acc[w, A_SLIP] += slip * P[P_DT]
+    acc[w, A_OVERLAP] = max(acc[w, A_OVERLAP], over)
+    acc[w, A_FORCE] = max(acc[w, A_FORCE], force)
+    acc[w, A_SLIP_SPEED] = max(acc[w, A_SLIP_SPEED], v_slip)
+    acc[w, A_DROPPED] += dropped
     acc[w, A_COLLISIONS] += onsets
     acc[w, A_MIN_DIST] = min(acc[w, A_MIN_DIST], d_min)
     t = acc[w, A_STEPS] * P[P_PERIOD]
@@ -348,6 +710,14 @@ def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P):
     world[w, W_CLIP_ACT] = acc[w, A_CLIP_ACT]
     world[w, W_CLIP_VOLT] = acc[w, A_CLIP_VOLT]
     world[w, W_RG] = math.sqrt(rg / n)
+    world[w, W_IN_CONTACT] = 0.5 * in_contact
+    world[w, W_OVERLAP] = acc[w, A_OVERLAP]
+    world[w, W_CTIME] = acc[w, A_CTIME]
+    world[w, W_FORCE] = acc[w, A_FORCE]
+    world[w, W_SLIP_FRAC] = acc[w, A_SLIP] / (2.0 * n * t) if t > 0.0 else 0.0
+    world[w, W_SLIP_SPEED] = acc[w, A_SLIP_SPEED]
+    world[w, W_PUSHING] = pushing
+    world[w, W_DROPPED] = acc[w, A_DROPPED]
 
 
 @jit
@@ -361,22 +731,30 @@ def _candidates(x_out, w, use_grid, P, dist):
 
 
 @jit
-def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, hi,
-           x_out, acc_out, obs, core, rinfo, world, scratch, sensed, near, dist, cand):
-    """Phases A-D for world ``w``, serially; ``scratch``, ``sensed``, ``near``, ``cand`` are
-    one world's work space (``(N, ...)``, reused from world to world; ``dist`` ``(N, N)``
-    for all pairs)."""
+def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
+           x_out, acc_out, obs, core, rinfo, world, nbr_out, ws):
+    """Phases A-D for world ``w``, serially; ``ws`` is one world's work space
+    (:func:`_workspace`, reused from world to world)."""
+    scratch, sensed, near, dist, cand, body, pairs = ws
     n = x_in.shape[1]
+    coupled = advance_ and I[I_CONTACTS] != 0 and _mark(w, nbr_in, scratch)
+    if not coupled:
+        for i in range(n):
+            scratch[i, T_COUPLED] = 0.0
     for i in range(n):
         _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
+    if coupled:
+        _coupled(w, x_out, coef, nbr_in, geo, P, I, scratch, body, pairs)
     use_grid = I[I_GRID] != 0
     geom, start, items, cpos = _candidates(x_out, w, use_grid, P, dist)
     step = int(acc_in[w, A_STEPS]) + (1 if advance_ else 0)
     noisy = I[I_NOISY] != 0
     sp = P[P_SENSING]
-    for i in range(n):  # (the same two calls as in run_robots: a shared helper measured 20 % slower)
+    for i in range(n):  # (the same calls as in run_robots: a shared helper measured 20 % slower)
         n_near = sense_robot(w, i, x_out, x_in, not advance_, use_grid, geom, start, items, cpos, dist, sp,
-                             noisy, keys[w], step, sensed, near, I[I_K], cand)
+                             noisy, keys[w], step, sensed, near, I[I_K], cand, nbr_out)
+        if geo.shape[1] > 0:
+            _static_candidates(w, i, x_out, geo, nbr_out, P, sensed)
         _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, core, rinfo,
                  scratch)
     _summarise(advance_, w, x_out, sensed, scratch, acc_in, acc_out, world, P)
@@ -384,59 +762,66 @@ def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, hi
 
 @jit
 def _workspace(n, k, use_grid):
-    """One world's work space: scratch, sensed rows, K nearest, all-pairs distances."""
+    """One world's work space: scratch, sensed rows, K nearest, all-pairs distances, the
+    candidates of one robot, and the coupled solve's body and pair rows."""
     m = 1 if use_grid else n
-    return (np.empty((n, SCRATCH_DIM)), np.empty((n, SENSED_DIM)), np.empty((n, max(k, 1), 4)),
-            np.empty((m, m)))
+    return (np.zeros((n, SCRATCH_DIM)), np.empty((n, SENSED_DIM)), np.empty((n, max(k, 1), 4)),
+            np.empty((m, m)), np.empty((n, 4)), np.empty((n, BODY_DIM)), np.empty((n * CMAX, PAIR_DIM)))
 
 
 @jit
-def run_serial(mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, hi,
-               x_out, acc_out, obs, core, rinfo, world):
+def run_serial(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
+               x_out, acc_out, obs, core, rinfo, world, nbr_out):
     """Every world, one after another, on the calling thread."""
-    scratch, sensed, near, dist = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0)
-    cand = np.empty((x_in.shape[1], 4))
+    ws = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0)
     for w in range(x_in.shape[0]):
-        _world(w, mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, hi,
-               x_out, acc_out, obs, core, rinfo, world, scratch, sensed, near, dist, cand)
+        _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
+               x_out, acc_out, obs, core, rinfo, world, nbr_out, ws)
 
 
 @pjit
-def run_worlds(mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, hi,
-               x_out, acc_out, obs, core, rinfo, world, n_chunks):
+def run_worlds(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
+               x_out, acc_out, obs, core, rinfo, world, nbr_out, n_chunks):
     """Worlds in parallel threads (many small worlds): ``n_chunks`` contiguous blocks of
     worlds, each with its own work space."""
     E = x_in.shape[0]
     for c in prange(n_chunks):
-        scratch, sensed, near, dist = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0)
-        cand = np.empty((x_in.shape[1], 4))
+        ws = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0)
         for w in range(c * E // n_chunks, (c + 1) * E // n_chunks):
-            _world(w, mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, hi,
-                   x_out, acc_out, obs, core, rinfo, world, scratch, sensed, near, dist, cand)
+            _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
+                   x_out, acc_out, obs, core, rinfo, world, nbr_out, ws)
 
 
 @pjit
-def run_robots(mode, advance_, x_in, coef, act, acc_in, keys, P, I, scale, lo, hi,
-               x_out, acc_out, obs, core, rinfo, world, n_chunks):
+def run_robots(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
+               x_out, acc_out, obs, core, rinfo, world, nbr_out, n_chunks):
     """Robots of each world in parallel threads (few large worlds): the phases of
-    :func:`_world` on ``n_chunks`` contiguous blocks of robots, with the grid built
-    serially between them."""
+    :func:`_world` on ``n_chunks`` contiguous blocks of robots, with the grid and the
+    coupled robots' solve run serially between them."""
     n = x_in.shape[1]
     use_grid = I[I_GRID] != 0
     noisy = I[I_NOISY] != 0
     sp = P[P_SENSING]
-    scratch, sensed, near, dist = _workspace(n, I[I_K], use_grid)
+    scratch, sensed, near, dist, cand0, body, pairs = _workspace(n, I[I_K], use_grid)
     cand = np.empty((n_chunks, n, 4))
     for w in range(x_in.shape[0]):
+        coupled = advance_ and I[I_CONTACTS] != 0 and _mark(w, nbr_in, scratch)
+        if not coupled:
+            for i in range(n):
+                scratch[i, T_COUPLED] = 0.0
         for i in prange(n):
             _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
+        if coupled:
+            _coupled(w, x_out, coef, nbr_in, geo, P, I, scratch, body, pairs)
         geom, start, items, cpos = _candidates(x_out, w, use_grid, P, dist)
         step = int(acc_in[w, A_STEPS]) + (1 if advance_ else 0)
         key = keys[w]
         for c in prange(n_chunks):
             for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
                 n_near = sense_robot(w, i, x_out, x_in, not advance_, use_grid, geom, start, items, cpos,
-                                     dist, sp, noisy, key, step, sensed, near, I[I_K], cand[c])
+                                     dist, sp, noisy, key, step, sensed, near, I[I_K], cand[c], nbr_out)
+                if geo.shape[1] > 0:
+                    _static_candidates(w, i, x_out, geo, nbr_out, P, sensed)
                 _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, core,
                          rinfo, scratch)
         _summarise(advance_, w, x_out, sensed, scratch, acc_in, acc_out, world, P)

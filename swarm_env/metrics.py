@@ -19,6 +19,7 @@ __all__ = [
     "pair_distances",
     "formation_metrics",
     "safety_metrics",
+    "body_metrics",
     "tracking_metrics",
     "aggregation_metrics",
     "convergence_time",
@@ -75,38 +76,70 @@ def formation_metrics(pos: np.ndarray, delta: float, sr: float) -> dict[str, flo
     }
 
 
-def safety_metrics(pos: np.ndarray, diameter: float) -> dict[str, float]:
-    """Least centre distance over the run and the number of collisions.
+def safety_metrics(pos: np.ndarray, diameter: float, period: float = 0.0) -> dict[str, float]:
+    """Least centre distance, collisions, the deepest overlap and the time in contact.
 
-    ``pos`` is ``(T, N, 2)``. A collision is the onset of a contact: a pair whose centres
-    come closer than ``diameter`` at sample ``k`` but were not at ``k − 1`` (a contact
-    already present at ``t = 0`` counts once).
+    ``pos`` is ``(T, N, 2)``. Two robots are in contact when their centres are closer than
+    ``diameter · (1 + CONTACT_TOL)`` (solid bodies rest touching, at a centre distance of
+    one diameter up to rounding; :mod:`swarm_env.contact`). A collision is the onset of a
+    contact: a pair in contact at sample ``k`` that was not at ``k − 1`` (a contact already
+    present at ``t = 0`` counts once). The deepest overlap is ``max(diameter − d, 0)`` over
+    every sample [m]; the contact time sums the pairs in contact over the samples times
+    ``period`` [pair·s].
     """
+    from .contact import CONTACT_TOL
+
     T, n = pos.shape[:2]
+    touch = diameter * (1.0 + CONTACT_TOL)
     if n < 2:
-        return {"min_distance": float("inf"), "collisions": 0, "contact_fraction": 0.0}
+        return {"min_distance": float("inf"), "collisions": 0, "contact_fraction": 0.0, "overlap_max": 0.0,
+                "contact_time": 0.0}
     if n <= 200:
         d = pair_distances(pos)  # (T, P)
-        contact = d < diameter
+        contact = d < touch
         onset = contact[0].sum() + np.sum(contact[1:] & ~contact[:-1])
         return {
             "min_distance": float(d.min()),
             "collisions": int(onset),
             "contact_fraction": float(contact.any(axis=1).mean()),
+            "overlap_max": float(max(diameter - d.min(), 0.0)),
+            "contact_time": float(contact.sum() * period),
         }
     from scipy.spatial import cKDTree  # large swarms: no N² arrays
 
     prev: set = set()
-    onset, dmin, frames_in_contact = 0, np.inf, 0
+    onset, dmin, frames_in_contact, pair_frames = 0, np.inf, 0, 0
     for k in range(T):
         tree = cKDTree(pos[k])
         dd, _ = tree.query(pos[k], k=2)
         dmin = min(dmin, float(dd[:, 1].min()))
-        cur = tree.query_pairs(diameter)
+        cur = tree.query_pairs(touch)
         onset += len(cur - prev)
         frames_in_contact += bool(cur)
+        pair_frames += len(cur)
         prev = cur
-    return {"min_distance": dmin, "collisions": int(onset), "contact_fraction": frames_in_contact / T}
+    return {"min_distance": dmin, "collisions": int(onset), "contact_fraction": frames_in_contact / T,
+            "overlap_max": float(max(diameter - dmin, 0.0)), "contact_time": float(pair_frames * period)}
+
+
+def body_metrics(traj: Any) -> dict[str, float]:
+    """Contact forces and wheel slip from what the kernel recorded per period.
+
+    ``contact_force_max`` [N]; ``slip_fraction``, the share of wheel-time slipping;
+    ``slip_speed_max`` [m/s]; ``pushing_final``, the robots pressing on a contact in the
+    last applied period. NaN where the trajectory holds no such record.
+    """
+    if traj.slip is None:
+        nan = float("nan")
+        return {"contact_force_max": nan, "slip_fraction": nan, "slip_speed_max": nan, "pushing_final": nan}
+    applied = slice(0, max(len(traj.t) - 1, 1))  # the last sample's input is not applied
+    force = traj.contact_force[applied]
+    return {
+        "contact_force_max": float(force.max()),
+        "slip_fraction": float(traj.slip[applied].mean()),
+        "slip_speed_max": float(traj.slip_speed[applied].max()),
+        "pushing_final": int(np.sum(force[-1] > 0.0)),
+    }
 
 
 def tracking_metrics(traj: Any) -> dict[str, float]:
@@ -162,7 +195,7 @@ def trajectory_metrics(traj: Any, tol: float | None = None) -> dict[str, Any]:
     delta = cfg["swarm"]["delta"]
     sr = cfg["swarm"]["sensing_range"] or 1.2 * delta
     if tol is None:
-        tol = convergence_tolerance(cfg["dpd"]["eps_p"], delta)
+        tol = convergence_tolerance(traj.swarm_config.eps_p, delta)
     pos = traj.pos
     V = lyapunov_dpd(traj.e_delta, traj.psi)
     out: dict[str, Any] = {
@@ -177,7 +210,9 @@ def trajectory_metrics(traj: Any, tol: float | None = None) -> dict[str, Any]:
         "convergence_time": convergence_time(traj.t, traj.e_delta, tol),
     }
     out.update(formation_metrics(pos[-1], delta, sr))
-    out.update(safety_metrics(pos, cfg["robot"]["diameter"]))
+    period = float(traj.t[1] - traj.t[0]) if len(traj.t) > 1 else 0.0
+    out.update(safety_metrics(pos, cfg["robot"]["diameter"], period))
+    out.update(body_metrics(traj))
     out.update(tracking_metrics(traj))
     out.update(aggregation_metrics(pos[-1]))
     return out

@@ -32,6 +32,7 @@ __all__ = [
     "PDParams",
     "SwarmParams",
     "SimParams",
+    "PhysicsParams",
     "Coefficients",
     "check_range",
     "from_kwargs",
@@ -172,7 +173,11 @@ class RobotParams:
         body_radius: radius of the body, modelled as a uniform disc for ``I_c`` [m].
         wheel_width: wheel width, for the wheel's diametral inertia [m].
         rolling_lever: rolling-resistance lever arm [m].
-        wheel_load_fraction: share of the weight on each driven wheel [-].
+        caster_offset: distance of the passive ball caster ahead of A; the robot stands on
+            its two wheels and this caster, which carries no traction [m].
+        wheel_load_fraction: share of the weight on each driven wheel; ``None`` derives it
+            from the statics of the three supports, ``(1 − d_C / caster_offset) / 2``
+            with ``d_C = m_c d / m`` the centre of mass ahead of A (0.360 by default) [-].
         eps_f: velocity scale of the smoothed rolling resistance ``tanh(q̇/ε_F)`` [rad/s].
         diameter: collision diameter; two robots collide when their centres are closer [m].
         motor: the servomotor of each wheel.
@@ -186,7 +191,8 @@ class RobotParams:
     body_radius: float = 0.075
     wheel_width: float = 0.01
     rolling_lever: float = 0.001
-    wheel_load_fraction: float = 0.4
+    caster_offset: float = 0.065
+    wheel_load_fraction: float | None = None
     eps_f: float = 0.05
     diameter: float = 0.15
     motor: MotorParams = field(default_factory=MotorParams)
@@ -194,7 +200,10 @@ class RobotParams:
     def __post_init__(self) -> None:
         _positive("RobotParams", self, "r", "l", "m_c", "m_w", "body_radius", "eps_f", "diameter")
         _nonnegative("RobotParams", self, "d", "wheel_width", "rolling_lever")
-        check_range("RobotParams", "wheel_load_fraction", self.wheel_load_fraction, 0.0, 1.0)
+        if self.wheel_load_fraction is not None:
+            check_range("RobotParams", "wheel_load_fraction", self.wheel_load_fraction, 0.0, 0.5)
+        else:
+            check_range("RobotParams", "caster_offset", self.caster_offset, self.d_c, lo_open=True)
         if not isinstance(self.motor, MotorParams):
             raise ValueError(f"RobotParams.motor must be a MotorParams, got {type(self.motor).__name__}")
 
@@ -203,6 +212,28 @@ class RobotParams:
     def m(self) -> float:
         """Total mass ``m = m_c + 2 m_w`` [kg]."""
         return self.m_c + 2.0 * self.m_w
+
+    @property
+    def md(self) -> float:
+        """First moment of mass about A along the heading, ``m d_C = m_c d`` [kg·m]."""
+        return self.m_c * self.d
+
+    @property
+    def d_c(self) -> float:
+        """Distance of the whole robot's centre of mass C ahead of A, ``m_c d / m`` [m]."""
+        return self.md / self.m
+
+    @property
+    def wheel_share(self) -> float:
+        """Share of the weight on each driven wheel in force [-] (``wheel_load_fraction``)."""
+        if self.wheel_load_fraction is not None:
+            return float(self.wheel_load_fraction)
+        return 0.5 * (1.0 - self.d_c / self.caster_offset)
+
+    @property
+    def wheel_load(self) -> float:
+        """Normal load on each driven wheel, ``share · m g`` [N] (3.88 N by default)."""
+        return self.wheel_share * self.m * GRAVITY
 
     @property
     def I_c(self) -> float:
@@ -248,7 +279,7 @@ class RobotParams:
     @property
     def a5(self) -> float:
         """Rolling-resistance torque of wheel 1, ``a5 = f m g · lever`` [N·m]."""
-        return self.wheel_load_fraction * self.m * GRAVITY * self.rolling_lever
+        return self.wheel_load * self.rolling_lever
 
     @property
     def a6(self) -> float:
@@ -271,19 +302,21 @@ class RobotParams:
         """Steady wheel speed at ``V_max`` with no load but the motor damping [rad/s]."""
         return self.motor.u_max / self.motor.B
 
-    def coefficients(self, **scale: Any) -> Coefficients:
-        """The numeric coefficients of eq. (26), optionally scaled per robot.
+    def coefficients(self, mu: float = math.inf, **scale: Any) -> Coefficients:
+        """The numeric coefficients of eq. (26) and of the bodies, optionally scaled per robot.
 
         Args:
+            mu: the wheel–floor friction coefficient μ; ``inf`` is perfect grip (the
+                paper's model). The traction limit of each wheel is ``μ N``.
             **scale: multiplicative factors, scalars or arrays broadcastable to ``(..., N)``
                 (domain randomisation): ``mass`` scales every mass and inertia of the robot
                 (``a1 .. a4`` and, through the weight, the rolling resistance), ``inertia``
                 scales the yaw inertia ``I_A`` (``a2``) on top, ``friction`` scales the
                 rolling resistance ``a5, a6``, and ``motor`` scales ``K_M`` and ``K_D``
-                together (input per volt and back-emf damping). The reflected rotor
-                inertia ``J`` is not scaled. Unknown names raise ``TypeError``.
+                together (input per volt and back-emf damping), ``traction`` scales μ. The
+                reflected rotor inertia ``J`` is not scaled. Unknown names raise ``TypeError``.
         """
-        allowed = {"mass", "inertia", "friction", "motor"}
+        allowed = {"mass", "inertia", "friction", "motor", "traction"}
         unknown = set(scale) - allowed
         if unknown:
             raise TypeError(f"unknown scale factor(s) {sorted(unknown)}; allowed {sorted(allowed)}")
@@ -293,6 +326,8 @@ class RobotParams:
         k_inertia = np.asarray(scale.get("inertia", 1.0), dtype=float)
         k_fric = np.asarray(scale.get("friction", 1.0), dtype=float)
         k_motor = np.asarray(scale.get("motor", 1.0), dtype=float)
+        k_trac = np.asarray(scale.get("traction", 1.0), dtype=float)
+        check_range("coefficients", "mu", mu, 0.0, allow_inf=True)
         # Mass scales m (a1), I_A (a2) and I_w (a3) alike; inertia scales I_A further.
         a1 = self.a1 * k_mass
         a2 = self.a2 * k_mass * k_inertia
@@ -300,7 +335,9 @@ class RobotParams:
         mo = self.motor
         J = mo.J
         B = (mo.B_k + (mo.K_D * k_motor) * (mo.K_M * k_motor) / mo.R) / mo.r_k**2
-        shape = np.broadcast_shapes(a1.shape, a2.shape, k_fric.shape, k_motor.shape)
+        shape = np.broadcast_shapes(a1.shape, a2.shape, k_fric.shape, k_motor.shape, k_trac.shape)
+        with np.errstate(invalid="ignore"):  # inf · 0 is not asked for: μ = inf means no limit
+            grip = np.where(np.isinf(mu), np.inf, mu * k_trac * self.wheel_load * k_mass)
         return Coefficients(
             m11=np.broadcast_to(a1 + a2 + a3 + J, shape).astype(float),
             m12=np.broadcast_to(a1 - a2, shape).astype(float),
@@ -312,6 +349,11 @@ class RobotParams:
             v_max=float(mo.V_max),
             r=float(self.r),
             l=float(self.l),
+            mass=np.broadcast_to(self.m * k_mass, shape).astype(float),
+            md=np.broadcast_to(self.md * k_mass, shape).astype(float),
+            I_A=np.broadcast_to(self.I_A * k_mass * k_inertia, shape).astype(float),
+            i_wheel=np.broadcast_to(self.a3 * k_mass + J, shape).astype(float),
+            grip=np.broadcast_to(grip, shape).astype(float),
         )
 
 
@@ -321,8 +363,11 @@ class Coefficients:
 
     ``[M+J] = [[m11, m12], [m12, m11]]``, ``C(q̇) = a4 (α̇1 − α̇2) [[0, 1], [−1, 0]]``,
     damping ``b`` (the reflected ``B``), rolling resistance ``f ⊙ tanh(q̇/eps_f)``, and the
-    input per volt with the voltage limit ``v_max``. Built by
-    :meth:`RobotParams.coefficients`; robots may differ (domain randomisation).
+    input per volt with the voltage limit ``v_max``. The rigid body behind them (for
+    contacts and wheel slip, ``docs/model.md`` §5): total mass ``mass``, first moment
+    ``md = m d_C`` about A, yaw inertia ``I_A`` about A, a wheel's spin inertia with its
+    rotor ``i_wheel = I_w + J``, and the traction limit ``grip = μ N`` of each wheel [N].
+    Built by :meth:`RobotParams.coefficients`; robots may differ (domain randomisation).
     """
 
     m11: np.ndarray
@@ -335,6 +380,11 @@ class Coefficients:
     v_max: float
     r: float
     l: float
+    mass: np.ndarray
+    md: np.ndarray
+    I_A: np.ndarray
+    i_wheel: np.ndarray
+    grip: np.ndarray
 
     @property
     def det(self) -> np.ndarray:
@@ -374,6 +424,14 @@ class DPDParams:
             ``u_v`` [m/s²]; ``inf`` disables the ramp.
         eps_p: radius of the proximity zone; where ``e_δ < eps_p`` the robot is commanded
             to stop [m].
+        eps_p_exit: hysteresis of the proximity zone: a stopped robot moves again only
+            once ``e_δ ≥ eps_p_exit · eps_p``; 1 disables it (the paper's zone, which robots
+            entered and left 14 times each on average in the formation run) [-].
+        eps_p_per_delta: when given, the zone scales with the desired distance,
+            ``eps_p = eps_p_per_delta · δ`` (it replaces ``eps_p``) [-].
+        beta_acc_max: angular ramp, the largest rate of change of the commanded ``u_β``
+            [rad/s²]; ``inf`` disables it (without it the paper's gains reach
+            β̈ ≈ 250 rad/s², which the wheels' grip cannot give).
     """
 
     k_dp: float = 2.4
@@ -383,11 +441,22 @@ class DPDParams:
     wheel_speed_max: float = 30.0
     accel_max: float = 0.5
     eps_p: float = 0.02
+    eps_p_exit: float = 2.0
+    eps_p_per_delta: float | None = None
+    beta_acc_max: float = 100.0
 
     def __post_init__(self) -> None:
         _positive("DPDParams", self, "k_dp", "k_dd", "lam", "v_max", "wheel_speed_max")
         check_range("DPDParams", "accel_max", self.accel_max, 0.0, lo_open=True, allow_inf=True)
+        check_range("DPDParams", "beta_acc_max", self.beta_acc_max, 0.0, lo_open=True, allow_inf=True)
         _nonnegative("DPDParams", self, "eps_p")
+        check_range("DPDParams", "eps_p_exit", self.eps_p_exit, 1.0, 10.0)
+        if self.eps_p_per_delta is not None:
+            check_range("DPDParams", "eps_p_per_delta", self.eps_p_per_delta, 0.0, 1.0)
+
+    def zone(self, delta: float) -> float:
+        """The proximity-zone radius ``ε_p`` in force for a desired distance ``δ`` [m]."""
+        return self.eps_p if self.eps_p_per_delta is None else self.eps_p_per_delta * delta
 
 
 @dataclass(frozen=True)
@@ -495,6 +564,56 @@ class SimParams:
     def substeps(self) -> int:
         """Physics substeps per control period [-]."""
         return int(round(self.control_period / self.dt))
+
+
+@dataclass(frozen=True)
+class PhysicsParams:
+    """Solid bodies and wheel traction (our extension of the paper, ``docs/model.md`` §5).
+
+    Robots are rigid discs of ``RobotParams.diameter`` centred at A. Contacts between
+    robots, and with static discs and walls, are velocity-level impulses (sequential
+    impulses with a position-correction pass); each wheel's traction is Coulomb friction,
+    ``|f| ≤ μ N``, solved in the same pass.
+
+    Attributes:
+        contacts: robots (and obstacles, walls) are solid; ``False`` lets them pass through
+            each other, as in the paper's model.
+        traction: each wheel grips only up to ``μ N``; ``False`` is perfect grip (eq. 26
+            holds at any force).
+        mu: wheel–floor friction coefficient μ (rubber on a hard floor: 0.6-1.0), at most
+            1000 (a grip that never gives, for tests of the limit) [-].
+        contact_iterations: sweeps of the impulse solver per physics step [-].
+        position_iterations: sweeps of the position correction per physics step [-].
+        contact_slop: overlap left to the position correction, a fraction of the
+            diameter [-].
+        arena_size: side of a square arena of walls centred on the origin; ``None``: no
+            walls [m].
+    """
+
+    contacts: bool = True
+    traction: bool = True
+    mu: float = 0.8
+    contact_iterations: int = 16
+    position_iterations: int = 4
+    contact_slop: float = 0.002
+    arena_size: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("contacts", "traction"):
+            if not isinstance(getattr(self, name), bool):
+                raise OptionTypeError(f"PhysicsParams.{name} = {getattr(self, name)!r} is not a bool")
+        check_range("PhysicsParams", "mu", self.mu, 0.0, 1000.0)
+        for name in ("contact_iterations", "position_iterations"):
+            check_number("PhysicsParams", name, getattr(self, name), integer=True)
+            check_range("PhysicsParams", name, getattr(self, name), 1, 1000)
+        check_range("PhysicsParams", "contact_slop", self.contact_slop, 0.0, 0.02)
+        if self.arena_size is not None:
+            check_range("PhysicsParams", "arena_size", self.arena_size, 0.0, 1e6, lo_open=True)
+
+    @property
+    def mu_in_force(self) -> float:
+        """μ as the engine uses it: ``inf`` when traction is off [-]."""
+        return self.mu if self.traction else math.inf
 
 
 def from_kwargs(cls: type, owner: str | None = None, **kwargs: Any) -> Any:

@@ -116,7 +116,7 @@ def plot_robot_series(traj: Any, robot: int = 4, fig=None, *, title: str | None 
     axs[0, 1].set_ylabel("β̇ [rad/s]")
     axs[0, 1].legend(fontsize=8)
     axs[1, 0].plot(t, traj.e_delta[:, r])
-    eps_p = traj.config["dpd"]["eps_p"]
+    eps_p = traj.swarm_config.eps_p
     axs[1, 0].axhline(eps_p, color="0.5", ls=":", lw=0.8, label=f"ε_p = {eps_p} m")
     axs[1, 0].set_ylabel("e_δ [m]")
     axs[1, 0].legend(fontsize=8)

@@ -45,10 +45,11 @@ ALL_PAIRS_MAX_N = 64  # "auto" visits all pairs up to this many robots per world
 METHODS = ("auto", "all_pairs", "grid")  # as swarm_env.config.SENSING_METHODS
 
 # columns of one robot's sensed row
-S_EX, S_EY, S_COUNT, S_TRUE, S_EDGE_ERR, S_EDGE_OK, S_MIN_DIST, S_CONTACTS, S_ONSETS = range(9)
-SENSED_DIM = 9
+S_EX, S_EY, S_COUNT, S_TRUE, S_EDGE_ERR, S_EDGE_OK, S_MIN_DIST, S_CONTACTS, S_ONSETS, S_OVERFLOW = range(10)
+SENSED_DIM = 10
 # sensing parameters, in this order, in the float vector ``sp``
-SP_DELTA, SP_SR, SP_DIAM, SP_REACH, SP_RSTD, SP_BSTD, SP_DROP, SP_BAND = range(8)
+SP_DELTA, SP_SR, SP_DIAM, SP_REACH, SP_RSTD, SP_BSTD, SP_DROP, SP_BAND, SP_CAND = range(9)
+SP_DIM = 9
 
 
 # ----------------------------------------------------------- counter-based random numbers
@@ -158,10 +159,11 @@ def pair_distances(x, w, dist):
 
 @jit
 def sense_robot(w, i, x, x_prev, fresh, use_grid, geom, start, items, cpos, dist, sp, noisy, key, step,
-                sensed, near, k, cand):
+                sensed, near, k, cand, nbr):
     """What robot ``i`` of world ``w`` senses (positions ``x[w, :, 0:2]``).
 
-    Two passes. First the candidates within reach (``max(SR, diameter)``) are collected in
+    Two passes. First the candidates within reach (``sp[SP_REACH]``, at least SR, the
+    contact distance and the contact-candidate distance) are collected in
     the scratch ``cand`` (``(N, 4)``): with ``use_grid`` from the 3 × 3 cells around the
     robot's own, else from every other robot in index order with the distances of
     :func:`pair_distances` (the same arithmetic). Then each candidate is measured: the
@@ -172,6 +174,11 @@ def sense_robot(w, i, x, x_prev, fresh, use_grid, geom, start, items, cpos, dist
     previous sample, whose positions are ``x_prev`` (the same subtraction and square root,
     so the test repeats last period's bit for bit); with ``fresh`` (a reset) every
     contact is an onset.
+
+    The robots of higher index closer than ``sp[SP_CAND]`` (0: none) are the contact
+    candidates of the next period (:mod:`swarm_env.contact`): they go to ``nbr[w, i]``
+    (count first, then in index order, at most ``CMAX``; the rest are counted in
+    ``S_OVERFLOW``).
 
     Writes robot ``i``'s sensed row ``sensed[i]`` (columns ``S_*``; ``sensed`` and ``near``
     are one world's work space) and its K nearest measured neighbours ``near[i]``
@@ -220,11 +227,20 @@ def sense_robot(w, i, x, x_prev, fresh, use_grid, geom, start, items, cpos, dist
     count = true = edge_ok = contacts = onsets = 0
     d_min = np.inf
     kept = 0
+    near_d = sp[SP_CAND]
+    slots = nbr.shape[2] - 1
+    n_nbr = overflow = 0
     for c in range(m):
         d, dx, dy = cand[c, 0], cand[c, 1], cand[c, 2]
         j = int(cand[c, 3])
         if d < d_min:
             d_min = d
+        if d < near_d and j > i:
+            if n_nbr < slots:
+                nbr[w, i, 1 + n_nbr] = j
+                n_nbr += 1
+            else:
+                overflow += 1
         if d < diam:
             contacts += 1
             if j > i:
@@ -282,6 +298,15 @@ def sense_robot(w, i, x, x_prev, fresh, use_grid, geom, start, items, cpos, dist
     sensed[i, S_MIN_DIST] = d_min
     sensed[i, S_CONTACTS] = contacts
     sensed[i, S_ONSETS] = onsets
+    sensed[i, S_OVERFLOW] = overflow
+    for a in range(2, n_nbr + 1):  # in index order, whichever way they were found
+        v = nbr[w, i, a]
+        b = a - 1
+        while b >= 1 and nbr[w, i, b] > v:
+            nbr[w, i, b + 1] = nbr[w, i, b]
+            b -= 1
+        nbr[w, i, b + 1] = v
+    nbr[w, i, 0] = n_nbr
     return n_near
 
 
@@ -289,6 +314,7 @@ def sense_robot(w, i, x, x_prev, fresh, use_grid, geom, start, items, cpos, dist
 def _sense_worlds(x, x_prev, fresh, sp, noisy, keys, step, k, use_grid, sensed, near, n_near):
     dist = np.empty((1, 1)) if use_grid else np.empty((x.shape[1], x.shape[1]))
     cand = np.empty((x.shape[1], 4))
+    nbr = np.zeros((x.shape[0], x.shape[1], 1), dtype=np.int64)
     for w in range(x.shape[0]):
         if use_grid:
             geom, start, items, cpos = build_grid(x, w, sp[SP_REACH])
@@ -297,7 +323,7 @@ def _sense_worlds(x, x_prev, fresh, sp, noisy, keys, step, k, use_grid, sensed, 
             pair_distances(x, w, dist)
         for i in range(x.shape[1]):
             n_near[w, i] = sense_robot(w, i, x, x_prev, fresh, use_grid, geom, start, items, cpos, dist, sp,
-                                       noisy, keys[w], step, sensed[w], near[w], k, cand)
+                                       noisy, keys[w], step, sensed[w], near[w], k, cand, nbr)
 
 
 def uses_grid(method: str, n: int) -> bool:
@@ -305,11 +331,17 @@ def uses_grid(method: str, n: int) -> bool:
     return method == "grid" or (method == "auto" and n > ALL_PAIRS_MAX_N)
 
 
-def sensing_params(delta: float, sr: float, diameter: float, noise: Any, edge_band: float) -> np.ndarray:
-    """The float vector ``sp`` the compiled sensing reads (``noise``: a
-    :class:`~swarm_env.config.SensorNoise` or ``None``)."""
+def sensing_params(delta: float, sr: float, contact: float, noise: Any, edge_band: float,
+                   candidates: float = 0.0) -> np.ndarray:
+    """The float vector ``sp`` the compiled sensing reads.
+
+    ``contact`` is the centre distance below which two robots are in contact,
+    ``candidates`` the one below which they are contact candidates of the next period
+    (0: none), ``noise`` a :class:`~swarm_env.config.SensorNoise` or ``None``.
+    """
     rn, bn, dr = (0.0, 0.0, 0.0) if noise is None else (noise.range_noise, noise.bearing_noise, noise.dropout)
-    return np.array([delta, sr, diameter, max(sr, diameter), rn, bn, dr, edge_band], dtype=np.float64)
+    reach = max(sr, contact, candidates)
+    return np.array([delta, sr, contact, reach, rn, bn, dr, edge_band, candidates], dtype=np.float64)
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ import numpy as np
 from . import engine
 from . import kernel as K
 from .config import SwarmConfig, TaskParams
-from .dynamics import PHYS, wheel_to_body
+from .dynamics import BODY, PHYS, wheel_to_body
 from .engine import SwarmState
 
 __all__ = ["Trajectory", "simulate", "simulate_batch", "new_record", "trajectories_from_record"]
@@ -47,6 +47,13 @@ class Trajectory:
     psi           (T, N)         heading error ψ of eq. (5) [rad]
     n_neighbours  (T, N)         robots sensed within SR [-]
     clipped       (T, N)         input clipped at the voltage limit [bool]
+    body          (T, N, 3)      velocity of A in the robot frame (U, V) [m/s] and yaw
+                                 rate [rad/s]; V ≠ 0 only while a wheel slips
+    slip          (T, N)         share of the wheel-substeps that slipped over the next
+                                 period [-]
+    slip_speed    (T, N)         fastest wheel slip over the next period [m/s]
+    contact_force (T, N)         largest contact force on the robot over it [N]
+    overlap       (T, N)         deepest overlap with another body over it [m]
     ============  =============  =====================================================
 
     Sample ``k`` is the state at ``t[k]`` with the quantities the controller computed
@@ -69,6 +76,11 @@ class Trajectory:
     n_neighbours: np.ndarray
     clipped: np.ndarray
     config: dict[str, Any]
+    body: np.ndarray | None = None
+    slip: np.ndarray | None = None
+    slip_speed: np.ndarray | None = None
+    contact_force: np.ndarray | None = None
+    overlap: np.ndarray | None = None
 
     @property
     def n_robots(self) -> int:
@@ -81,12 +93,16 @@ class Trajectory:
 
     @property
     def v_a(self) -> np.ndarray:
-        """Linear speed of A ``(T, N)`` [m/s]."""
+        """Forward speed of A ``(T, N)`` [m/s] (from the wheels where no body velocity was recorded)."""
+        if self.body is not None:
+            return self.body[..., 0]
         return wheel_to_body(self.q_dot, self.config["robot"]["r"], self.config["robot"]["l"])[0]
 
     @property
     def beta_dot(self) -> np.ndarray:
-        """Frame angular speed ``(T, N)`` [rad/s]."""
+        """Yaw rate ``(T, N)`` [rad/s] (from the wheels where no body velocity was recorded)."""
+        if self.body is not None:
+            return self.body[..., 2]
         return wheel_to_body(self.q_dot, self.config["robot"]["r"], self.config["robot"]["l"])[1]
 
     @property
@@ -96,14 +112,15 @@ class Trajectory:
     def save(self, path: str | Path) -> Path:
         """Write a compressed ``.npz`` with the named arrays and ``config`` as JSON."""
         path = Path(path)
-        arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "config"}
+        arrays = {f.name: getattr(self, f.name) for f in fields(self)
+                  if f.name != "config" and getattr(self, f.name) is not None}
         np.savez_compressed(path, config=np.array(json.dumps(self.config)), **arrays)
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> Trajectory:
         with np.load(path, allow_pickle=False) as z:
-            kw = {f.name: z[f.name] for f in fields(cls) if f.name != "config"}
+            kw = {f.name: z[f.name] for f in fields(cls) if f.name != "config" and f.name in z.files}
             kw["config"] = json.loads(str(z["config"]))
         return cls(**kw)
 
@@ -111,8 +128,11 @@ class Trajectory:
 RECORDED = [
     ("s", (7,), float), ("q_d", (2,), float), ("q_dot_d", (2,), float), ("cmd", (2,), float),
     ("u", (2,), float), ("e_delta", (), float), ("psi", (), float), ("n_neighbours", (), int),
-    ("clipped", (), bool),
+    ("clipped", (), bool), ("body", (3,), float), ("slip", (), float), ("slip_speed", (), float),
+    ("contact_force", (), float), ("overlap", (), float),
 ]
+_AFTER = (("slip", K.R_SLIP), ("slip_speed", K.R_SLIP_SPEED), ("contact_force", K.R_FORCE),
+          ("overlap", K.R_OVERLAP))
 
 
 def new_record(T: int, E: int, N: int) -> dict[str, np.ndarray]:
@@ -135,7 +155,8 @@ def trajectories_from_record(rec: dict[str, np.ndarray], period: float,
             t=t, x=s[..., 0].copy(), y=s[..., 1].copy(), beta=s[..., 2].copy(),
             q=s[..., 3:5].copy(), q_dot=s[..., 5:7].copy(),
             **{k: rec[k][:, e].copy() for k in ("q_d", "q_dot_d", "cmd", "u", "e_delta", "psi",
-                                                "n_neighbours", "clipped")},
+                                                "n_neighbours", "clipped", "body", "slip", "slip_speed",
+                                                "contact_force", "overlap")},
             config=cfg_dict,
         ))
     return out
@@ -147,6 +168,7 @@ def record_period(rec: dict[str, np.ndarray], k: int, state: SwarmState, in_forc
     there (``out``: e_δ, ψ, neighbours), the command in force over ``[t[k], t[k+1])``
     (``in_force``) and the input applied over it (``after``, the next period's output)."""
     rec["s"][k] = state.x[..., PHYS]
+    rec["body"][k] = state.x[..., BODY]
     rec["q_d"][k] = in_force.q_d
     rec["q_dot_d"][k] = in_force.q_dot_d
     rec["cmd"][k] = in_force.cmd
@@ -157,6 +179,8 @@ def record_period(rec: dict[str, np.ndarray], k: int, state: SwarmState, in_forc
     if after is not None:
         rec["u"][k] = after.u
         rec["clipped"][k] = after.robot[..., K.R_VOLT_CLIP] > 0
+        for name, col in _AFTER:
+            rec[name][k] = after.robot[..., col]
 
 
 def simulate_batch(

@@ -74,15 +74,34 @@ def test_lyapunov_function_decreases_along_the_kinematic_closed_loop():
 
 def test_shape_command_saturates_ramps_and_limits_wheels():
     r, l, period = 0.025, 0.06, 0.01
-    prev = np.array([[0.0, 0.0], [0.29, 0.0], [0.3, 0.0]])
+    prev = np.array([[0.0, 0.0], [0.29, 5.0], [0.3, -5.0]])
     raw = np.array([[5.0, 0.0], [5.0, 100.0], [-1.0, -100.0]])
     out = ctl.shape_command(raw, prev, DPD, r, l, period)
     step = DPD.accel_max * period
     np.testing.assert_allclose(out[:, 0], [step, 0.29 + step, 0.3 - step])
+    turn = DPD.beta_acc_max * period  # the angular ramp: 1 rad/s per period by default
+    np.testing.assert_allclose(out[:, 1], [0.0, 5.0 + turn, -5.0 - turn])
     q_dot_d = body_to_wheel(out[:, 0], out[:, 1], r, l)
     assert np.all(np.abs(q_dot_d) <= DPD.wheel_speed_max + 1e-9)
-    # the limit is reached exactly when u_β asks for more
+    # without the angular ramp, the wheel limit is reached exactly when u_β asks for more
+    free = se.DPDParams(beta_acc_max=np.inf)
+    out = ctl.shape_command(raw, prev, free, r, l, period)
+    q_dot_d = body_to_wheel(out[:, 0], out[:, 1], r, l)
     np.testing.assert_allclose(np.abs(q_dot_d[1:]).max(axis=1), DPD.wheel_speed_max)
+
+
+def test_proximity_zone_has_hysteresis_and_scales_with_delta():
+    p = se.DPDParams(eps_p=0.02, eps_p_exit=2.0)
+    e = np.array([0.015, 0.03, 0.03, 0.05])
+    zone = np.array([False, False, True, True])
+    cmd = ctl.dpd_command(e, np.zeros(4), p, in_zone=zone)
+    moving = np.abs(cmd).sum(axis=1) > 0
+    # enters below eps_p; stays stopped until 2 eps_p; moves from outside, or beyond 2 eps_p
+    np.testing.assert_array_equal(moving, [False, True, False, True])
+    rel = se.DPDParams(eps_p_per_delta=0.05)
+    assert rel.zone(1.5) == pytest.approx(0.075) and rel.zone(0.15) == pytest.approx(0.0075)
+    cmd = ctl.dpd_command(np.array([0.07, 0.08]), np.zeros(2), rel, delta=1.5)
+    np.testing.assert_array_equal(np.abs(cmd).sum(axis=1) > 0, [False, True])
 
 
 def test_advance_desired_integrates_eq21_with_antiwindup():

@@ -204,7 +204,8 @@ def test_state_layout_begins_with_pose():
 
 
 def test_torque_action_is_scaled_to_the_voltage_limit():
-    e = small(n_robots=2, init_radius=2.0)
+    # (perfect grip: at the full voltage the wheels would spin on a real floor, tests/test_contact.py)
+    e = small(n_robots=2, init_radius=2.0, traction=False)
     e.reset(seed=0)
     st0 = e.world.state
     e.step({"robot_0": np.array([1.0, 1.0]), "robot_1": np.array([0.0, 0.0])})

@@ -14,20 +14,35 @@ from oracle import sensing as oracle_sensing
 from oracle.controllers import polar_error
 
 import swarm_env as se
+import swarm_env.contact
 from swarm_env import engine
 from swarm_env import kernel as K
+from swarm_env.metrics import trajectory_metrics
 
 CFG = se.SwarmConfig.scenario("formation")
+#: the paper's model as the numpy oracle has it: no bodies, perfect grip, the paper's DPD
+IDEAL = CFG.replace(physics=se.PhysicsParams(contacts=False, traction=False),
+                    dpd=se.DPDParams(eps_p_exit=1.0, beta_acc_max=np.inf))
+#: solid bodies and a grip too strong to slip: in a run where no robot touches another,
+#: the constrained model of eq. (26) again
+STRONG = IDEAL.replace(physics=se.PhysicsParams(contacts=True, traction=True, mu=1000.0))
+TOUCH = CFG.robot.diameter * (1.0 + se.contact.CONTACT_TOL)
 
 
 def kernel_state(tr):
     return np.concatenate([tr.x[..., None], tr.y[..., None], tr.beta[..., None], tr.q, tr.q_dot], axis=-1)
 
 
-@pytest.mark.parametrize("seed", [0, 2])
-def test_kernel_equals_the_numpy_oracle_over_a_60s_formation(seed):
-    tr = se.simulate(CFG, 60.0, seed)
-    o = oracle_simulate(CFG, tr.pos[0][None], tr.beta[0][None], len(tr.t) - 1)
+@pytest.mark.parametrize("seed, cfg", [(0, IDEAL), (2, IDEAL), (0, STRONG), (1, STRONG)],
+                         ids=["ideal-0", "ideal-2", "solid-strong-grip-0", "solid-strong-grip-1"])
+def test_kernel_equals_the_numpy_oracle_over_a_60s_formation(seed, cfg):
+    """The paper's model (the oracle) over 60 s, to 1e-9, with contacts and traction off;
+    and with them on, a grip that never gives (μ = 1000) and a run in which no two robots
+    touch (seed 2's robots come to 0.127 m in the paper's model, so it is not one)."""
+    tr = se.simulate(cfg, 60.0, seed)
+    if cfg is STRONG:
+        assert trajectory_metrics(tr)["min_distance"] > 0.155  # near misses: contact candidates
+    o = oracle_simulate(IDEAL, tr.pos[0][None], tr.beta[0][None], len(tr.t) - 1)
     np.testing.assert_allclose(kernel_state(tr), o["s"][:, 0], rtol=0, atol=1e-9)
     np.testing.assert_allclose(tr.q_d, o["q_d"][:, 0], rtol=0, atol=1e-9)
     np.testing.assert_allclose(tr.cmd, o["cmd"][:, 0], rtol=0, atol=1e-9)
@@ -47,11 +62,11 @@ def test_contacts_and_neighbours_in_the_kernel_are_the_oracles():
     pos = state.pos[0]
     d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
     np.fill_diagonal(d, np.inf)
-    touching = [set(np.flatnonzero(row < CFG.robot.diameter)) for row in d]
+    touching = [set(np.flatnonzero(row < TOUCH)) for row in d]
     assert out.robot[0, :, K.R_CONTACTS].tolist() == [len(t) for t in touching]
     assert sum(map(len, touching)) > 10
     ref = oracle_sensing.sense(pos, task.config.swarm.delta, task.config.swarm.sr, k=6,
-                               diameter=CFG.robot.diameter, method="dense")
+                               diameter=TOUCH, method="dense")
     np.testing.assert_array_equal(out.robot[0, :, K.R_CONTACTS], ref.contacts)
     np.testing.assert_array_equal(out.robot[0, :, K.R_N_NEIGH], ref.true_count)
 
@@ -66,7 +81,7 @@ def test_observation_equals_the_oracle_encoding_to_float32():
         obs, *_ = env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
     st = env.world.state
     L = env.layout
-    s = oracle_sensing.sense(st.pos, task.config.swarm.delta, task.config.swarm.sr, k=6, diameter=0.15,
+    s = oracle_sensing.sense(st.pos, task.config.swarm.delta, task.config.swarm.sr, k=6, diameter=TOUCH,
                              method="dense")
     _, psi = polar_error(s.e_vec, st.beta)
     c, sn = np.cos(st.beta), np.sin(st.beta)
@@ -93,8 +108,9 @@ def _kernel_args(task, state, action, mode):
     E, N = state.x.shape[:2]
     L = eng.layout
     outs = (np.empty_like(state.x), np.empty_like(state.acc), np.empty((E, N, L.size), np.float32),
-            np.empty((E, N, K.CORE_DIM)), np.empty((E, N, K.ROBOT_DIM)), np.empty((E, K.WORLD_DIM)))
-    args = (mode, True, state.x, state.coef, action, state.acc, state.keys, eng.P, eng.I,
+            np.empty((E, N, K.CORE_DIM)), np.empty((E, N, K.ROBOT_DIM)), np.empty((E, K.WORLD_DIM)),
+            np.empty_like(state.nbr))
+    args = (mode, True, state.x, state.coef, action, state.acc, state.keys, state.nbr, state.geo, eng.P, eng.I,
             L.entry_scale, L.entry_low, L.entry_high) + outs
     return args, outs
 
@@ -118,8 +134,13 @@ def test_every_driver_and_thread_count_gives_the_same_bits(n_robots, n_worlds, m
     finally:
         numba.set_num_threads(threads)
     for outs in results[1:]:
-        for a, b in zip(results[0], outs, strict=True):
+        for a, b in zip(results[0][:-1], outs[:-1], strict=True):
             np.testing.assert_array_equal(a, b)
+        # contact candidates: the counts and the listed entries (the slots beyond are unused)
+        na, nb = results[0][-1], outs[-1]
+        np.testing.assert_array_equal(na[..., 0], nb[..., 0])
+        used = np.arange(na.shape[-1] - 1) < na[..., :1]
+        np.testing.assert_array_equal(np.where(used, na[..., 1:], -1), np.where(used, nb[..., 1:], -1))
 
 
 def _digest(seconds=2.0):
@@ -163,21 +184,26 @@ def test_contacts_are_credited_to_their_own_world(n_robots):
     assert out.world_info()["collisions"].sum() == 1
 
 
-@pytest.mark.parametrize("method", ["all_pairs", "grid"])
-def test_collisions_equal_the_offline_count_when_robots_pile_up(method):
-    """100 robots aggregating (each touching dozens of others): the online count of contact
-    onsets equals safety_metrics on the recorded positions."""
+def test_collisions_equal_the_offline_count_when_robots_pile_up():
+    """100 robots aggregating into a jammed cluster: the online count of contact onsets
+    equals safety_metrics on the recorded positions, and all pairs and the grid give the
+    same run (the contact candidates are kept in index order; the spring sums of eq. (1)
+    add in another order, so to rounding: measured 3e-9 m)."""
     from swarm_env.metrics import safety_metrics
 
-    task = se.make_task(scenario="aggregation", n_robots=100, init_radius=4.0, sensing_method=method)
-    state, out = engine.reset(task, engine.initial_state(task, [np.random.default_rng(1)]), reference=True)
-    pos = [state.pos[0].copy()]
-    for _ in range(800):
-        state, out = engine.control_period(task, state)
-        pos.append(state.pos[0].copy())
-    offline = safety_metrics(np.array(pos), CFG.robot.diameter)
-    assert out.world_info()["collisions"][0] == offline["collisions"] > 300
-    assert out.robot[0, :, K.R_CONTACTS].max() > 8
+    runs = []
+    for method in ("all_pairs", "grid"):
+        task = se.make_task(scenario="aggregation", n_robots=100, init_radius=4.0, sensing_method=method)
+        state, out = engine.reset(task, engine.initial_state(task, [np.random.default_rng(1)]), reference=True)
+        pos = [state.pos[0].copy()]
+        for _ in range(800):
+            state, out = engine.control_period(task, state)
+            pos.append(state.pos[0].copy())
+        offline = safety_metrics(np.array(pos), CFG.robot.diameter)
+        assert out.world_info()["collisions"][0] == offline["collisions"] > 150
+        assert out.robot[0, :, K.R_CONTACTS].max() >= 4  # a robot inside the cluster
+        runs.append(np.array(pos))
+    np.testing.assert_allclose(runs[0], runs[1], rtol=0, atol=1e-6)
 
 
 def test_compiled_code_is_cached_in_numba_cache_dir(tmp_path):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import swarm_env as se
+from swarm_env.dynamics import STATE_DIM
 from swarm_env import engine
 from swarm_env.sim import Trajectory
 
@@ -114,7 +115,8 @@ def test_bad_initial_state_raises():
     with pytest.raises(ValueError, match="batch shape"):
         se.simulate_batch(CFG, 1.0, [0, 1], initial=engine.initial_state(TASK, rng * 3))
     good = engine.initial_state(TASK, rng)
-    assert good.x.shape == (1, CFG.n, 13)
+    assert good.x.shape == (1, CFG.n, STATE_DIM)
+    assert good.gripping.all() and not good.body_velocity.any()
 
 
 def test_bad_actions_raise():
