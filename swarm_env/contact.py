@@ -52,8 +52,9 @@ from ._jit import jit
 from .dynamics import tanh
 
 __all__ = [
-    "CONTACT_TOL", "CMAX", "grip_forces", "grip_holds", "grip_split", "disc_project", "wheel_block",
-    "slip_free", "body_velocity", "finish", "pair_row", "pair_push", "segment_point",
+    "CONTACT_TOL", "CMAX", "SLIP_TOL", "grip_forces", "grip_holds", "grip_split", "disc_project",
+    "wheel_block", "wheel_pair", "slipping", "slip_free", "body_velocity", "finish", "pair_row", "pair_push",
+    "segment_point",
 ]
 
 #: Pairs whose centres are closer than ``D (1 + CONTACT_TOL)`` are reported in contact.
@@ -62,6 +63,9 @@ CONTACT_TOL = 1e-3
 CMAX = 16
 #: Fraction of an overlap beyond the slop that one position sweep removes.
 POSITION_GAIN = 0.8
+#: A wheel whose contact patch moves faster than this over the floor after the solve
+#: slips [m/s]; one at its friction limit that another wheel helps hold does not.
+SLIP_TOL = 1e-4
 
 
 # ------------------------------------------------------------------------------ traction
@@ -173,6 +177,26 @@ def slip_speed(vx, vy, om, w, ce, se, side, dc, r, l):
     sl = vx * ce + vy * se - side * l * om - r * w
     st = -vx * se + vy * ce - dc * om
     return math.sqrt(sl * sl + st * st)
+
+
+@jit
+def wheel_pair(vx, vy, om, w1, w2, ce, se, invm, invi, dc, iwinv, r, l, l1l, l1t, l2l, l2t, cone):
+    """One Gauss-Seidel sweep over both wheels of a robot (:func:`wheel_block`, right then
+    left). Returns ``(vx, vy, om, α̇1, α̇2, λ1l, λ1t, λ2l, λ2t, clamped1, clamped2)``."""
+    vx, vy, om, w1, l1l, l1t, k1 = wheel_block(vx, vy, om, w1, ce, se, -1.0, invm, invi, dc, iwinv, r, l,
+                                               l1l, l1t, cone)
+    vx, vy, om, w2, l2l, l2t, k2 = wheel_block(vx, vy, om, w2, ce, se, 1.0, invm, invi, dc, iwinv, r, l,
+                                               l2l, l2t, cone)
+    return vx, vy, om, w1, w2, l1l, l1t, l2l, l2t, k1, k2
+
+
+@jit
+def slipping(vx, vy, om, w1, w2, ce, se, dc, r, l, k1, k2):
+    """After the solve: the slip speed of each wheel at its friction limit (0 for one
+    inside it) and whether both grip (``≤ SLIP_TOL``): ``(s1, s2, stuck)`` [m/s]."""
+    s1 = slip_speed(vx, vy, om, w1, ce, se, -1.0, dc, r, l) if k1 else 0.0
+    s2 = slip_speed(vx, vy, om, w2, ce, se, 1.0, dc, r, l) if k2 else 0.0
+    return s1, s2, s1 <= SLIP_TOL and s2 <= SLIP_TOL
 
 
 @jit

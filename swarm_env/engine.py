@@ -201,7 +201,8 @@ class Engine:
         P[K.P_BD_MAX] = cfg.beta_dot_max
         P[K.P_K_P], P[K.P_K_D], P[K.P_ET_MAX] = pd.k_p, pd.k_d, pd.e_t_max
         P[K.P_CONV_TOL] = convergence_tolerance(cfg.eps_p, sw.delta)
-        P[K.P_RADIUS], P[K.P_SLOP], P[K.P_SKIN] = 0.5 * rob.diameter, ph.contact_slop * rob.diameter, self.skin
+        P[K.P_RADIUS], P[K.P_SLOP] = 0.5 * rob.diameter, ph.contact_slop * rob.diameter
+        P[K.P_SKIN] = self.skin
         P[K.P_W_SPEED], P[K.P_SPEED_SCALE], P[K.P_W_ANGLE] = rw.w_speed, rw.speed_scale, rw.w_angle
         P[K.P_ANGLE_SCALE], P[K.P_W_EFFORT] = rw.angle_scale, rw.w_effort
         P[K.P_W_FORM], P[K.P_W_COLL], P[K.P_W_ISO], P[K.P_W_ACT] = (rw.w_formation, rw.w_collision,
@@ -243,9 +244,9 @@ class Engine:
         robot = np.empty((E, N, K.ROBOT_DIM) if info else (1, 1, K.ROBOT_DIM))
         world = np.empty((E, K.WORLD_DIM))
         L = self.layout
-        args = (mode, advance, state.x, state.coef, action, state.acc, state.keys, state.nbr, state.geo, self.P,
-                self._I[observe, info], L.entry_scale, L.entry_low, L.entry_high, x_out, acc_out, obs, core,
-                robot, world, nbr_out)
+        args = (mode, advance, state.x, state.coef, action, state.acc, state.keys, state.nbr, state.geo,
+                self.P, self._I[observe, info], L.entry_scale, L.entry_low, L.entry_high, x_out, acc_out, obs,
+                core, robot, world, nbr_out)
         threads = 1 if E * N <= SERIAL_MAX_AGENTS else numba.get_num_threads()
         if threads == 1:
             K.run_serial(*args)

@@ -40,6 +40,7 @@ from ._jit import jit, pjit, prange
 from .contact import (
     CMAX,
     CONTACT_TOL,
+    SLIP_TOL,
     body_velocity,
     finish,
     grip_forces,
@@ -49,8 +50,8 @@ from .contact import (
     pair_row,
     segment_point,
     slip_free,
-    slip_speed,
-    wheel_block,
+    slipping,
+    wheel_pair,
 )
 from .controllers import advance, dpd, lyapunov, pd, polar, shape
 from .dynamics import (
@@ -79,11 +80,11 @@ from .dynamics import (
     W2,
     WD1,
     WD2,
-    X,
-    Y,
     ZONE,
     U,
     V,
+    X,
+    Y,
     rk4_robot,
     rk4_step,
     voltage_limit,
@@ -220,7 +221,8 @@ def _act(mode, advance_, w, i, x_in, x, coef, act, P, I, scratch):
             qd1, qd2, wd1, wd2 = advance(qd1, qd2, q1, q2, uv, ub, r, l, P[P_PERIOD], P[P_ET_MAX])
         u1, u2 = pd(qd1 - q1, qd2 - q2, w1, w2, P[P_K_P], P[P_K_D])
     v1, v2, volt_clipped = voltage_limit(u1, u2, u_max)
-    x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2], x[w, i, UV], x[w, i, UB] = qd1, qd2, wd1, wd2, uv, ub
+    x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2] = qd1, qd2, wd1, wd2
+    x[w, i, UV], x[w, i, UB] = uv, ub
     x[w, i, ZONE] = x_in[w, i, ZONE]
     scratch[i, T_ASQ] = a1 * a1 + a2 * a2
     scratch[i, T_ACT_CLIP] = 1.0 if (c1 or c2) else 0.0
@@ -252,8 +254,8 @@ def _lone(w, i, x_in, x, coef, P, I, scratch, px, py, beta, q1, q2, w1, w2, u1, 
     grip = x_in[w, i, GRIP]
     n_sub = I[I_SUBSTEPS]
     if grip != 0.0 and grip_lim == np.inf:  # the paper's model
-        px, py, beta, q1, q2, w1, w2 = rk4_robot(px, py, beta, q1, q2, w1, w2, u1, u2, a4, b, f, i11, i12, r, l,
-                                                 eps_f, h, n_sub)
+        px, py, beta, q1, q2, w1, w2 = rk4_robot(px, py, beta, q1, q2, w1, w2, u1, u2, a4, b, f, i11, i12,
+                                                 r, l, eps_f, h, n_sub)
         uu, vv, om = 0.5 * r * (w1 + w2), 0.0, r / (2.0 * l) * (w1 - w2)
     else:
         mass, md, iw = coef[w, i, C_MASS], coef[w, i, C_MD], coef[w, i, C_IW]
@@ -269,8 +271,9 @@ def _lone(w, i, x_in, x, coef, P, I, scratch, px, py, beta, q1, q2, w1, w2, u1, 
                 a11, a12 = wheel_acc(w1, w2, u1, u2, a4, b, f, i11, i12, eps_f)
                 f1, f2, g = grip_forces(w1, w2, a11, a12, u1, u2, b, f, eps_f, iw, mass, md, r, l)
                 if grip_holds(f1, f2, g, grip_lim):
-                    px, py, beta, cb, sb, q1, q2, w1, w2 = rk4_step(px, py, beta, cb, sb, q1, q2, w1, w2, a11, a12,
-                                                                    u1, u2, a4, b, f, i11, i12, r, l, eps_f, h)
+                    px, py, beta, cb, sb, q1, q2, w1, w2 = rk4_step(
+                        px, py, beta, cb, sb, q1, q2, w1, w2, a11, a12, u1, u2, a4, b, f, i11, i12, r, l,
+                        eps_f, h)
                     uu, vv, om = 0.5 * r * (w1 + w2), 0.0, r / (2.0 * l) * (w1 - w2)
                     continue
             px, py, beta, q1, q2, vx, vy, om, w1, w2 = slip_free(px, py, beta, q1, q2, w1, w2, uu, vv, om, u1,
@@ -280,19 +283,13 @@ def _lone(w, i, x_in, x, coef, P, I, scratch, px, py, beta, q1, q2, w1, w2, u1, 
             l1l = l1t = l2l = l2t = 0.0
             k1 = k2 = False
             for _it in range(I[I_ITERS]):
-                vx, vy, om, w1, l1l, l1t, k1 = wheel_block(vx, vy, om, w1, ce, se, -1.0, invm, invi, dc, iwinv, r,
-                                                           l, l1l, l1t, cone)
-                vx, vy, om, w2, l2l, l2t, k2 = wheel_block(vx, vy, om, w2, ce, se, 1.0, invm, invi, dc, iwinv, r,
-                                                           l, l2l, l2t, cone)
-            if k1:
-                n_slip += 1.0
-                v_slip = max(v_slip, slip_speed(vx, vy, om, w1, ce, se, -1.0, dc, r, l))
-            if k2:
-                n_slip += 1.0
-                v_slip = max(v_slip, slip_speed(vx, vy, om, w2, ce, se, 1.0, dc, r, l))
-            stuck = not (k1 or k2)
-            px, py, beta, q1, q2, w1, w2, uu, vv, om = finish(px, py, beta, q1, q2, vx, vy, om, w1, w2, vx0, vy0,
-                                                              om0, w10, w20, ce, se, dc, stuck, r, l, h)
+                vx, vy, om, w1, w2, l1l, l1t, l2l, l2t, k1, k2 = wheel_pair(
+                    vx, vy, om, w1, w2, ce, se, invm, invi, dc, iwinv, r, l, l1l, l1t, l2l, l2t, cone)
+            s1, s2, stuck = slipping(vx, vy, om, w1, w2, ce, se, dc, r, l, k1, k2)
+            n_slip += (1.0 if s1 > SLIP_TOL else 0.0) + (1.0 if s2 > SLIP_TOL else 0.0)
+            v_slip = max(v_slip, max(s1, s2))
+            px, py, beta, q1, q2, w1, w2, uu, vv, om = finish(px, py, beta, q1, q2, vx, vy, om, w1, w2, vx0,
+                                                              vy0, om0, w10, w20, ce, se, dc, stuck, r, l, h)
             cb, sb = math.cos(beta), math.sin(beta)
             grip = 1.0 if stuck else 0.0
         scratch[i, T_SLIP] = n_slip
@@ -341,16 +338,17 @@ def _free(w, i, x, coef, P, body, h, u1, u2):
         if grip_holds(f1, f2, g, grip_lim):
             gripped = True
             cb, sb = math.cos(beta), math.sin(beta)
-            px, py, beta, cb, sb, q1, q2, w1, w2 = rk4_step(px, py, beta, cb, sb, q1, q2, w1, w2, a11, a12, u1, u2,
-                                                            a4, b, f, i11, i12, r, l, eps_f, h)
+            px, py, beta, cb, sb, q1, q2, w1, w2 = rk4_step(px, py, beta, cb, sb, q1, q2, w1, w2, a11, a12,
+                                                            u1, u2, a4, b, f, i11, i12, r, l, eps_f, h)
             g1, g2 = grip_split(f1, f2, g, grip_lim)
             l1l, l1t, l2l, l2t = f1 * h, g1 * h, f2 * h, g2 * h
             om = r / (2.0 * l) * (w1 - w2)
             vx, vy = body_velocity(0.5 * r * (w1 + w2), 0.0, om, cb, sb, dc)
             ce, se = cb, sb
     if not gripped:
-        px, py, beta, q1, q2, vx, vy, om, w1, w2 = slip_free(px, py, beta, q1, q2, w1, w2, x[w, i, U], x[w, i, V],
-                                                             x[w, i, OM], u1, u2, b, f, iw, dc, eps_f, h)
+        px, py, beta, q1, q2, vx, vy, om, w1, w2 = slip_free(px, py, beta, q1, q2, w1, w2, x[w, i, U],
+                                                             x[w, i, V], x[w, i, OM], u1, u2, b, f, iw, dc,
+                                                             eps_f, h)
         ce, se = math.cos(beta), math.sin(beta)
     x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2] = px, py, beta, q1, q2
     body[i, B_VX], body[i, B_VY], body[i, B_OM], body[i, B_W1], body[i, B_W2] = vx, vy, om, w1, w2
@@ -421,14 +419,10 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
             for i in range(n):
                 if scratch[i, T_COUPLED] == 0.0:
                     continue
-                vx, vy, om, w1, w2 = body[i, B_VX], body[i, B_VY], body[i, B_OM], body[i, B_W1], body[i, B_W2]
-                ce, se, invm, invi, dc = body[i, B_CE], body[i, B_SE], body[i, B_INVM], body[i, B_INVI], body[i,
-                                                                                                          B_DC]
-                iwinv, cone = body[i, B_IWINV], body[i, B_CONE]
-                vx, vy, om, w1, l1l, l1t, k1 = wheel_block(vx, vy, om, w1, ce, se, -1.0, invm, invi, dc, iwinv, r, l,
-                                                           body[i, B_L1L], body[i, B_L1T], cone)
-                vx, vy, om, w2, l2l, l2t, k2 = wheel_block(vx, vy, om, w2, ce, se, 1.0, invm, invi, dc, iwinv, r, l,
-                                                           body[i, B_L2L], body[i, B_L2T], cone)
+                vx, vy, om, w1, w2, l1l, l1t, l2l, l2t, k1, k2 = wheel_pair(
+                    body[i, B_VX], body[i, B_VY], body[i, B_OM], body[i, B_W1], body[i, B_W2], body[i, B_CE],
+                    body[i, B_SE], body[i, B_INVM], body[i, B_INVI], body[i, B_DC], body[i, B_IWINV], r, l,
+                    body[i, B_L1L], body[i, B_L1T], body[i, B_L2L], body[i, B_L2T], body[i, B_CONE])
                 body[i, B_VX], body[i, B_VY], body[i, B_OM], body[i, B_W1], body[i, B_W2] = vx, vy, om, w1, w2
                 body[i, B_L1L], body[i, B_L1T], body[i, B_L2L], body[i, B_L2T] = l1l, l1t, l2l, l2t
                 body[i, B_C1] = 1.0 if k1 else 0.0
@@ -461,19 +455,14 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
                 continue
             vx, vy, om, w1, w2 = body[i, B_VX], body[i, B_VY], body[i, B_OM], body[i, B_W1], body[i, B_W2]
             ce, se, dc = body[i, B_CE], body[i, B_SE], body[i, B_DC]
-            k1, k2 = body[i, B_C1] != 0.0, body[i, B_C2] != 0.0
-            if k1:
-                scratch[i, T_SLIP] += 1.0
-                scratch[i, T_SLIP_SPEED] = max(scratch[i, T_SLIP_SPEED],
-                                               slip_speed(vx, vy, om, w1, ce, se, -1.0, dc, r, l))
-            if k2:
-                scratch[i, T_SLIP] += 1.0
-                scratch[i, T_SLIP_SPEED] = max(scratch[i, T_SLIP_SPEED],
-                                               slip_speed(vx, vy, om, w2, ce, se, 1.0, dc, r, l))
-            stuck = not (k1 or k2)
+            s1, s2, stuck = slipping(vx, vy, om, w1, w2, ce, se, dc, r, l, body[i, B_C1] != 0.0,
+                                     body[i, B_C2] != 0.0)
+            scratch[i, T_SLIP] += (1.0 if s1 > SLIP_TOL else 0.0) + (1.0 if s2 > SLIP_TOL else 0.0)
+            scratch[i, T_SLIP_SPEED] = max(scratch[i, T_SLIP_SPEED], max(s1, s2))
             px, py, beta, q1, q2, w1, w2, uu, vv, om = finish(
-                x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2], vx, vy, om, w1, w2, body[i, B_VX0],
-                body[i, B_VY0], body[i, B_OM0], body[i, B_W10], body[i, B_W20], ce, se, dc, stuck, r, l, h)
+                x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2], vx, vy, om, w1, w2,
+                body[i, B_VX0], body[i, B_VY0], body[i, B_OM0], body[i, B_W10], body[i, B_W20], ce, se, dc,
+                stuck, r, l, h)
             x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2] = px, py, beta, q1, q2
             x[w, i, W1], x[w, i, W2] = w1, w2
             x[w, i, U], x[w, i, V], x[w, i, OM] = uu, vv, om
@@ -551,8 +540,8 @@ def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi,
         stopped = uv == 0.0 and ub == 0.0  # the zone's memory: the command in force is a standstill
         raw_v, raw_b, zone = dpd(e_delta, psi, P[P_K_DP], P[P_K_DD], P[P_LAM], P[P_EPS_P], P[P_EPS_EXIT],
                                  stopped)  # (14), (16)
-        uv, ub = shape(raw_v, raw_b, uv, ub, P[P_V_MAX], P[P_ACC_MAX], P[P_BACC_MAX], P[P_PERIOD], P[P_WS_MAX],
-                       r, l)
+        uv, ub = shape(raw_v, raw_b, uv, ub, P[P_V_MAX], P[P_ACC_MAX], P[P_BACC_MAX], P[P_PERIOD],
+                       P[P_WS_MAX], r, l)
         qd1, qd2, wd1, wd2 = advance(qd1, qd2, q1, q2, uv, ub, r, l, P[P_PERIOD], P[P_ET_MAX])
         x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2], x[w, i, UV], x[w, i, UB] = (
             qd1, qd2, wd1, wd2, uv, ub)

@@ -110,8 +110,8 @@ def _kernel_args(task, state, action, mode):
     outs = (np.empty_like(state.x), np.empty_like(state.acc), np.empty((E, N, L.size), np.float32),
             np.empty((E, N, K.CORE_DIM)), np.empty((E, N, K.ROBOT_DIM)), np.empty((E, K.WORLD_DIM)),
             np.empty_like(state.nbr))
-    args = (mode, True, state.x, state.coef, action, state.acc, state.keys, state.nbr, state.geo, eng.P, eng.I,
-            L.entry_scale, L.entry_low, L.entry_high) + outs
+    args = (mode, True, state.x, state.coef, action, state.acc, state.keys, state.nbr, state.geo, eng.P,
+            eng.I, L.entry_scale, L.entry_low, L.entry_high) + outs
     return args, outs
 
 
@@ -194,7 +194,8 @@ def test_collisions_equal_the_offline_count_when_robots_pile_up():
     runs = []
     for method in ("all_pairs", "grid"):
         task = se.make_task(scenario="aggregation", n_robots=100, init_radius=4.0, sensing_method=method)
-        state, out = engine.reset(task, engine.initial_state(task, [np.random.default_rng(1)]), reference=True)
+        state = engine.initial_state(task, [np.random.default_rng(1)])
+        state, out = engine.reset(task, state, reference=True)
         pos = [state.pos[0].copy()]
         for _ in range(800):
             state, out = engine.control_period(task, state)

@@ -17,13 +17,14 @@ BAD = {
                      "diameter": [0.0], "caster_offset": [0.01, 0.0]},
     se.DPDParams: {"k_dp": [0.0, -2.4], "k_dd": [0.0], "lam": [-10.0], "v_max": [0.0],
                    "wheel_speed_max": [0.0], "accel_max": [0.0, math.nan], "eps_p": [-0.1],
-                   "eps_p_exit": [0.5, 11.0], "eps_p_per_delta": [-0.1, 2.0], "beta_acc_max": [0.0, math.nan]},
+                   "eps_p_exit": [0.5, 11.0], "eps_p_per_delta": [-0.1, 2.0],
+                   "beta_acc_max": [0.0, math.nan]},
     se.PDParams: {"k_p": [0.0], "k_d": [-0.2], "e_t_max": [0.0]},
     se.SwarmParams: {"n_robots": [0, -3, 100_001], "delta": [-1.0, math.nan], "sensing_range": [0.0, -1.0],
                      "init_radius": [0.0, 1e7], "init_min_separation": [-0.1]},
     se.SimParams: {"dt": [0.0, 0.02, -0.001, 5e-5], "control_period": [0.0, 2.0]},
-    se.PhysicsParams: {"mu": [-0.1, 1001.0, math.nan], "contact_iterations": [0, 1001], "position_iterations": [0],
-                       "contact_slop": [-0.01, 0.05], "arena_size": [0.0, -1.0]},
+    se.PhysicsParams: {"mu": [-0.1, 1001.0, math.nan], "contact_iterations": [0, 1001],
+                       "position_iterations": [0], "contact_slop": [-0.01, 0.05], "arena_size": [0.0, -1.0]},
 }
 CASES = [(cls, name, v) for cls, fields in BAD.items() for name, vals in fields.items() for v in vals]
 
@@ -39,7 +40,8 @@ def test_out_of_range_parameter_raises_naming_it(cls, name, value):
 
 def test_every_field_is_covered_by_a_bad_value():
     for cls, fields in BAD.items():
-        names = {f.name for f in dataclasses.fields(cls)} - {"motor", "allow_any_range", "contacts", "traction"}
+        flags = {"motor", "allow_any_range", "contacts", "traction"}
+        names = {f.name for f in dataclasses.fields(cls)} - flags
         assert names == set(fields), cls.__name__
 
 

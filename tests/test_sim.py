@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import swarm_env as se
-from swarm_env.dynamics import STATE_DIM
 from swarm_env import engine
+from swarm_env.dynamics import STATE_DIM
 from swarm_env.sim import Trajectory
 
 CFG = se.SwarmConfig.scenario("formation")

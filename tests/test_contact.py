@@ -1,0 +1,293 @@
+"""Solid bodies and wheel traction (swarm_env.contact, docs/model.md §5): tests that fail
+when the physics is wrong."""
+
+import numpy as np
+import pytest
+
+import swarm_env as se
+from swarm_env import engine
+from swarm_env import kernel as K
+from swarm_env.contact import disc_project, grip_forces, wheel_block
+from swarm_env.dynamics import (
+    BETA,
+    C_IC,
+    C_IW,
+    C_M11,
+    C_M12,
+    C_MASS,
+    C_MD,
+    GRIP,
+    OM,
+    STATE_DIM,
+    W1,
+    W2,
+    U,
+    V,
+    X,
+    Y,
+)
+
+ROBOT = se.RobotParams()
+D = ROBOT.diameter
+
+
+def world(n, positions, headings, *, torque=True, coef_scale=None, init_radius=5.0, **options):
+    """A one-world task at the torque level and its state at rest at the given pose."""
+    task = se.make_task(n_robots=n, init_radius=init_radius, delta=1.5, allow_any_range=True,
+                        sensing_range=3.0, action_level="torque" if torque else "velocity", **options)
+    st = engine.initial_state(task, [np.random.default_rng(0)], positions=np.asarray(positions, float)[None],
+                              headings=np.asarray(headings, float)[None], coef_scale=coef_scale)
+    return task, st
+
+
+def set_motion(st, i, u, v=0.0, om=0.0, grip=None):
+    """Give robot ``i`` a body velocity; wheels roll with it (eq. 21)."""
+    r, l = ROBOT.r, ROBOT.l
+    x = st.x
+    x[0, i, U], x[0, i, V], x[0, i, OM] = u, v, om
+    x[0, i, W1], x[0, i, W2] = (u + l * om) / r, (u - l * om) / r
+    x[0, i, GRIP] = (1.0 if v == 0.0 else 0.0) if grip is None else grip
+
+
+def vc(st):
+    """World velocity of each robot's centre of mass ``(N, 2)``."""
+    x, c = st.x[0], st.coef[0]
+    dc = c[:, C_MD] / c[:, C_MASS]
+    ce, se_ = np.cos(x[:, BETA]), np.sin(x[:, BETA])
+    vt = x[:, V] + x[:, OM] * dc
+    return np.stack([x[:, U] * ce - vt * se_, x[:, U] * se_ + vt * ce], -1)
+
+
+def kinetic(st):
+    """Kinetic energy of the bodies and wheels (with the rotors) of world 0 [J]."""
+    x, c = st.x[0], st.coef[0]
+    v = vc(st)
+    return float(np.sum(0.5 * c[:, C_MASS] * (v**2).sum(-1) + 0.5 * c[:, C_IC] * x[:, OM] ** 2
+                        + 0.5 * c[:, C_IW] * (x[:, W1] ** 2 + x[:, W2] ** 2)))
+
+
+def run(task, st, action, periods):
+    st, out = engine.reset(task, st)
+    states, outs = [st], [out]
+    for _ in range(periods):
+        st, out = engine.control_period(task, st, np.broadcast_to(action, st.x.shape[:2] + (2,)).copy())
+        states.append(st)
+        outs.append(out)
+    return states, outs
+
+
+def test_kinetic_energy_of_a_gripping_robot_is_that_of_eq_26():
+    """The rigid body and wheels carry ½ q̇ᵀ [M+J] q̇ while they grip (one model, two views)."""
+    task, st = world(1, [[0.0, 0.0]], [0.3])
+    set_motion(st, 0, 0.2, om=1.5)
+    c = st.coef[0, 0]
+    w1, w2 = st.x[0, 0, W1], st.x[0, 0, W2]
+    eq26 = 0.5 * (c[C_M11] * (w1**2 + w2**2) + 2 * c[C_M12] * w1 * w2)
+    assert kinetic(st) == pytest.approx(eq26, rel=1e-12)
+
+
+def test_head_on_push_conserves_momentum_without_torque_or_friction():
+    """μ = 0, no torque: robot 0 slides into robot 1 at rest. The pair's momentum is kept
+    through the contact, the contact is inelastic, and no frame overlaps."""
+    task, st = world(2, [[-0.3, 0.0], [0.0, 0.0]], [0.0, np.pi], mu=0.0)
+    set_motion(st, 0, 0.5, grip=0.0)
+    m = st.coef[0, :, C_MASS][:, None]
+    p0 = (m * vc(st)).sum(0)
+    states, outs = run(task, st, 0.0, 60)
+    p = np.array([(m * vc(s)).sum(0) for s in states])
+    np.testing.assert_allclose(p, np.broadcast_to(p0, p.shape), rtol=0, atol=1e-12)
+    end = vc(states[-1])
+    assert end[0, 0] == pytest.approx(end[1, 0], abs=1e-9)  # they move on together
+    assert end[0, 0] == pytest.approx(0.25, rel=1e-9)  # m v / 2m: equal masses
+    assert outs[-1].world_info()["collisions"][0] == 1
+    gaps = [np.linalg.norm(s.pos[0, 1] - s.pos[0, 0]) - D for s in states]
+    assert min(gaps) > -0.02 * D and abs(gaps[-1]) < 1e-3 * D
+
+
+@pytest.mark.parametrize("mu", [0.0, 0.3, 0.8])
+def test_kinetic_energy_never_rises_through_contacts(mu):
+    """Seven robots packed 5 mm apart and thrown at each other at up to 1 m/s, no torque
+    (the motors brake), wheels that slide (μ = 0), or grip and slip: the kinetic energy of
+    bodies and wheels falls through every period while they collide."""
+    rng = np.random.default_rng(3)
+    ang = np.arange(6) * np.pi / 3
+    pos = np.concatenate([[[0.0, 0.0]], (D + 0.005) * np.stack([np.cos(ang), np.sin(ang)], -1)])
+    task, st = world(7, pos, rng.uniform(-np.pi, np.pi, 7), mu=mu)
+    for i in range(7):
+        set_motion(st, i, rng.uniform(-1, 1), v=rng.uniform(-0.5, 0.5), om=rng.uniform(-3, 3))
+    e0 = kinetic(st)
+    states, outs = run(task, st, 0.0, 40)
+    e = np.array([kinetic(s) for s in states])
+    assert np.all(np.diff(e) <= 1e-12 * e0), np.diff(e).max()
+    info = outs[-1].world_info()
+    assert info["collisions"][0] >= 3 and info["overlap_max"][0] < 0.02 * D
+    assert info["contact_force_max"][0] > 1.0
+
+
+def _pusher(mu_scale_pusher):
+    """Robot 0 drives at full voltage into the side of robot 1, which rests with its wheels
+    gripping (μ = 0.8) and no torque. Returns the two robots' positions and the outputs."""
+    pos = [[-0.2, 0.0], [0.0, 0.0]]
+    scale = {"traction": np.array([[mu_scale_pusher, 1.0]])}
+    task, st = world(2, pos, [0.0, np.pi / 2], coef_scale=scale)
+    act = np.array([[[1.0, 1.0], [0.0, 0.0]]])
+    states, outs = run(task, st, act, 150)
+    return states, outs
+
+
+def test_a_robot_pushed_sideways_stays_put_below_its_grip_and_slides_above():
+    """The side push is what the pusher's slipping wheels give, 2 μ_p N. Robot 1's wheels
+    can resist 2 μ N sideways: below that it stays put, above it slides."""
+    n_load = ROBOT.wheel_load
+    grip_side = 2 * 0.8 * n_load
+    # a pusher on a slippery tread: 2 (0.4) N < 2 (0.8) N
+    states, outs = _pusher(0.5)
+    moved = states[-1].pos[0, 1] - states[50].pos[0, 1]
+    assert abs(moved[0]) < 1e-5  # sideways (its heading is +y)
+    assert abs(moved[1]) < 1e-3  # along its heading the push may roll it against its motors
+    assert states[-1].gripping[0, 1]
+    push = outs[-1].robot[0, 0, K.R_FORCE]
+    assert push == pytest.approx(2 * 0.4 * n_load, rel=0.05) and push < grip_side
+    assert outs[-1].robot[0, 0, K.R_SLIP] == 1.0  # the pusher's wheels spin
+    # a pusher with twice the grip: 2 (1.6) N > 2 (0.8) N, and robot 1 slides along +x
+    states, outs = _pusher(2.0)
+    moved = states[-1].pos[0, 1] - states[50].pos[0, 1]
+    assert moved[0] > 0.05 and abs(moved[1]) < 0.1 * moved[0]
+    assert not states[-1].gripping[0, 1] and abs(states[-1].x[0, 1, V]) > 0.05
+    assert outs[-1].world_info()["overlap_max"][0] < 0.02 * D
+
+
+@pytest.mark.parametrize("mu", [0.1, 0.8])
+def test_wheels_spin_under_a_voltage_step_on_a_low_friction_floor(mu):
+    """Full voltage from rest: on μ = 0.1 the wheels spin faster than the robot moves and
+    the robot accelerates at the friction limit 2 μ N / m; on μ = 0.8 the same step still
+    slips at first (the motor's stall torque is large), and a gentle one does not."""
+    task, st = world(1, [[0.0, 0.0]], [0.0], mu=mu)
+    states, outs = run(task, st, np.array([1.0, 1.0]), 20)
+    k = 4
+    rim = ROBOT.r * states[k].x[0, 0, W1]
+    assert rim > states[k].x[0, 0, U] + 0.05
+    assert outs[1].robot[0, 0, K.R_SLIP] == 1.0 and outs[1].world_info()["slip_speed_max"][0] > 0.01
+    accel = (states[k].x[0, 0, U] - states[1].x[0, 0, U]) / ((k - 1) * task.config.sim.control_period)
+    assert accel == pytest.approx(2 * mu * ROBOT.wheel_load / ROBOT.m, rel=0.03)
+    gentle, outs = run(task, world(1, [[0.0, 0.0]], [0.0], mu=mu)[1], np.array([0.002, 0.002]), 20)
+    assert all(o.robot[0, 0, K.R_SLIP] == 0.0 for o in outs)
+    assert gentle[-1].x[0, 0, U] == pytest.approx(ROBOT.r * gentle[-1].x[0, 0, W1], rel=1e-9)
+
+
+def test_a_robot_that_turns_too_fast_skids():
+    """At 0.5 m/s, a hard turn asks the wheels for more than μ N: the robot slides sideways
+    (V ≠ 0) and its wheels slip; with perfect grip it turns without any sideways speed."""
+    for traction in (True, False):
+        task, st = world(1, [[0.0, 0.0]], [0.0], traction=traction)
+        set_motion(st, 0, 0.5)
+        states, outs = run(task, st, np.array([1.0, -1.0]), 30)
+        lateral = np.array([abs(s.x[0, 0, V]) for s in states])
+        if traction:
+            assert lateral.max() > 0.02
+            assert max(o.world_info()["slip_fraction"][0] for o in outs) > 0.1
+        else:
+            assert lateral.max() == 0.0
+            assert abs(states[-1].x[0, 0, OM]) > 5.0
+
+
+def test_disc_projection_is_the_nearest_point_of_the_friction_disc():
+    """The sliding wheel's impulse minimises ½ (λ − λ*)ᵀ K (λ − λ*) on the disc: no point of
+    the disc's boundary does better (checked on 720 of them)."""
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a = rng.normal(size=(2, 2))
+        k = a @ a.T + 0.1 * np.eye(2)
+        star = rng.normal(scale=3.0, size=2)
+        c = 1.0
+        got = np.array(disc_project(k[0, 0], k[0, 1], k[1, 1], star[0], star[1], c))
+        ang = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+        ring = c * np.stack([np.cos(ang), np.sin(ang)], -1)
+
+        def cost(p, star=star, k=k):
+            d = p - star
+            return 0.5 * np.einsum("...i,ij,...j->...", d, k, d)
+
+        assert np.linalg.norm(got) <= c * (1 + 1e-12)
+        assert cost(got) <= cost(ring).min() + 1e-9
+
+
+def test_a_sticking_wheel_block_zeroes_the_slip_and_a_sliding_one_opposes_it():
+    """One wheel block: within the disc the patch stops slipping; beyond it the friction is
+    the full μ N h and dissipates energy."""
+    m, ic, dc, iw, r, l = ROBOT.m, 0.0032, ROBOT.d_c, 9.4e-4, ROBOT.r, ROBOT.l
+    args = (1.0, 0.0, 1.0 / m, 1.0 / ic, dc, 1.0 / iw, r, l, 0.0, 0.0)
+    vx, vy, om, w, ll, lt, clamped = wheel_block(0.3, 0.05, 0.2, 5.0, *args[:2], -1.0, *args[2:], np.inf)
+    assert not clamped
+    assert vx + l * om - r * w == pytest.approx(0.0, abs=1e-12)  # rolling slip (ce = 1, se = 0)
+    assert vy - dc * om == pytest.approx(0.0, abs=1e-12)  # lateral slip
+    cone = 1e-3
+    vx, vy, om, w, ll, lt, clamped = wheel_block(0.3, 0.05, 0.2, 5.0, *args[:2], -1.0, *args[2:], cone)
+    assert clamped and np.hypot(ll, lt) == pytest.approx(cone, rel=1e-12)
+
+
+def test_the_grip_check_balances_the_wheels_of_eq_26():
+    """The forces that keep the wheels gripping close the balance of the whole robot: the
+    forward forces accelerate its mass along the heading, the lateral one gives the
+    centripetal and yaw terms (docs/model.md §5)."""
+    from swarm_env.dynamics import wheel_acceleration
+
+    coef = ROBOT.coefficients()
+    q_dot = np.array([[4.0, 9.0]])
+    u = np.array([[0.5, 0.2]])
+    acc = wheel_acceleration(q_dot, u, coef)[0]
+    b, f = float(coef.b), float(coef.f)
+    f1, f2, g = grip_forces(*q_dot[0], *acc, *u[0], b, f, ROBOT.eps_f, float(coef.i_wheel), ROBOT.m,
+                            ROBOT.md, ROBOT.r, ROBOT.l)
+    r, l = ROBOT.r, ROBOT.l
+    v, om = r * q_dot[0].sum() / 2, r * (q_dot[0, 0] - q_dot[0, 1]) / (2 * l)
+    v_dot, om_dot = r * acc.sum() / 2, r * (acc[0] - acc[1]) / (2 * l)
+    # forward: m (v̇ − d_C β̇²) = f1 + f2; yaw about A: I_A β̈ + m d_C β̇ v = l (f1 − f2)
+    assert f1 + f2 == pytest.approx(ROBOT.m * v_dot - ROBOT.md * om**2, rel=1e-9)
+    assert l * (f1 - f2) == pytest.approx(ROBOT.I_A * om_dot + ROBOT.md * om * v, rel=1e-9)
+    assert g == pytest.approx(ROBOT.md * om_dot + ROBOT.m * om * v, rel=1e-12)
+
+
+def test_walls_of_the_arena_hold_the_robots():
+    """Robots driven at full voltage into the arena's walls stay inside, within the slop."""
+    task, st = world(3, [[0.0, 0.0], [0.5, 0.3], [-0.4, -0.5]], [0.0, 1.0, -2.0], arena_size=1.4,
+                     init_radius=0.6)
+    states, outs = run(task, st, np.array([1.0, 0.9]), 300)
+    worst = max(np.abs(s.pos[0]).max() for s in states)
+    assert worst <= 0.7 - D / 2 + 0.02 * D
+    assert outs[-1].world_info()["pushing"][0] >= 1
+
+
+def test_no_run_overlaps_by_more_than_two_percent():
+    """The paper's scenarios, random full-voltage driving and randomised dynamics with
+    sensor noise: no overlap deeper than 2 % of the diameter in any physics step."""
+    runs = [
+        se.make_task(scenario="aggregation", episode_seconds=30.0),
+        se.make_task(scenario="formation", episode_seconds=30.0),
+        se.make_task(scenario="formation", n_robots=40, init_radius=1.5, episode_seconds=30.0),
+        se.make_task(scenario="aggregation", episode_seconds=30.0, randomize=dict(mass=0.3, motor=0.3,
+                     traction=(0.5, 1.5)), range_noise=0.02, bearing_noise=0.05, dropout=0.1),
+    ]
+    for task in runs:
+        st, _ = engine.reset(task, engine.initial_state(task, [np.random.default_rng(1)]), reference=True)
+        for _ in range(task.max_cycles):
+            st, out = engine.control_period(task, st)
+        info = out.world_info()
+        assert info["overlap_max"][0] < 0.02 * D
+        assert info["candidates_dropped"][0] == 0
+    # random full-voltage driving, 64 robots in a 2.5 m box
+    task = se.make_task(n_robots=64, init_radius=1.0, delta=0.5, arena_size=2.5, episode_seconds=20.0)
+    st, _ = engine.reset(task, engine.initial_state(task, [np.random.default_rng(2)]))
+    rng = np.random.default_rng(5)
+    act = rng.uniform(-1, 1, (1, 64, 2))
+    for k in range(task.max_cycles):
+        if k % 50 == 0:
+            act = rng.uniform(-1, 1, (1, 64, 2))
+        st, out = engine.control_period(task, st, act)
+    info = out.world_info()
+    assert info["overlap_max"][0] < 0.02 * D and info["collisions"][0] > 20
+    assert info["slip_fraction"][0] > 0.01
+
+
+def test_state_columns_are_consistent():
+    assert STATE_DIM == 18 and {X, Y} == {0, 1}
