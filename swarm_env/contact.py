@@ -70,15 +70,16 @@ SLIP_TOL = 1e-4
 
 # ------------------------------------------------------------------------------ traction
 @jit
-def grip_forces(w1, w2, acc1, acc2, u1, u2, b, f, eps_f, iw, mass, md, r, l):
+def grip_forces(w1, w2, acc1, acc2, d1, d2, iw, mass, md, r, l):
     """Ground forces on the robot that keep both wheels gripping, ``(f1, f2, g)`` [N].
 
-    ``f_k`` is the forward force at wheel k, from its spin balance with the wheel
-    accelerations ``acc_k`` of eq. (26); ``g`` the total lateral force,
-    ``m (d_C β̈ + β̇ v_A) = md β̈ + m β̇ v_A``.
+    ``f_k`` is the forward force at wheel k, from its spin balance
+    ``I_w' α̈_k = d_k − r f_k`` with the wheel accelerations ``acc_k`` of eq. (26) and the
+    drive torques ``d_k = u_k − B α̇_k − F_k`` (:func:`swarm_env.dynamics.wheel_drive`);
+    ``g`` the total lateral force, ``m (d_C β̈ + β̇ v_A) = md β̈ + m β̇ v_A``.
     """
-    f1 = (u1 - b * w1 - f * tanh(w1 / eps_f) - iw * acc1) / r
-    f2 = (u2 - b * w2 - f * tanh(w2 / eps_f) - iw * acc2) / r
+    f1 = (d1 - iw * acc1) / r
+    f2 = (d2 - iw * acc2) / r
     k = r / (2.0 * l)
     g = md * k * (acc1 - acc2) + mass * k * (w1 - w2) * 0.5 * r * (w1 + w2)
     return f1, f2, g
@@ -92,6 +93,8 @@ def grip_holds(f1, f2, g, grip):
     c1, c2 = grip * grip - f1 * f1, grip * grip - f2 * f2
     if c1 < 0.0 or c2 < 0.0:
         return False
+    if 0.25 * g * g <= min(c1, c2):  # an equal split fits (the usual case, no square root)
+        return True
     return abs(g) <= math.sqrt(c1) + math.sqrt(c2)
 
 

@@ -63,7 +63,8 @@ RK4_STEP_LIMIT = 2.0  # |h λ| allowed; RK4's real-axis stability limit is 2.785
 __all__ = [
     "STATE_DIM", "COEF_DIM", "POS", "Q", "QDOT", "Q_D", "QDOT_D", "CMD", "PHYS", "BODY",
     "RK4_STEP_LIMIT",
-    "wrap", "tanh", "cos_sin_shifted", "body_rates", "wheel_speeds", "coriolis", "wheel_acc", "rk4_step",
+    "wrap", "tanh", "cos_sin_shifted", "body_rates", "wheel_speeds", "coriolis", "wheel_acc", "wheel_drive",
+    "wheel_acc_of", "rk4_step",
     "rk4_robot",
     "voltage_limit", "energy",
     "wrap_angle", "wheel_to_body", "body_to_wheel", "coriolis_matrix", "wheel_acceleration",
@@ -130,9 +131,23 @@ def wheel_acc(w1, w2, u1, u2, a4, b, f, i11, i12, eps_f):
     ``rhs = u − C(q̇) q̇ − B q̇ − F(q̇)`` with ``C q̇ = c (α̇2, −α̇1)``, then ``[M+J]⁻¹ rhs``
     with ``[M+J]⁻¹ = [[i11, i12], [i12, i11]]``.
     """
+    d1, d2 = wheel_drive(w1, w2, u1, u2, b, f, eps_f)
+    return wheel_acc_of(d1, d2, w1, w2, a4, i11, i12)
+
+
+@jit
+def wheel_drive(w1, w2, u1, u2, b, f, eps_f):
+    """The torques that drive each wheel besides inertia and Coriolis, ``u − B q̇ − F(q̇)`` [N·m]."""
+    return u1 - b * w1 - f * tanh(w1 / eps_f), u2 - b * w2 - f * tanh(w2 / eps_f)
+
+
+@jit
+def wheel_acc_of(d1, d2, w1, w2, a4, i11, i12):
+    """Eq. (26) for ``q̈`` from the drive torques of :func:`wheel_drive`:
+    ``[M+J]⁻¹ (d − C(q̇) q̇)`` with ``C q̇ = c (α̇2, −α̇1)``."""
     c = coriolis(w1, w2, a4)
-    rhs1 = u1 - b * w1 - f * tanh(w1 / eps_f) - c * w2
-    rhs2 = u2 - b * w2 - f * tanh(w2 / eps_f) + c * w1
+    rhs1 = d1 - c * w2
+    rhs2 = d2 + c * w1
     return i11 * rhs1 + i12 * rhs2, i11 * rhs2 + i12 * rhs1
 
 

@@ -88,7 +88,8 @@ from .dynamics import (
     rk4_robot,
     rk4_step,
     voltage_limit,
-    wheel_acc,
+    wheel_acc_of,
+    wheel_drive,
 )
 from .rewards import torque_terms, velocity_terms
 from .sensing import (
@@ -170,6 +171,9 @@ SCRATCH_DIM = 16
 BODY_DIM = 23
 (PR_I, PR_J, PR_NX, PR_NY, PR_T, PR_K, PR_LAM) = range(7)
 PAIR_DIM = 7
+#: the impulse solve stops early once a sweep changes no impulse by more than this [N·s]
+#: (a velocity change near 1e-12 m/s): robots that grip and touch nothing settle at once
+SETTLED = 1e-12
 #: static bodies (geo rows): a disc (centre, radius) or a wall segment (two end points)
 GEO_DISC, GEO_WALL = 0, 1
 GEO_DIM = 5
@@ -239,7 +243,7 @@ def _act(mode, advance_, w, i, x_in, x, coef, act, P, I, scratch):
     _lone(w, i, x_in, x, coef, P, I, scratch, px, py, beta, q1, q2, w1, w2, v1, v2)
 
 
-@jit
+@jit(inline="always")
 def _lone(w, i, x_in, x, coef, P, I, scratch, px, py, beta, q1, q2, w1, w2, u1, u2):
     """The substeps of a robot that touches nothing this period, on locals.
 
@@ -268,8 +272,9 @@ def _lone(w, i, x_in, x, coef, P, I, scratch, px, py, beta, q1, q2, w1, w2, u1, 
         v_slip = 0.0
         for _ in range(n_sub):
             if grip != 0.0:
-                a11, a12 = wheel_acc(w1, w2, u1, u2, a4, b, f, i11, i12, eps_f)
-                f1, f2, g = grip_forces(w1, w2, a11, a12, u1, u2, b, f, eps_f, iw, mass, md, r, l)
+                d1, d2 = wheel_drive(w1, w2, u1, u2, b, f, eps_f)
+                a11, a12 = wheel_acc_of(d1, d2, w1, w2, a4, i11, i12)
+                f1, f2, g = grip_forces(w1, w2, a11, a12, d1, d2, iw, mass, md, r, l)
                 if grip_holds(f1, f2, g, grip_lim):
                     px, py, beta, cb, sb, q1, q2, w1, w2 = rk4_step(
                         px, py, beta, cb, sb, q1, q2, w1, w2, a11, a12, u1, u2, a4, b, f, i11, i12, r, l,
@@ -283,8 +288,11 @@ def _lone(w, i, x_in, x, coef, P, I, scratch, px, py, beta, q1, q2, w1, w2, u1, 
             l1l = l1t = l2l = l2t = 0.0
             k1 = k2 = False
             for _it in range(I[I_ITERS]):
+                p1, p2, p3, p4 = l1l, l1t, l2l, l2t
                 vx, vy, om, w1, w2, l1l, l1t, l2l, l2t, k1, k2 = wheel_pair(
                     vx, vy, om, w1, w2, ce, se, invm, invi, dc, iwinv, r, l, l1l, l1t, l2l, l2t, cone)
+                if max(abs(l1l - p1), abs(l1t - p2), abs(l2l - p3), abs(l2t - p4)) <= SETTLED:
+                    break
             s1, s2, stuck = slipping(vx, vy, om, w1, w2, ce, se, dc, r, l, k1, k2)
             n_slip += (1.0 if s1 > SLIP_TOL else 0.0) + (1.0 if s2 > SLIP_TOL else 0.0)
             v_slip = max(v_slip, max(s1, s2))
@@ -333,8 +341,9 @@ def _free(w, i, x, coef, P, body, h, u1, u2):
     l1l = l1t = l2l = l2t = 0.0
     gripped = False
     if x[w, i, GRIP] != 0.0:
-        a11, a12 = wheel_acc(w1, w2, u1, u2, a4, b, f, i11, i12, eps_f)
-        f1, f2, g = grip_forces(w1, w2, a11, a12, u1, u2, b, f, eps_f, iw, mass, md, r, l)
+        d1, d2 = wheel_drive(w1, w2, u1, u2, b, f, eps_f)
+        a11, a12 = wheel_acc_of(d1, d2, w1, w2, a4, i11, i12)
+        f1, f2, g = grip_forces(w1, w2, a11, a12, d1, d2, iw, mass, md, r, l)
         if grip_holds(f1, f2, g, grip_lim):
             gripped = True
             cb, sb = math.cos(beta), math.sin(beta)
@@ -416,9 +425,11 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
             pairs[p, PR_K] = 1.0 / k
             pairs[p, PR_LAM] = 0.0
         for _it in range(I[I_ITERS]):
+            change = 0.0  # the largest impulse change of the sweep [N·s]
             for i in range(n):
                 if scratch[i, T_COUPLED] == 0.0:
                     continue
+                p1, p2, p3, p4 = body[i, B_L1L], body[i, B_L1T], body[i, B_L2L], body[i, B_L2T]
                 vx, vy, om, w1, w2, l1l, l1t, l2l, l2t, k1, k2 = wheel_pair(
                     body[i, B_VX], body[i, B_VY], body[i, B_OM], body[i, B_W1], body[i, B_W2], body[i, B_CE],
                     body[i, B_SE], body[i, B_INVM], body[i, B_INVI], body[i, B_DC], body[i, B_IWINV], r, l,
@@ -427,6 +438,7 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
                 body[i, B_L1L], body[i, B_L1T], body[i, B_L2L], body[i, B_L2T] = l1l, l1t, l2l, l2t
                 body[i, B_C1] = 1.0 if k1 else 0.0
                 body[i, B_C2] = 1.0 if k2 else 0.0
+                change = max(change, abs(l1l - p1), abs(l1t - p2), abs(l2l - p3), abs(l2t - p4))
             for p in range(n_pairs):
                 i, j = int(pairs[p, PR_I]), int(pairs[p, PR_J])
                 nx, ny = pairs[p, PR_NX], pairs[p, PR_NY]
@@ -438,6 +450,7 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
                 d = new - lam
                 if d == 0.0:
                     continue
+                change = max(change, abs(d))
                 pairs[p, PR_LAM] = new
                 # -d n on robot i at A_i, +d n on body j at A_j (the line of centres)
                 ni = -body[i, B_SE] * nx + body[i, B_CE] * ny
@@ -449,6 +462,8 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
                     body[j, B_VX] += d * nx * body[j, B_INVM]
                     body[j, B_VY] += d * ny * body[j, B_INVM]
                     body[j, B_OM] -= d * body[j, B_DC] * nj * body[j, B_INVI]
+            if change <= SETTLED:
+                break
         # the pose moves by h Δv; back to the robot-frame state
         for i in range(n):
             if scratch[i, T_COUPLED] == 0.0:

@@ -237,8 +237,8 @@ def test_the_grip_check_balances_the_wheels_of_eq_26():
     u = np.array([[0.5, 0.2]])
     acc = wheel_acceleration(q_dot, u, coef)[0]
     b, f = float(coef.b), float(coef.f)
-    f1, f2, g = grip_forces(*q_dot[0], *acc, *u[0], b, f, ROBOT.eps_f, float(coef.i_wheel), ROBOT.m,
-                            ROBOT.md, ROBOT.r, ROBOT.l)
+    drive = u[0] - b * q_dot[0] - f * np.tanh(q_dot[0] / ROBOT.eps_f)
+    f1, f2, g = grip_forces(*q_dot[0], *acc, *drive, float(coef.i_wheel), ROBOT.m, ROBOT.md, ROBOT.r, ROBOT.l)
     r, l = ROBOT.r, ROBOT.l
     v, om = r * q_dot[0].sum() / 2, r * (q_dot[0, 0] - q_dot[0, 1]) / (2 * l)
     v_dot, om_dot = r * acc.sum() / 2, r * (acc[0] - acc[1]) / (2 * l)
