@@ -291,3 +291,48 @@ def test_no_run_overlaps_by_more_than_two_percent():
 
 def test_state_columns_are_consistent():
     assert STATE_DIM == 18 and {X, Y} == {0, 1}
+
+
+def _against_oracle(task, st, periods, rng, scale=1.0):
+    from oracle.contact import oracle_period
+
+    st, _ = engine.reset(task, st)
+    coef = task.config.coefficients()
+    x = st.x[0].copy()
+    worst = 0.0
+    for _ in range(periods):
+        act = rng.uniform(-scale, scale, st.x.shape[:2] + (2,))
+        u = act[0] * float(coef.u_max)
+        st, out = engine.control_period(task, st, act)
+        x = oracle_period(task, x, coef, u)
+        worst = max(worst, np.abs(st.x[0, :, :7] - x[:, :7]).max())
+        x = st.x[0].copy()  # one period at a time: the oracle starts from the kernel's state
+    return worst, out
+
+
+def test_the_kernel_agrees_with_a_plain_oracle_of_the_model():
+    """Seven robots packed 5 mm apart under random torques (μ = 0.3: they grip, slip, push
+    and collide): each period of the kernel equals the plain oracle's to rounding."""
+    ang = np.arange(6) * np.pi / 3
+    pos = np.concatenate([[[0.0, 0.0]], (D + 0.005) * np.stack([np.cos(ang), np.sin(ang)], -1)])
+    task, st = world(7, pos, np.random.default_rng(1).uniform(-np.pi, np.pi, 7), mu=0.3)
+    worst, out = _against_oracle(task, st, 40, np.random.default_rng(2))
+    assert worst < 1e-9
+    info = out.world_info()
+    assert info["collisions"][0] >= 3 and info["slip_fraction"][0] > 0.05
+
+
+def test_ten_thousand_robots_agree_with_the_oracle_without_an_n_by_n_array():
+    """N = 10,000 at formation density, where some hundreds of robots start within a
+    contact's reach of another: one period under gentle random torques (most wheels grip,
+    some slip) equals the oracle's (a k-d tree, no N × N array), and the kernel's work
+    space grows linearly with N."""
+    n = 10_000
+    task = se.make_task(n_robots=n, init_radius=1.5 * np.sqrt(n / 21), action_level="torque", mu=0.5)
+    st = engine.initial_state(task, [np.random.default_rng(0)])
+    worst, out = _against_oracle(task, st, 1, np.random.default_rng(3), scale=0.06)
+    assert worst < 1e-9
+    assert 0 < out.world_info()["slip_fraction"][0] < 0.5
+    assert task.engine.I[K.I_GRID] == 1  # the cell grid, not all pairs
+    sizes = [a.size for a in K._workspace(n, task.k_nearest, True)]
+    assert max(sizes) <= n * max(K.SCRATCH_DIM, K.BODY_DIM, se.contact.CMAX * K.PAIR_DIM)

@@ -1,0 +1,255 @@
+"""A plain oracle of the contact and traction model (docs/model.md §5): one control period
+of one world at the torque level, in Python and numpy.
+
+It is written from the model, not from the kernel: each robot is a generalised velocity
+``ν = (v_Cx, v_Cy, β̇, α̇1, α̇2)`` with the diagonal inverse mass
+``diag(1/m, 1/m, 1/I_C, 1/(I_w' + hB), 1/(I_w' + hB))``; each wheel is a 2 × 5 Jacobian block
+and each contact a row, solved with ``K = J M⁻¹ Jᵀ`` by projected Gauss-Seidel in the
+order the model states (wheels of every robot in index order, then the pairs in index
+order), with the friction disc solved by bisection. The grip check and the gripping step
+use eq. (26) from :mod:`oracle.dynamics`; candidates come from a k-d tree (no N × N
+array). The kernel must agree with it to rounding.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from oracle.dynamics import rk4, wheel_acceleration
+from swarm_env.contact import SLIP_TOL
+from swarm_env.dynamics import BETA, GRIP, OM, Q1, Q2, W1, W2, U, V, X, Y
+from swarm_env.kernel import SETTLED
+
+
+def _disc(K, star, c):
+    """argmin over |λ| ≤ c of ½ (λ − λ*)ᵀ K (λ − λ*): on the boundary, λ = (K + νI)⁻¹ K λ*
+    with ν found by bisection on |λ(ν)| = c in K's eigenbasis."""
+    if c <= 0.0:
+        return np.zeros(2)
+    if np.linalg.norm(star) <= c:
+        return star
+    e, Q = np.linalg.eigh(K)
+    b = Q.T @ (K @ star)
+    b0, b1, e0, e1 = float(b[0]), float(b[1]), float(e[0]), float(e[1])
+
+    def norm(nu):
+        return math.hypot(b0 / (e0 + nu), b1 / (e1 + nu))
+
+    lo, hi = 0.0, 1.0
+    while norm(hi) > c:
+        hi *= 2.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if norm(mid) > c:
+            lo = mid
+        else:
+            hi = mid
+    lam = Q @ np.array([b0 / (e0 + hi), b1 / (e1 + hi)])
+    return lam * min(1.0, c / np.linalg.norm(lam))
+
+
+class _Robot:
+    def __init__(self, x, coef, u, cfg, h):
+        rob = cfg.robot
+        self.x = x  # (18,) view, updated in place
+        self.u = u
+        self.m, self.md, self.ia, self.iw = coef.mass, coef.md, coef.I_A, coef.i_wheel
+        self.ic = self.ia - self.md**2 / self.m
+        self.dc = self.md / self.m
+        self.b, self.f = coef.b, coef.f
+        self.coef = coef
+        self.grip = coef.grip
+        self.r, self.l, self.eps = rob.r, rob.l, rob.eps_f
+        self.h = h
+        self.minv = np.array([1 / self.m, 1 / self.m, 1 / self.ic, 1 / (self.iw + h * self.b),
+                              1 / (self.iw + h * self.b)])
+
+    def forces(self):
+        """Eq. (26)'s wheel accelerations and the ground forces they need: (ok, f1, f2, g)."""
+        q_dot = self.x[W1:W2 + 1]
+        acc = wheel_acceleration(q_dot[None], self.u[None], self.coef)[0]
+        drive = self.u - self.b * q_dot - self.f * np.tanh(q_dot / self.eps)
+        f = (drive - self.iw * acc) / self.r
+        v = self.r * q_dot.sum() / 2
+        om = self.r * (q_dot[0] - q_dot[1]) / (2 * self.l)
+        om_dot = self.r * (acc[0] - acc[1]) / (2 * self.l)
+        g = self.md * om_dot + self.m * om * v
+        if self.grip == np.inf:
+            return True, f, g
+        c = self.grip**2 - f**2
+        ok = bool(np.all(c >= 0) and abs(g) <= np.sqrt(np.maximum(c, 0)).sum())
+        return ok, f, g
+
+    def free(self):
+        """The free step; returns (ν, λ0 (4,), heading, whether it was a gripping RK4 step)."""
+        x, h, r, l = self.x, self.h, self.r, self.l
+        lam = np.zeros(4)
+        if x[GRIP] != 0.0:
+            ok, f, g = self.forces()
+            if ok:
+                s = rk4(x[None, None, :7].copy(), self.u[None, None], self.coef, h, 1)[0, 0]
+                x[:7] = s
+                if self.grip == np.inf:
+                    g1 = g2 = 0.5 * g
+                else:
+                    c = np.sqrt(np.maximum(self.grip**2 - f**2, 0))
+                    g1, g2 = (g * c / c.sum()) if c.sum() > 0 else (0.5 * g, 0.5 * g)
+                lam = np.array([f[0] * h, g1 * h, f[1] * h, g2 * h])
+                v = r * (x[W1] + x[W2]) / 2
+                om = r * (x[W1] - x[W2]) / (2 * l)
+                ce, se = math.cos(x[BETA]), math.sin(x[BETA])
+                nu = np.array([v * ce - om * self.dc * se, v * se + om * self.dc * ce, om, x[W1], x[W2]])
+                x[U], x[V], x[OM] = v, 0.0, om
+                return nu, lam, (ce, se), True
+        ce, se = math.cos(x[BETA]), math.sin(x[BETA])
+        vt = x[V] + x[OM] * self.dc
+        vc = np.array([x[U] * ce - vt * se, x[U] * se + vt * ce])
+        w = x[W1:W2 + 1]
+        w = (self.iw * w + h * (self.u - self.f * np.tanh(w / self.eps))) / (self.iw + h * self.b)
+        om = x[OM]
+        x[X] += h * (vc[0] + om * self.dc * se)
+        x[Y] += h * (vc[1] - om * self.dc * ce)
+        x[BETA] += h * om
+        x[Q1] += h * w[0]
+        x[Q2] += h * w[1]
+        ce, se = math.cos(x[BETA]), math.sin(x[BETA])
+        return np.array([vc[0], vc[1], om, w[0], w[1]]), lam, (ce, se), False
+
+    def wheel_jacobian(self, k, ce, se):
+        side = -1.0 if k == 0 else 1.0
+        J = np.zeros((2, 5))
+        J[0, :3] = ce, se, -side * self.l
+        J[0, 3 + k] = -self.r
+        J[1, :3] = -se, ce, -self.dc
+        return J
+
+
+def oracle_period(task, x, coef, u):
+    """One control period of world 0: ``x`` ``(N, 18)`` kernel state, ``coef`` the robots'
+    :class:`~swarm_env.params.Coefficients` (nominal, scalars), ``u`` ``(N, 2)`` the held
+    input [N·m]. Returns the new state ``(N, 18)``."""
+    cfg = task.config
+    ph = cfg.physics
+    h, S = cfg.sim.dt, cfg.sim.substeps
+    D = cfg.robot.diameter
+    x = np.array(x, dtype=float)
+    n = x.shape[0]
+    skin = task.engine.skin
+    pairs = sorted(cKDTree(x[:, :2]).query_pairs(D + skin)) if ph.contacts and n > 1 else []
+    coupled = sorted({i for p in pairs for i in p})
+    robots = [_Robot(x[i], coef, u[i], cfg, h) for i in range(n)]
+    lone = np.setdiff1d(np.arange(n), coupled)
+    for _ in range(S):  # robots that touch nothing: alone; those that grip, all at once
+        q_dot = x[lone, W1:W2 + 1]
+        acc = wheel_acceleration(q_dot, u[lone], coef)
+        drive = u[lone] - coef.b * q_dot - coef.f * np.tanh(q_dot / cfg.robot.eps_f)
+        f = (drive - coef.i_wheel * acc) / cfg.robot.r
+        k = cfg.robot.r / (2 * cfg.robot.l)
+        g = coef.md * k * (acc[:, 0] - acc[:, 1]) + coef.mass * k * (q_dot[:, 0] - q_dot[:, 1]) * (
+            cfg.robot.r * q_dot.sum(1) / 2)
+        c = coef.grip**2 - f**2
+        fits = np.all(c >= 0, axis=1) & (np.abs(g) <= np.sqrt(np.maximum(c, 0)).sum(1))
+        ok = (x[lone, GRIP] != 0.0) & (fits if coef.grip != np.inf else True)
+        grip = lone[ok]
+        x[grip, :7] = rk4(x[None, grip, :7], u[None, grip], coef, h, 1)[0]
+        w1, w2 = x[grip, W1], x[grip, W2]
+        x[grip, U], x[grip, V], x[grip, OM] = cfg.robot.r * (w1 + w2) / 2, 0.0, k * (w1 - w2)
+        for i in lone[~ok]:  # alone and slipping
+            nu, lam, (ce, se), _ = robots[i].free()
+            _solve(robots, [i], [], {i: (nu, lam, ce, se)}, h, ph, D)
+    for _ in range(S):
+        if not coupled:
+            break
+        st = {i: robots[i].free() for i in coupled}
+        st = {i: (v[0], v[1], v[2][0], v[2][1]) for i, v in st.items()}
+        _solve(robots, coupled, pairs, st, h, ph, D)
+    return x
+
+
+def _solve(robots, ids, pairs, st, h, ph, D):
+    """Impulses, pose update, position pass for robots ``ids`` and ``pairs`` (one substep)."""
+    nu = {i: st[i][0].copy() for i in ids}
+    nu0 = {i: st[i][0].copy() for i in ids}
+    lam = {i: st[i][1].copy() for i in ids}
+    head = {i: (st[i][2], st[i][3]) for i in ids}
+    clamped = {i: [False, False] for i in ids}
+    rows = []
+    for i, j in pairs:
+        ri, rj = robots[i], robots[j]
+        d = rj.x[:2] - ri.x[:2]
+        dist = np.linalg.norm(d)
+        n = d / dist
+        gap = dist - D
+        Ji = np.zeros(5)
+        Jj = np.zeros(5)
+        ci, si = head[i]
+        cj, sj = head[j]
+        Ji[:3] = -n[0], -n[1], ri.dc * (-si * n[0] + ci * n[1])
+        Jj[:3] = n[0], n[1], -rj.dc * (-sj * n[0] + cj * n[1])
+        vn = Ji @ nu[i] + Jj @ nu[j]
+        k = Ji @ (ri.minv * Ji) + Jj @ (rj.minv * Jj)
+        rows.append([i, j, Ji, Jj, min(0.0, vn - gap / h), k, 0.0])
+    for _ in range(ph.contact_iterations):
+        change = 0.0
+        for i in ids:
+            rb = robots[i]
+            ce, se = head[i]
+            for k in range(2):
+                J = rb.wheel_jacobian(k, ce, se)
+                K = J @ (rb.minv[:, None] * J.T)
+                old = lam[i][2 * k:2 * k + 2].copy()
+                star = old - np.linalg.solve(K, J @ nu[i])
+                cone = rb.grip * h
+                new = _disc(K, star, cone) if star @ star > cone * cone else star
+                clamped[i][k] = bool(star @ star > cone * cone)
+                nu[i] += rb.minv * (J.T @ (new - old))
+                lam[i][2 * k:2 * k + 2] = new
+                change = max(change, np.abs(new - old).max())
+        for row in rows:
+            i, j, Ji, Jj, t, k, lm = row
+            vn = Ji @ nu[i] + Jj @ nu[j]
+            new = max(lm + (t - vn) / k, 0.0)
+            d = new - lm
+            if d == 0.0:
+                continue
+            change = max(change, abs(d))
+            row[6] = new
+            nu[i] += robots[i].minv * Ji * d
+            nu[j] += robots[j].minv * Jj * d
+        if change <= SETTLED:
+            break
+    for i in ids:
+        rb, x = robots[i], robots[i].x
+        ce, se = head[i]
+        dv = nu[i] - nu0[i]
+        x[X] += h * (dv[0] + dv[2] * rb.dc * se)
+        x[Y] += h * (dv[1] - dv[2] * rb.dc * ce)
+        x[BETA] += h * dv[2]
+        x[Q1] += h * dv[3]
+        x[Q2] += h * dv[4]
+        slips = [np.linalg.norm(rb.wheel_jacobian(k, ce, se) @ nu[i]) if clamped[i][k] else 0.0
+                 for k in (0, 1)]
+        stuck = max(slips) <= SLIP_TOL
+        x[W1], x[W2] = nu[i][3], nu[i][4]
+        if stuck:
+            x[U], x[V], x[OM] = rb.r * (x[W1] + x[W2]) / 2, 0.0, rb.r * (x[W1] - x[W2]) / (2 * rb.l)
+        else:
+            c, s = math.cos(x[BETA]), math.sin(x[BETA])
+            vc = nu[i][:2]
+            x[U], x[V], x[OM] = vc[0] * c + vc[1] * s, -vc[0] * s + vc[1] * c - nu[i][2] * rb.dc, nu[i][2]
+        x[GRIP] = 1.0 if stuck else 0.0
+    for _ in range(ph.position_iterations):
+        for i, j, *_ in rows:
+            ri, rj = robots[i], robots[j]
+            d = rj.x[:2] - ri.x[:2]
+            dist = np.linalg.norm(d)
+            n = d / dist
+            c = dist - D + ph.contact_slop * D
+            if c >= 0.0:
+                continue
+            corr = -0.8 * c / (ri.minv[0] + rj.minv[0])
+            ri.x[:2] -= corr * ri.minv[0] * n
+            rj.x[:2] += corr * rj.minv[0] * n
