@@ -13,7 +13,11 @@ beside the paper's claims. Experiments:
 * ``formation``: 21 robots, δ = 1.5 m, SR = 1.2 δ, start uniform in a disc of 1.5 m;
 * ``formation_sparse``: the same from a disc of 3 m (the result depends on the density
   of the start, which the paper does not give);
-* ``aggregation``: 21 robots, δ = 0.15 m (the robot diameter), SR = 3 m.
+* ``aggregation``: 21 robots, δ = 0.15 m (the robot diameter), SR = 3 m;
+* ``formation_ideal``, ``aggregation_ideal``: the paper's own model on the same seeds:
+  robots that pass through each other, wheels with unlimited grip, the paper's DPD
+  (no hysteresis on the proximity zone, no angular ramp), to show what solid bodies and
+  traction change (``docs/model.md`` §5).
 """
 
 from __future__ import annotations
@@ -31,10 +35,15 @@ from swarm_env.metrics import trajectory_metrics
 
 from ._progress import Progress
 
+#: the paper's model: no bodies, perfect grip, the paper's DPD
+IDEAL = {"physics": se.PhysicsParams(contacts=False, traction=False),
+         "dpd": se.DPDParams(eps_p_exit=1.0, beta_acc_max=math.inf)}
 EXPERIMENTS = {
-    "formation": ("formation", {}),
-    "formation_sparse": ("formation", {"init_radius": 3.0}),
-    "aggregation": ("aggregation", {}),
+    "formation": ("formation", {}, {}),
+    "formation_sparse": ("formation", {"init_radius": 3.0}, {}),
+    "aggregation": ("aggregation", {}, {}),
+    "formation_ideal": ("formation", {}, IDEAL),
+    "aggregation_ideal": ("aggregation", {}, IDEAL),
 }
 ROBOT = 4  # robot no. 5 of the paper, 0-based
 
@@ -47,8 +56,8 @@ def robot_reach_time(traj: se.Trajectory, robot: int, tol: float) -> float:
 
 
 def run_experiment(name: str, seeds: list[int], seconds: float, out: Path, figures: bool = True):
-    scenario, overrides = EXPERIMENTS[name]
-    cfg = se.SwarmConfig.scenario(scenario, **overrides)
+    scenario, overrides, changes = EXPERIMENTS[name]
+    cfg = se.SwarmConfig.scenario(scenario, **overrides).replace(**changes)
     n_periods = int(round(seconds / cfg.sim.control_period)) + 1
     t0 = time.time()
     with Progress(n_periods, desc=f"{name:17s} ({len(seeds)} seeds)") as bar:
@@ -63,6 +72,7 @@ def run_experiment(name: str, seeds: list[int], seconds: float, out: Path, figur
         m["seed"] = seed
         m["robot5_reach_time"] = robot_reach_time(tr, ROBOT, m["convergence_tol"])
         m["init_radius"] = cfg.swarm.init_radius
+        m["overlap_mm"] = 1e3 * m["overlap_max"]
         (d / "metrics.json").write_text(json.dumps(m, indent=2))
         if figures:
             from swarm_env.plotting import save_figures
@@ -92,14 +102,18 @@ FORMATION_COLS = [
     ("all robots: max e_δ < tol after [s]", "convergence_time"),
     ("mean edge error \\|l−δ\\|/δ", "edge_error_mean"), ("edges within 10 %", "edge_fraction_within_10pct"),
     ("neighbours / robot", "neighbours_mean"), ("min distance [m]", "min_distance"),
-    ("collisions", "collisions"), ("tracking RMSE q̇ [rad/s]", "tracking_rmse_speed"),
+    ("collisions", "collisions"), ("deepest overlap [mm]", "overlap_mm"),
+    ("wheel-time slipping", "slip_fraction"), ("peak slip [m/s]", "slip_speed_max"),
+    ("tracking RMSE q̇ [rad/s]", "tracking_rmse_speed"),
 ]
 AGG_COLS = [
     ("seed", "seed"), ("robot 5: e_δ < tol after [s]", "robot5_reach_time"),
     ("radius of gyration [m]", "radius_of_gyration"),
     ("mean nearest neighbour [m]", "nearest_neighbour_mean"),
-    ("min distance [m]", "min_distance"), ("collisions", "collisions"),
-    ("time in contact", "contact_fraction"),
+    ("min distance [m]", "min_distance"), ("deepest overlap [mm]", "overlap_mm"),
+    ("collisions", "collisions"), ("contact time [pair·s]", "contact_time"),
+    ("peak contact force [N]", "contact_force_max"), ("wheel-time slipping", "slip_fraction"),
+    ("robots still pushing", "pushing_final"),
 ]
 
 
@@ -124,7 +138,9 @@ def write_report(out: Path, results: dict, seconds: float) -> Path:
             f"{len(rows)} seeds simulated together in {wall:.1f} s of wall time.",
             "",
         ]
-        lines += _table(rows, AGG_COLS if name == "aggregation" else FORMATION_COLS)
+        if name.endswith("_ideal"):
+            lines += ["The paper's model: no bodies, perfect grip, the paper's DPD.", ""]
+        lines += _table(rows, AGG_COLS if name.startswith("aggregation") else FORMATION_COLS)
         s0 = rows[0]["seed"]
         lines += [
             "",
@@ -137,28 +153,48 @@ def write_report(out: Path, results: dict, seconds: float) -> Path:
         reach = np.nanmean([r["robot5_reach_time"] for r in rows])
         frac = np.mean([r["edge_fraction_within_10pct"] for r in rows])
         err = np.mean([r["edge_error_mean"] for r in rows])
+        ideal_t = ideal = ""
+        if "formation_ideal" in results:
+            _, irows, _ = results["formation_ideal"]
+            i_reach = np.nanmean([r["robot5_reach_time"] for r in irows])
+            i_frac = np.mean([r["edge_fraction_within_10pct"] for r in irows])
+            i_err = np.mean([r["edge_error_mean"] for r in irows])
+            ideal_t = f" (the paper's model on the same seeds: {i_reach:.1f} s)"
+            ideal = f" (the paper's model: {100 * i_frac:.0f} %, {100 * i_err:.0f} %)"
         lines += [
             "## Beside the paper's claims",
             "",
-            "| paper (section 3.1) | here |",
+            "| paper (section 3.1) | here, with solid bodies and wheel traction |",
             "|---|---|",
             f"| e_δ of robot 5 reaches 0 after about 12 s | robot 5 enters the tolerance after {reach:.1f} s "
-            "on average over the seeds |",
+            f"on average over the seeds{ideal_t} |",
             "| mostly equilateral triangles of side 1.5 m | "
-            f"{100 * frac:.0f} % of sensed edges within 10 % of δ, mean edge error {100 * err:.0f} % |",
+            f"{100 * frac:.0f} % of sensed edges within 10 % of δ, mean edge error "
+            f"{100 * err:.0f} %{ideal} |",
             "| some edges on the rim shorter than 1.5 m | see the figures: the start is dense, and the "
             "swarm freezes in balanced but compressed configurations (short edges), more so than "
             "from the sparser start of `formation_sparse` |",
             "| ψ reaches 0 in finite time | ψ settles once the robot stops in the proximity zone |",
         ]
     if "aggregation" in results:
-        _, rows, _ = results["aggregation"]
+        acfg, rows, _ = results["aggregation"]
         rg = np.mean([r["radius_of_gyration"] for r in rows])
+        push = np.mean([r["pushing_final"] for r in rows])
+        slip = np.mean([r["slip_fraction"] for r in rows])
+        over = max(r["overlap_mm"] for r in rows)
+        ideal = ""
+        if "aggregation_ideal" in results:
+            _, irows, _ = results["aggregation_ideal"]
+            ideal = (f" The paper's model, whose robots pass through each other, packs them to "
+                     f"{np.mean([r['radius_of_gyration'] for r in irows]):.3f} m with centres "
+                     f"{np.mean([r['min_distance'] for r in irows]):.3f} m apart at the closest.")
         lines += [
-            f"| aggregation (section 3.2): robots converge near one point | radius of gyration "
-            f"{rg:.3f} m; with every robot sensing all others (SR = 3 m) the springs of rest length "
-            "δ = 0.15 m balance only in a cluster tighter than δ, so centres come closer than one "
-            "diameter: the model has no contact forces, and the collisions column counts them |",
+            f"| aggregation (section 3.2): robots converge near one point | they gather into a jammed "
+            f"cluster of radius of gyration {rg:.3f} m: with every robot sensing all others (SR = 3 m), "
+            "the springs of rest length δ = 0.15 m balance only in a cluster tighter than the bodies "
+            f"allow, so the robots never stop pushing: {push:.0f} of {acfg.swarm.n_robots} still press on "
+            f"a neighbour at the end, their wheels slip {100 * slip:.0f} % of the time, and no two "
+            f"overlap by more than {over:.2f} mm.{ideal} |",
         ]
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")

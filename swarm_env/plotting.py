@@ -47,7 +47,8 @@ def triangle_vertices(x: np.ndarray, y: np.ndarray, beta: np.ndarray, size: floa
 
 
 def plot_swarm(traj: Any, ax=None, *, links: bool = True, title: str | None = None):
-    """Trajectories with initial poses (red) and final poses (blue) as heading triangles.
+    """Trajectories with initial poses (red) and final poses (blue) as heading triangles,
+    the final bodies as discs of the collision diameter, and the arena's walls if any.
 
     Grey lines join the robots that sense each other at the end (pairs within ``SR``),
     like Figs. 8 and 10 of the paper.
@@ -73,6 +74,17 @@ def plot_swarm(traj: Any, ax=None, *, links: bool = True, title: str | None = No
         near = d < sr
         seg = np.stack([traj.pos[-1][i[near]], traj.pos[-1][j[near]]], axis=1)
         ax.add_collection(LineCollection(seg, colors="tab:blue", alpha=0.25, lw=1.0, zorder=2))
+    from matplotlib.collections import EllipseCollection
+
+    diam = cfg["robot"]["diameter"]  # the final bodies, discs of the collision diameter
+    ax.add_collection(EllipseCollection(np.full(traj.n_robots, diam), np.full(traj.n_robots, diam),
+                                        np.zeros(traj.n_robots), units="xy", offsets=traj.pos[-1],
+                                        offset_transform=ax.transData, facecolors="tab:blue", alpha=0.15,
+                                        edgecolors="tab:blue", lw=0.5, zorder=2))
+    arena = (cfg.get("physics") or {}).get("arena_size")
+    if arena:
+        h = 0.5 * arena
+        ax.plot([-h, h, h, -h, -h], [-h, -h, h, h, -h], color="k", lw=1.5, zorder=2)
     for k, color in [(0, "tab:red"), (-1, "tab:blue")]:
         tri = triangle_vertices(x[k], y[k], traj.beta[k], size)
         ax.add_collection(PolyCollection(tri, facecolors=color, edgecolors="k", lw=0.4, zorder=3))

@@ -54,6 +54,7 @@ def draw_swarm(
     size: int = 600,
     view: tuple[np.ndarray, float] | None = None,
     links: bool = True,
+    walls: np.ndarray | None = None,
 ) -> np.ndarray:
     """One frame ``uint8 (size, size, 3)`` of a swarm.
 
@@ -64,11 +65,14 @@ def draw_swarm(
         trails: optional past positions ``(T, N, 2)`` drawn as grey paths.
         start: optional initial ``(pos, beta)`` drawn in red.
         view: ``(centre (2,), half-width)`` in metres; default fits everything drawn.
+        walls: optional wall segments ``(L, 4)``: ``x1, y1, x2, y2`` [m].
     """
     Image, ImageDraw = require_pillow()
     pts = [pos] + ([trails.reshape(-1, 2)] if trails is not None and len(trails) else [])
     if start is not None:
         pts.append(start[0])
+    if walls is not None and len(walls):
+        pts.append(np.asarray(walls, float).reshape(-1, 2))
     centre, half = view if view is not None else _view(np.concatenate(pts), 1.2 * sensing_range)
     scale = size / (2.0 * half)
 
@@ -101,7 +105,7 @@ def draw_swarm(
         mask = sn.nearest_mask
         for i, j in zip(*np.nonzero(mask), strict=True):
             draw.line([tuple(p0[i]), tuple(ends[i, j])], fill=LINK, width=1)
-    r = max(0.5 * diameter * scale * 1.4, 3.0)
+    r = max(0.5 * diameter * scale * 0.95, 3.0)  # the heading triangle inside the body
     local = np.array([[1.0, 0.0], [-0.7, 0.6], [-0.7, -0.6]])
 
     def triangles(p: np.ndarray, b: np.ndarray, colour) -> None:
@@ -113,6 +117,14 @@ def draw_swarm(
             poly = [(q[k, 0] + r * vx[k, m], q[k, 1] - r * vy[k, m]) for m in range(3)]
             draw.polygon(poly, fill=colour, outline=(20, 20, 20))
 
+    body = 0.5 * diameter * scale  # the bodies, discs of the collision diameter
+    if body >= 2.0:
+        for q in px(np.asarray(pos, float).copy()):
+            draw.ellipse([q[0] - body, q[1] - body, q[0] + body, q[1] + body], outline=ROBOT)
+    if walls is not None:
+        for x1, y1, x2, y2 in walls:
+            a, b = px(np.array([x1, y1], float)), px(np.array([x2, y2], float))
+            draw.line([tuple(a), tuple(b)], fill=(20, 20, 20), width=3)
     if start is not None:
         triangles(np.asarray(start[0], float), np.asarray(start[1], float), START)
     triangles(np.asarray(pos, float), np.asarray(beta, float), ROBOT)
@@ -130,6 +142,10 @@ class SwarmRenderer:
     def __init__(self, config: Any, *, human: bool = False, trail: int = 400, size: int = 600):
         self.sr = config.swarm.sr
         self.diameter = config.robot.diameter
+        from .engine import static_bodies
+
+        geo = static_bodies(config, 1)[0]
+        self.walls = geo[geo[:, 0] == 1, 1:5] if len(geo) else None
         self.size = size
         self.human = human
         self.trail: deque = deque(maxlen=trail)
@@ -154,7 +170,7 @@ class SwarmRenderer:
         pos, beta = self.trail[-1]
         trails = np.stack([p for p, _ in self.trail])
         return draw_swarm(pos, beta, sensing_range=self.sr, diameter=self.diameter,
-                          trails=trails, start=self.start, size=self.size)
+                          trails=trails, start=self.start, size=self.size, walls=self.walls)
 
     def show(self, frame: np.ndarray) -> None:
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
