@@ -49,10 +49,10 @@ import math
 import numpy as np
 
 from ._jit import jit
-from .dynamics import tanh
+from .dynamics import cos_sin_shifted, tanh
 
 __all__ = [
-    "CONTACT_TOL", "CMAX", "SLIP_TOL", "grip_forces", "grip_holds", "grip_split", "disc_project",
+    "CONTACT_TOL", "CMAX", "SLIP_TOL", "SETTLED", "grip_forces", "grip_holds", "grip_split", "disc_project",
     "wheel_block", "wheel_pair", "slipping", "slip_free", "body_velocity", "finish", "pair_row", "pair_push",
     "segment_point",
 ]
@@ -63,6 +63,10 @@ CONTACT_TOL = 1e-3
 CMAX = 16
 #: Fraction of an overlap beyond the slop that one position sweep removes.
 POSITION_GAIN = 0.8
+#: The impulse solve stops once a sweep changes no impulse by more than this share of the
+#: largest one (velocity errors near 1e-6 m/s): robots that grip and touch nothing settle
+#: at once, sliding wheels in a few sweeps.
+SETTLED = 1e-4
 #: A wheel whose contact patch moves faster than this over the floor after the solve
 #: slips [m/s]; one at its friction limit that another wheel helps hold does not.
 SLIP_TOL = 1e-4
@@ -123,7 +127,11 @@ def disc_project(k11, k12, k22, l1, l2, c):
         return 0.0, 0.0
     b1 = k11 * l1 + k12 * l2
     b2 = k12 * l1 + k22 * l2
-    nu = 0.0
+    # start at the root for K = k_min I, which lies left of the true root (|λ(ν)| shrinks
+    # more slowly along K's larger eigenvalue), so Newton climbs to it monotonically
+    half_tr = 0.5 * (k11 + k22)
+    k_min = half_tr - math.sqrt(0.25 * (k11 - k22) ** 2 + k12 * k12)
+    nu = max(k_min * (math.sqrt(l1 * l1 + l2 * l2) / c - 1.0), 0.0)
     x1, x2 = l1, l2
     for _ in range(30):
         a11, a22 = k11 + nu, k22 + nu
@@ -210,15 +218,15 @@ def body_velocity(u, v, om, ce, se, dc):
 
 
 @jit
-def slip_free(px, py, beta, q1, q2, w1, w2, u, v, om, u1, u2, b, f, iw, dc, eps_f, h):
+def slip_free(px, py, beta, ce, se, q1, q2, w1, w2, u, v, om, u1, u2, b, f, iw, dc, eps_f, h):
     """The force-free semi-implicit step of a robot whose wheels may slip.
 
     Wheels: ``(I_w' + h B) α̇⁺ = I_w' α̇ + h (u − F(α̇))`` (damping implicit); body: no
     force, so ``v_C`` and ``β̇`` are kept; then the pose and wheel angles move with these
-    velocities (the impulses solved afterwards add ``h Δv``, :func:`finish`). Returns
-    ``(x, y, β, α1, α2, vx, vy, β̇, α̇1, α̇2)`` with ``(vx, vy)`` the world velocity of C.
+    velocities (the impulses solved afterwards add ``h Δv``, :func:`finish`). ``(ce, se)``
+    is ``(cos β, sin β)``. Returns ``(x, y, β, cos β, sin β, α1, α2, vx, vy, β̇, α̇1, α̇2)``
+    with ``(vx, vy)`` the world velocity of C.
     """
-    ce, se = math.cos(beta), math.sin(beta)
     vx, vy = body_velocity(u, v, om, ce, se, dc)
     den = iw + h * b
     w1 = (iw * w1 + h * (u1 - f * tanh(w1 / eps_f))) / den
@@ -226,29 +234,31 @@ def slip_free(px, py, beta, q1, q2, w1, w2, u, v, om, u1, u2, b, f, iw, dc, eps_
     px += h * (vx + om * dc * se)
     py += h * (vy - om * dc * ce)
     beta += h * om
+    ce, se = cos_sin_shifted(ce, se, h * om)
     q1 += h * w1
     q2 += h * w2
-    return px, py, beta, q1, q2, vx, vy, om, w1, w2
+    return px, py, beta, ce, se, q1, q2, vx, vy, om, w1, w2
 
 
 @jit
 def finish(px, py, beta, q1, q2, vx, vy, om, w1, w2, vx0, vy0, om0, w10, w20, ce, se, dc, stuck, r, l, h):
     """After the impulses: move the pose by ``h Δv`` and return the robot-frame state.
 
-    ``(vx0, …)`` are the velocities before the impulses, ``(ce, se)`` the heading they were
-    solved at. A robot whose wheels both stuck returns to the gripping model (``V = 0``
-    and ``U``, ``β̇`` from the wheels). Returns ``(x, y, β, α1, α2, α̇1, α̇2, U, V, β̇)``.
+    ``(vx0, …)`` are the velocities before the impulses, ``(ce, se)`` the heading
+    ``(cos β, sin β)`` they were solved at. A robot whose wheels both stuck returns to the
+    gripping model (``V = 0`` and ``U``, ``β̇`` from the wheels). Returns
+    ``(x, y, β, cos β, sin β, α1, α2, α̇1, α̇2, U, V, β̇)``.
     """
     dom = om - om0
     px += h * ((vx - vx0) + dom * dc * se)
     py += h * ((vy - vy0) - dom * dc * ce)
     beta += h * dom
+    c, s = cos_sin_shifted(ce, se, h * dom)
     q1 += h * (w1 - w10)
     q2 += h * (w2 - w20)
     if stuck:
-        return px, py, beta, q1, q2, w1, w2, 0.5 * r * (w1 + w2), 0.0, r / (2.0 * l) * (w1 - w2)
-    c, s = math.cos(beta), math.sin(beta)
-    return px, py, beta, q1, q2, w1, w2, vx * c + vy * s, -vx * s + vy * c - om * dc, om
+        return px, py, beta, c, s, q1, q2, w1, w2, 0.5 * r * (w1 + w2), 0.0, r / (2.0 * l) * (w1 - w2)
+    return px, py, beta, c, s, q1, q2, w1, w2, vx * c + vy * s, -vx * s + vy * c - om * dc, om
 
 
 # ------------------------------------------------------------------------------ contacts

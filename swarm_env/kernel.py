@@ -40,6 +40,7 @@ from ._jit import jit, pjit, prange
 from .contact import (
     CMAX,
     CONTACT_TOL,
+    SETTLED,
     SLIP_TOL,
     body_velocity,
     finish,
@@ -171,9 +172,6 @@ SCRATCH_DIM = 16
 BODY_DIM = 23
 (PR_I, PR_J, PR_NX, PR_NY, PR_T, PR_K, PR_LAM) = range(7)
 PAIR_DIM = 7
-#: the impulse solve stops early once a sweep changes no impulse by more than this [N·s]
-#: (a velocity change near 1e-12 m/s): robots that grip and touch nothing settle at once
-SETTLED = 1e-12
 #: static bodies (geo rows): a disc (centre, radius) or a wall segment (two end points)
 GEO_DISC, GEO_WALL = 0, 1
 GEO_DIM = 5
@@ -281,9 +279,8 @@ def _lone(w, i, x_in, x, coef, P, I, scratch, px, py, beta, q1, q2, w1, w2, u1, 
                         eps_f, h)
                     uu, vv, om = 0.5 * r * (w1 + w2), 0.0, r / (2.0 * l) * (w1 - w2)
                     continue
-            px, py, beta, q1, q2, vx, vy, om, w1, w2 = slip_free(px, py, beta, q1, q2, w1, w2, uu, vv, om, u1,
-                                                                 u2, b, f, iw, dc, eps_f, h)
-            ce, se = math.cos(beta), math.sin(beta)
+            px, py, beta, ce, se, q1, q2, vx, vy, om, w1, w2 = slip_free(
+                px, py, beta, cb, sb, q1, q2, w1, w2, uu, vv, om, u1, u2, b, f, iw, dc, eps_f, h)
             vx0, vy0, om0, w10, w20 = vx, vy, om, w1, w2
             l1l = l1t = l2l = l2t = 0.0
             k1 = k2 = False
@@ -291,14 +288,14 @@ def _lone(w, i, x_in, x, coef, P, I, scratch, px, py, beta, q1, q2, w1, w2, u1, 
                 p1, p2, p3, p4 = l1l, l1t, l2l, l2t
                 vx, vy, om, w1, w2, l1l, l1t, l2l, l2t, k1, k2 = wheel_pair(
                     vx, vy, om, w1, w2, ce, se, invm, invi, dc, iwinv, r, l, l1l, l1t, l2l, l2t, cone)
-                if max(abs(l1l - p1), abs(l1t - p2), abs(l2l - p3), abs(l2t - p4)) <= SETTLED:
+                change = max(abs(l1l - p1), abs(l1t - p2), abs(l2l - p3), abs(l2t - p4))
+                if change <= SETTLED * max(abs(l1l), abs(l1t), abs(l2l), abs(l2t)):
                     break
             s1, s2, stuck = slipping(vx, vy, om, w1, w2, ce, se, dc, r, l, k1, k2)
             n_slip += (1.0 if s1 > SLIP_TOL else 0.0) + (1.0 if s2 > SLIP_TOL else 0.0)
             v_slip = max(v_slip, max(s1, s2))
-            px, py, beta, q1, q2, w1, w2, uu, vv, om = finish(px, py, beta, q1, q2, vx, vy, om, w1, w2, vx0,
-                                                              vy0, om0, w10, w20, ce, se, dc, stuck, r, l, h)
-            cb, sb = math.cos(beta), math.sin(beta)
+            px, py, beta, cb, sb, q1, q2, w1, w2, uu, vv, om = finish(
+                px, py, beta, q1, q2, vx, vy, om, w1, w2, vx0, vy0, om0, w10, w20, ce, se, dc, stuck, r, l, h)
             grip = 1.0 if stuck else 0.0
         scratch[i, T_SLIP] = n_slip
         scratch[i, T_SLIP_SPEED] = v_slip
@@ -355,10 +352,9 @@ def _free(w, i, x, coef, P, body, h, u1, u2):
             vx, vy = body_velocity(0.5 * r * (w1 + w2), 0.0, om, cb, sb, dc)
             ce, se = cb, sb
     if not gripped:
-        px, py, beta, q1, q2, vx, vy, om, w1, w2 = slip_free(px, py, beta, q1, q2, w1, w2, x[w, i, U],
-                                                             x[w, i, V], x[w, i, OM], u1, u2, b, f, iw, dc,
-                                                             eps_f, h)
-        ce, se = math.cos(beta), math.sin(beta)
+        px, py, beta, ce, se, q1, q2, vx, vy, om, w1, w2 = slip_free(
+            px, py, beta, math.cos(beta), math.sin(beta), q1, q2, w1, w2, x[w, i, U], x[w, i, V], x[w, i, OM],
+            u1, u2, b, f, iw, dc, eps_f, h)
     x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2] = px, py, beta, q1, q2
     body[i, B_VX], body[i, B_VY], body[i, B_OM], body[i, B_W1], body[i, B_W2] = vx, vy, om, w1, w2
     body[i, B_VX0], body[i, B_VY0], body[i, B_OM0], body[i, B_W10], body[i, B_W20] = vx, vy, om, w1, w2
@@ -425,7 +421,8 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
             pairs[p, PR_K] = 1.0 / k
             pairs[p, PR_LAM] = 0.0
         for _it in range(I[I_ITERS]):
-            change = 0.0  # the largest impulse change of the sweep [N·s]
+            change = 0.0  # the largest impulse change of the sweep, and the largest impulse [N·s]
+            largest = 0.0
             for i in range(n):
                 if scratch[i, T_COUPLED] == 0.0:
                     continue
@@ -439,6 +436,7 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
                 body[i, B_C1] = 1.0 if k1 else 0.0
                 body[i, B_C2] = 1.0 if k2 else 0.0
                 change = max(change, abs(l1l - p1), abs(l1t - p2), abs(l2l - p3), abs(l2t - p4))
+                largest = max(largest, abs(l1l), abs(l1t), abs(l2l), abs(l2t))
             for p in range(n_pairs):
                 i, j = int(pairs[p, PR_I]), int(pairs[p, PR_J])
                 nx, ny = pairs[p, PR_NX], pairs[p, PR_NY]
@@ -451,6 +449,7 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
                 if d == 0.0:
                     continue
                 change = max(change, abs(d))
+                largest = max(largest, new)
                 pairs[p, PR_LAM] = new
                 # -d n on robot i at A_i, +d n on body j at A_j (the line of centres)
                 ni = -body[i, B_SE] * nx + body[i, B_CE] * ny
@@ -462,7 +461,7 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
                     body[j, B_VX] += d * nx * body[j, B_INVM]
                     body[j, B_VY] += d * ny * body[j, B_INVM]
                     body[j, B_OM] -= d * body[j, B_DC] * nj * body[j, B_INVI]
-            if change <= SETTLED:
+            if change <= SETTLED * largest:
                 break
         # the pose moves by h Δv; back to the robot-frame state
         for i in range(n):
@@ -474,7 +473,7 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
                                      body[i, B_C2] != 0.0)
             scratch[i, T_SLIP] += (1.0 if s1 > SLIP_TOL else 0.0) + (1.0 if s2 > SLIP_TOL else 0.0)
             scratch[i, T_SLIP_SPEED] = max(scratch[i, T_SLIP_SPEED], max(s1, s2))
-            px, py, beta, q1, q2, w1, w2, uu, vv, om = finish(
+            px, py, beta, _c, _s, q1, q2, w1, w2, uu, vv, om = finish(
                 x[w, i, X], x[w, i, Y], x[w, i, BETA], x[w, i, Q1], x[w, i, Q2], vx, vy, om, w1, w2,
                 body[i, B_VX0], body[i, B_VY0], body[i, B_OM0], body[i, B_W10], body[i, B_W20], ce, se, dc,
                 stuck, r, l, h)

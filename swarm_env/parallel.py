@@ -57,8 +57,14 @@ class SwarmParallelEnv(ParallelEnv):
       (:class:`~swarm_env.config.SensorNoise`).
     - ``randomize`` [None]: per-reset randomisation of each robot's dynamics, a dict of
       ± fractions or ``(lo, hi)`` factor ranges for ``mass``, ``inertia``, ``friction``,
-      ``motor`` (:class:`~swarm_env.config.Randomization`), e.g.
+      ``motor``, ``traction`` (μ) (:class:`~swarm_env.config.Randomization`), e.g.
       ``{"mass": 0.3, "friction": (0.5, 2.0), "motor": 0.2}``.
+    - ``contacts`` [True]: robots are solid discs that touch, push and slide (False: they
+      pass through each other, the paper's model); ``traction`` [True]: each wheel grips
+      only up to ``μ N`` (False: perfect grip); ``mu`` [0.8]: wheel–floor friction
+      coefficient; ``arena_size`` [None m]: side of a square arena of walls;
+      ``contact_iterations`` [16], ``position_iterations`` [4], ``contact_slop`` [0.002 of
+      the diameter]: the contact solver (:class:`~swarm_env.params.PhysicsParams`).
     - ``reward`` [None]: weights overriding :class:`~swarm_env.config.RewardParams`.
     - ``robot``, ``dpd``, ``pd``: parameter objects (or dicts for ``dpd`` and ``pd``).
     - ``sensing_method`` ["auto"]: "all_pairs", "grid" (a cell grid, for large swarms) or

@@ -19,9 +19,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from oracle.dynamics import rk4, wheel_acceleration
-from swarm_env.contact import SLIP_TOL
+from swarm_env.contact import SETTLED, SLIP_TOL
 from swarm_env.dynamics import BETA, GRIP, OM, Q1, Q2, W1, W2, U, V, X, Y
-from swarm_env.kernel import SETTLED
 
 
 def _disc(K, star, c):
@@ -193,7 +192,7 @@ def _solve(robots, ids, pairs, st, h, ph, D):
         k = Ji @ (ri.minv * Ji) + Jj @ (rj.minv * Jj)
         rows.append([i, j, Ji, Jj, min(0.0, vn - gap / h), k, 0.0])
     for _ in range(ph.contact_iterations):
-        change = 0.0
+        change = largest = 0.0
         for i in ids:
             rb = robots[i]
             ce, se = head[i]
@@ -208,6 +207,7 @@ def _solve(robots, ids, pairs, st, h, ph, D):
                 nu[i] += rb.minv * (J.T @ (new - old))
                 lam[i][2 * k:2 * k + 2] = new
                 change = max(change, np.abs(new - old).max())
+                largest = max(largest, np.abs(new).max())
         for row in rows:
             i, j, Ji, Jj, t, k, lm = row
             vn = Ji @ nu[i] + Jj @ nu[j]
@@ -216,10 +216,11 @@ def _solve(robots, ids, pairs, st, h, ph, D):
             if d == 0.0:
                 continue
             change = max(change, abs(d))
+            largest = max(largest, new)
             row[6] = new
             nu[i] += robots[i].minv * Ji * d
             nu[j] += robots[j].minv * Jj * d
-        if change <= SETTLED:
+        if change <= SETTLED * largest:
             break
     for i in ids:
         rb, x = robots[i], robots[i].x
