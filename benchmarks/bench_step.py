@@ -8,9 +8,12 @@ substeps (RK4 of eq. 26), sensing and the reference controller. Measured here:
   for N = 21 (the formation scenario) and N ∈ {100, 1000, 10000} at one robot per m², at
   E = 1, and E ∈ {1, 64, 256, 1024} at N = 21, with the cost exponents fitted on a log-log
   scale;
-* ``ParallelEnv``: the PettingZoo env with N = 21 and random actions, stepped through the
-  dict API exactly as a user calls it (infos on);
-* ``SwarmVecEnv``: the SB3 VecEnv, E = 1024 × N = 21, random actions;
+* ``ParallelEnv``: the PettingZoo env with N = 21, stepped through the dict API exactly as
+  a user calls it (infos on), driven three ways (:data:`DRIVES`): random voltages (the
+  wheels slip almost all the time: the worst case of the slip solve), the same with
+  contacts and traction off (the paper's model, the physics of the engine issue), and
+  the paper's PD acting on the observations;
+* ``SwarmVecEnv``: the SB3 VecEnv, E = 1024 × N = 21, driven the same three ways;
 * ``sb3 rollout``: PPO's ``collect_rollouts`` through the VecEnv, E × N = 64 × 21;
 * ``numpy + cKDTree``: :mod:`benchmarks.numpy_reference`, the floor for one large world;
 * peers, when the ``bench`` extra is installed: mpe2's ``simple_spread_v3`` (N = 21,
@@ -102,39 +105,56 @@ def bench_core(n_robots: int, n_worlds: int, seconds: float) -> dict:
     return _row("swarm_env core (reference controller)", n_robots, n_worlds, n, dt)
 
 
-def bench_parallel_env(seconds: float, n_robots: int = 21) -> dict:
-    env = se.parallel_env(n_robots=n_robots, max_cycles=10**9)
-    env.reset(seed=0)
+#: the three ways the env rows are driven: random voltages (every wheel slips, the worst
+#: case for the slip solve), the same in the paper's model (contacts and traction off, the
+#: physics of the engine issue), and the paper's PD through the observations
+DRIVES = {
+    "random actions": ({}, False),
+    "random actions, paper's model": ({"contacts": False, "traction": False}, False),
+    "reference PD actions": ({}, True),
+}
+
+
+def bench_parallel_env(seconds: float, n_robots: int = 21, drive: str = "random actions") -> dict:
+    options, reference = DRIVES[drive]
+    env = se.parallel_env(n_robots=n_robots, max_cycles=10**9, **options)
+    obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
     acts = [{a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.possible_agents} for _ in range(64)]
-    k = {"i": 0}
+    pol = ReferencePolicy(env.task) if reference else None
+    k = {"i": 0, "obs": obs}
 
     def step():
-        env.step(acts[k["i"] % 64])
+        a = pol(k["obs"]) if reference else acts[k["i"] % 64]
+        k["obs"] = env.step(a)[0]
         k["i"] += 1
 
     n, dt = _timed(step, seconds)
-    return _row("swarm_env ParallelEnv (random actions, dict API, infos)", n_robots, 1, n, dt)
+    return _row(f"swarm_env ParallelEnv ({drive}, infos)", n_robots, 1, n, dt)
 
 
-def bench_vec_env(seconds: float, n_worlds: int = 1024, n_robots: int = 21) -> dict | None:
+def bench_vec_env(seconds: float, n_worlds: int = 1024, n_robots: int = 21,
+                  drive: str = "random actions") -> dict | None:
     try:
         from swarm_env.vec_env import SwarmVecEnv
     except ImportError:
         return None
-    venv = SwarmVecEnv(n_worlds=n_worlds, n_robots=n_robots, max_cycles=10**9)
+    options, reference = DRIVES[drive]
+    venv = SwarmVecEnv(n_worlds=n_worlds, n_robots=n_robots, max_cycles=10**9, **options)
     venv.seed(0)
-    venv.reset()
+    obs = venv.reset()
     rng = np.random.default_rng(0)
     acts = [rng.uniform(-1, 1, (venv.num_envs, 2)).astype(np.float32) for _ in range(8)]
-    k = {"i": 0}
+    pol = ReferencePolicy(venv.task) if reference else None
+    k = {"i": 0, "obs": obs}
 
     def step():
-        venv.step(acts[k["i"] % 8])
+        a = pol.act(k["obs"]) if reference else acts[k["i"] % 8]
+        k["obs"] = venv.step(a)[0]
         k["i"] += 1
 
     n, dt = _timed(step, seconds)
-    return _row("swarm_env SwarmVecEnv (random actions)", n_robots, n_worlds, n, dt)
+    return _row(f"swarm_env SwarmVecEnv ({drive})", n_robots, n_worlds, n, dt)
 
 
 def bench_sb3_rollout(seconds: float, n_worlds: int = 64, n_robots: int = 21) -> dict | None:
@@ -249,9 +269,11 @@ def main(argv=None) -> int:
         add(bench_core(n, 1, args.seconds))
     for e in [64, 256] + ([] if args.quick else [1024]):
         add(bench_core(21, e, args.seconds))
-    add(bench_parallel_env(args.seconds))
+    for drive in DRIVES:
+        add(bench_parallel_env(args.seconds, drive=drive))
     if not args.quick:
-        add(bench_vec_env(args.seconds))
+        for drive in DRIVES:
+            add(bench_vec_env(args.seconds, drive=drive))
         add(bench_numpy_reference(args.seconds))
     add(bench_sb3_rollout(args.seconds))
     peers: dict[str, dict | None] = {}
@@ -302,16 +324,18 @@ def main(argv=None) -> int:
     if memory is not None:
         print(f"peak memory added by one world of 10,000 robots: {memory:.1f} MiB (target < 50 MiB)")
     print("\ntargets (ratios on this machine, same process run):")
-    pe = find("swarm_env ParallelEnv", 21, 1)
-    if peers.get("mpe2") and pe:
-        print(f"  ParallelEnv N=21 / mpe2 simple_spread N=21: {pe / peers['mpe2']['agent_steps_per_s']:.0f}x "
-              f"({pe:,.0f} agent-steps/s; target >= 100x)")
-    ve = find("swarm_env SwarmVecEnv", 21, 1024)
-    for scen in ("dispersion", "flocking"):
-        p = peers.get(f"vmas_{scen}")
-        if ve and p:
-            print(f"  SwarmVecEnv E=1024 x N=21 / VMAS {scen} best CPU: {ve / p['agent_steps_per_s']:.2f}x "
-                  "(target >= 4x)")
+    for drive in DRIVES:
+        pe = find(f"swarm_env ParallelEnv ({drive},", 21, 1)
+        if peers.get("mpe2") and pe:
+            print(f"  ParallelEnv N=21 ({drive}) / mpe2 simple_spread N=21: "
+                  f"{pe / peers['mpe2']['agent_steps_per_s']:.0f}x ({pe:,.0f} agent-steps/s; target >= 100x)")
+    for drive in DRIVES:
+        ve = find(f"swarm_env SwarmVecEnv ({drive})", 21, 1024)
+        for scen in ("dispersion", "flocking"):
+            p = peers.get(f"vmas_{scen}")
+            if ve and p:
+                print(f"  SwarmVecEnv E=1024 x N=21 ({drive}) / VMAS {scen} best CPU: "
+                      f"{ve / p['agent_steps_per_s']:.2f}x (target >= 4x)")
     huge, floor = find("swarm_env core", 10000, 1), find("numpy + cKDTree", 10000, 1)
     if huge and floor:
         print(f"  core N=10000 / numpy + cKDTree floor N=10000: {huge / floor:.2f}x "
