@@ -336,3 +336,29 @@ def test_ten_thousand_robots_agree_with_the_oracle_without_an_n_by_n_array():
     assert task.engine.I[K.I_GRID] == 1  # the cell grid, not all pairs
     sizes = [a.size for a in K._workspace(n, task.k_nearest, True)]
     assert max(sizes) <= n * max(K.SCRATCH_DIM, K.BODY_DIM, se.contact.CMAX * K.PAIR_DIM)
+
+
+def test_the_formation_keeps_the_papers_results_with_bodies_and_traction():
+    """On 12 seeds the paper's model (no bodies, perfect grip, the paper's DPD) and the
+    default physics give the same lattice within noise, every run settles, and robot 5
+    (index 4) enters the tolerance in each."""
+    from swarm_env.metrics import convergence_time, trajectory_metrics
+
+    base = se.SwarmConfig.scenario("formation")
+    ideal = base.replace(physics=se.PhysicsParams(contacts=False, traction=False),
+                         dpd=se.DPDParams(eps_p_exit=1.0, beta_acc_max=np.inf))
+    seeds = list(range(200, 212))
+    frac = {}
+    for name, cfg in (("solid", base), ("ideal", ideal)):
+        ms, trs = [], se.simulate_batch(cfg, 40.0, seeds)
+        for tr in trs:
+            m = trajectory_metrics(tr)
+            ms.append(m)
+            assert m["convergence_time"] < 40.0
+            assert convergence_time(tr.t, tr.e_delta[:, 4:5], m["convergence_tol"]) < 40.0
+            if name == "solid":
+                assert m["overlap_max"] < 0.02 * D
+        frac[name] = np.array([m["edge_fraction_within_10pct"] for m in ms])
+    diff = frac["solid"] - frac["ideal"]
+    half = 2.2 * diff.std(ddof=1) / np.sqrt(len(diff))  # the paired 95 % interval
+    assert abs(diff.mean()) < max(half, 0.05), (diff.mean(), half)
