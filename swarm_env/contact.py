@@ -52,15 +52,26 @@ from ._jit import jit
 from .dynamics import cos_sin_shifted, tanh
 
 __all__ = [
-    "CONTACT_TOL", "CMAX", "SLIP_TOL", "SETTLED", "grip_forces", "grip_holds", "grip_split", "disc_project",
+    "CONTACT_TOL", "CMAX", "SLIP_TOL", "SETTLED", "candidate_slots", "grip_forces", "grip_holds",
+    "grip_split", "disc_project",
     "wheel_block", "wheel_pair", "slipping", "slip_free", "body_velocity", "finish", "pair_row", "pair_push",
-    "segment_point",
+    "wall_row",
 ]
 
 #: Pairs whose centres are closer than ``D (1 + CONTACT_TOL)`` are reported in contact.
 CONTACT_TOL = 1e-3
-#: Contact candidates (robots of higher index, obstacles, walls) kept per robot and period.
+#: Contact candidates (robots of higher index, obstacles, walls) kept per robot and period,
+#: at least (:func:`candidate_slots` makes room for as many discs as fit within reach).
 CMAX = 16
+
+
+def candidate_slots(diameter: float, skin: float, n_static: int) -> int:
+    """Slots for the contact candidates of one robot: every disc of ``diameter`` (at most
+    2 % overlapped) whose centre can lie within ``diameter + skin`` of the robot's, by the
+    hexagonal packing density, plus the static bodies; at least :data:`CMAX`."""
+    reach = diameter + skin + 0.5 * diameter
+    discs = 0.9069 * (reach / (0.49 * diameter)) ** 2
+    return max(CMAX, int(math.ceil(discs)) + n_static)
 #: Fraction of an overlap beyond the slop that one position sweep removes.
 POSITION_GAIN = 0.8
 #: The impulse solve stops once a sweep changes no impulse by more than this share of the
@@ -263,12 +274,24 @@ def finish(px, py, beta, q1, q2, vx, vy, om, w1, w2, vx0, vy0, om0, w10, w20, ce
 
 # ------------------------------------------------------------------------------ contacts
 @jit
-def segment_point(px, py, x1, y1, x2, y2):
-    """The point of segment ``(x1, y1)-(x2, y2)`` nearest to ``(px, py)``."""
+def wall_row(px, py, x1, y1, x2, y2, radius):
+    """Unit normal from a disc at ``(px, py)`` toward the wall ``(x1, y1)-(x2, y2)``, and
+    the gap [m].
+
+    Walls are one-sided: the free side is on the left of the direction ``x1 → x2`` (the
+    arena's walls run counter-clockwise), so a disc whose centre has crossed the wall's line
+    is pushed back to the free side, never through. Beyond the segment's ends the wall is
+    its end point.
+    """
     ex, ey = x2 - x1, y2 - y1
     ll = ex * ex + ey * ey
-    t = 0.0 if ll <= 0.0 else min(max(((px - x1) * ex + (py - y1) * ey) / ll, 0.0), 1.0)
-    return x1 + t * ex, y1 + t * ey
+    t = 0.0 if ll <= 0.0 else ((px - x1) * ex + (py - y1) * ey) / ll
+    if 0.0 < t < 1.0:
+        norm = math.sqrt(ll)
+        side = (ex * (py - y1) - ey * (px - x1)) / norm  # signed distance, > 0 on the free side
+        return ey / norm, -ex / norm, side - radius
+    qx, qy = (x1, y1) if t <= 0.0 else (x2, y2)
+    return pair_row(qx - px, qy - py, radius)
 
 
 @jit

@@ -24,7 +24,7 @@ import numba
 import numpy as np
 
 from . import kernel as K
-from .contact import CMAX, CONTACT_TOL
+from .contact import CONTACT_TOL, candidate_slots
 from .dynamics import BODY, CMD, GRIP, POS, Q_D, QDOT, QDOT_D, STATE_DIM, Q, check_step, pack_coefficients
 from .metrics import EDGE_BAND, convergence_tolerance
 from .observation import ObsLayout
@@ -54,7 +54,7 @@ class SwarmState:
         coef: per-robot coefficients of eq. (26) ``(E, N, COEF_DIM)`` (randomised at reset).
         acc: running metrics of each world ``(E, len(kernel.ACC_COLUMNS))`` (steps first).
         keys: noise key of each world ``(E,)`` uint64.
-        nbr: contact candidates of the next period ``(E, N, 1 + CMAX)`` int64 (count, then
+        nbr: contact candidates of the next period ``(E, N, 1 + slots)`` int64 (count, then
             indices: a robot of higher index, or ``N + g`` for static body ``g``), found by
             the last period's sensing.
         geo: static bodies of each world ``(E, G, 5)``: rows ``(0, x, y, radius, 0)`` for a
@@ -191,7 +191,8 @@ class Engine:
         P[K.P_DT], P[K.P_R], P[K.P_L], P[K.P_EPS_F] = sim.dt, rob.r, rob.l, rob.eps_f
         P[K.P_V_MAX_VOLT], P[K.P_PERIOD] = mo.V_max, sim.control_period
         ph = cfg.physics
-        self.skin = contact_skin(task)
+        self.v_bound = fastest_robot(task)
+        self.skin = contact_skin(task, self.v_bound)
         cand = rob.diameter + self.skin if ph.contacts else 0.0
         P[K.P_SENSING] = sensing_params(sw.delta, sw.sr, rob.diameter * (1.0 + CONTACT_TOL), task.noise,
                                         EDGE_BAND, cand)
@@ -261,17 +262,22 @@ class Engine:
 _NO_ACTION = np.zeros((1, 1, 2))
 
 
-def contact_skin(task: Any) -> float:
-    """How much closer than one diameter two robots must be at the start of a period to
-    be contact candidates during it [m]: twice the distance the fastest robot the task can
-    draw covers in a period (its no-load speed at ``V_max``, with a 50 % margin), plus 1 %
-    of the diameter."""
+def fastest_robot(task: Any) -> float:
+    """The no-load speed at ``V_max`` of the fastest robot the task can draw [m/s]."""
     cfg = task.config
     v = 0.0
     for corner in task.randomization.corners():
         c = cfg.robot.coefficients(**corner)
         v = max(v, float(np.max(cfg.robot.r * c.u_max / c.b)))
-    return 2.0 * 1.5 * v * cfg.sim.control_period + 0.01 * cfg.robot.diameter
+    return v
+
+
+def contact_skin(task: Any, v_bound: float) -> float:
+    """How much closer than one diameter two robots must be at the start of a period to
+    be contact candidates during it [m]: twice the distance a robot at ``v_bound`` covers
+    in a period, with a 50 % margin, plus 1 % of the diameter."""
+    cfg = task.config
+    return 2.0 * 1.5 * v_bound * cfg.sim.control_period + 0.01 * cfg.robot.diameter
 
 
 def static_bodies(cfg: Any, E: int) -> np.ndarray:
@@ -362,13 +368,21 @@ def initial_state(task: Any, rngs: list[np.random.Generator], positions: np.ndar
     else:
         coef = cfg.coefficients()
     check_step(coef, cfg.sim.dt, where="the robots drawn")
+    fastest = float(np.max(cfg.robot.r * coef.u_max / coef.b))
+    if fastest > task.engine.v_bound * (1.0 + 1e-9):
+        raise ValueError(
+            f"coef_scale gives robots a no-load speed of {fastest:.3g} m/s, above the "
+            f"{task.engine.v_bound:.3g} m/s that the contact candidates of this task allow for; "
+            "draw such robots through the task's Randomization (its corners size the contact skin)"
+        )
     x[..., GRIP] = 1.0
     acc = np.zeros((E, K.ACC_DIM))
     acc[:, K.A_MIN_DIST] = np.inf
     acc[:, K.A_CONVERGED] = np.nan
-    nbr = np.zeros((E, N, 1 + CMAX), dtype=np.int64)
-    return SwarmState(x=x, coef=pack_coefficients(coef, (E, N)), acc=acc, keys=keys, nbr=nbr,
-                      geo=static_bodies(cfg, E))
+    geo = static_bodies(cfg, E)
+    nbr = np.zeros((E, N, 1 + candidate_slots(cfg.robot.diameter, task.engine.skin, geo.shape[1])),
+                   dtype=np.int64)
+    return SwarmState(x=x, coef=pack_coefficients(coef, (E, N)), acc=acc, keys=keys, nbr=nbr, geo=geo)
 
 
 def reset(task: Any, state: SwarmState, *, reference: bool = False, observe: bool = True,

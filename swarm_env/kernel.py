@@ -38,7 +38,6 @@ import numpy as np
 
 from ._jit import jit, pjit, prange
 from .contact import (
-    CMAX,
     CONTACT_TOL,
     SETTLED,
     SLIP_TOL,
@@ -49,9 +48,9 @@ from .contact import (
     grip_split,
     pair_push,
     pair_row,
-    segment_point,
     slip_free,
     slipping,
+    wall_row,
     wheel_pair,
 )
 from .controllers import advance, dpd, lyapunov, pd, polar, shape
@@ -375,8 +374,7 @@ def _other(w, j, n, x, geo, px, py, radius):
     g = j - n
     if geo[w, g, 0] == GEO_DISC:
         return pair_row(geo[w, g, 1] - px, geo[w, g, 2] - py, radius + geo[w, g, 3])
-    qx, qy = segment_point(px, py, geo[w, g, 1], geo[w, g, 2], geo[w, g, 3], geo[w, g, 4])
-    return pair_row(qx - px, qy - py, radius)
+    return wall_row(px, py, geo[w, g, 1], geo[w, g, 2], geo[w, g, 3], geo[w, g, 4], radius)
 
 
 @jit
@@ -603,6 +601,9 @@ def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi,
     reward = 0.0 + t0 + t1 + t2 + t3
     core[w, i, C_REWARD], core[w, i, C_E_DELTA], core[w, i, C_PSI] = reward, e_delta, psi
     scratch[i, T_E_DELTA] = e_delta
+    # the deepest overlap: in the coupled robots' physics steps, and at the period's end
+    # between any two robots (which also catches a pair that no candidate list held)
+    scratch[i, T_OVERLAP] = max(scratch[i, T_OVERLAP], 2.0 * P[P_RADIUS] - sensed[i, S_MIN_DIST])
     if I[I_INFO] == 0:
         return
     rinfo[w, i, R_E_DELTA] = e_delta
@@ -764,19 +765,20 @@ def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, 
 
 
 @jit
-def _workspace(n, k, use_grid):
+def _workspace(n, k, use_grid, slots):
     """One world's work space: scratch, sensed rows, K nearest, all-pairs distances, the
-    candidates of one robot, and the coupled solve's body and pair rows."""
+    candidates of one robot, and the coupled solve's body and pair rows (``slots``
+    contact candidates per robot)."""
     m = 1 if use_grid else n
     return (np.zeros((n, SCRATCH_DIM)), np.empty((n, SENSED_DIM)), np.empty((n, max(k, 1), 4)),
-            np.empty((m, m)), np.empty((n, 4)), np.empty((n, BODY_DIM)), np.empty((n * CMAX, PAIR_DIM)))
+            np.empty((m, m)), np.empty((n, 4)), np.empty((n, BODY_DIM)), np.empty((n * slots, PAIR_DIM)))
 
 
 @jit
 def run_serial(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
                x_out, acc_out, obs, core, rinfo, world, nbr_out):
     """Every world, one after another, on the calling thread."""
-    ws = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0)
+    ws = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0, nbr_in.shape[2] - 1)
     for w in range(x_in.shape[0]):
         _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
                x_out, acc_out, obs, core, rinfo, world, nbr_out, ws)
@@ -789,7 +791,7 @@ def run_worlds(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I,
     worlds, each with its own work space."""
     E = x_in.shape[0]
     for c in prange(n_chunks):
-        ws = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0)
+        ws = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0, nbr_in.shape[2] - 1)
         for w in range(c * E // n_chunks, (c + 1) * E // n_chunks):
             _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
                    x_out, acc_out, obs, core, rinfo, world, nbr_out, ws)
@@ -805,7 +807,7 @@ def run_robots(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I,
     use_grid = I[I_GRID] != 0
     noisy = I[I_NOISY] != 0
     sp = P[P_SENSING]
-    scratch, sensed, near, dist, cand0, body, pairs = _workspace(n, I[I_K], use_grid)
+    scratch, sensed, near, dist, cand0, body, pairs = _workspace(n, I[I_K], use_grid, nbr_in.shape[2] - 1)
     cand = np.empty((n_chunks, n, 4))
     for w in range(x_in.shape[0]):
         coupled = advance_ and I[I_CONTACTS] != 0 and _mark(w, nbr_in, scratch)

@@ -336,6 +336,14 @@ class RobotParams:
         J = mo.J
         B = (mo.B_k + (mo.K_D * k_motor) * (mo.K_M * k_motor) / mo.R) / mo.r_k**2
         shape = np.broadcast_shapes(a1.shape, a2.shape, k_fric.shape, k_motor.shape, k_trac.shape)
+        i_a = self.I_A * k_mass * k_inertia
+        if np.any(i_a <= self.md**2 / self.m * k_mass * (1.0 + 1e-6)):
+            low = float(np.min(k_inertia))
+            raise ValueError(
+                f"coefficients: inertia = {low!r} is out of range: the yaw inertia about A must exceed "
+                f"m d_C² (the robot's inertia about its centre of mass stays positive), allowed inertia > "
+                f"{self.md**2 / self.m / self.I_A:.4g}"
+            )
         with np.errstate(invalid="ignore"):  # inf · 0 is not asked for: μ = inf means no limit
             grip = np.where(np.isinf(mu), np.inf, mu * k_trac * self.wheel_load * k_mass)
         return Coefficients(

@@ -18,7 +18,7 @@ import numpy as np
 
 from . import engine
 from . import kernel as K
-from .config import SwarmConfig, TaskParams
+from .config import Randomization, SwarmConfig, TaskParams
 from .dynamics import BODY, PHYS, wheel_to_body
 from .engine import SwarmState
 
@@ -216,7 +216,11 @@ def simulate_batch(
         raise ValueError(f"simulate: seconds = {seconds!r} must be positive and finite")
     n_periods = int(round(seconds / config.sim.control_period))
     E, N = len(seeds), config.n
-    task = TaskParams(config=config, k_nearest=0, max_cycles=max(n_periods, 1))
+    randomization = Randomization()
+    if coef_scale is not None:  # size the contact skin for the robots given (engine.contact_skin)
+        bounds = {k: (float(np.min(v)), float(np.max(v))) for k, v in coef_scale.items()}
+        randomization = Randomization(**bounds)
+    task = TaskParams(config=config, k_nearest=0, max_cycles=max(n_periods, 1), randomization=randomization)
     if initial is None:
         state = engine.initial_state(task, [np.random.default_rng(s) for s in seeds], positions, headings,
                                      coef_scale=coef_scale)

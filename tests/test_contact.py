@@ -334,8 +334,9 @@ def test_ten_thousand_robots_agree_with_the_oracle_without_an_n_by_n_array():
     assert worst < 1e-9
     assert 0 < out.world_info()["slip_fraction"][0] < 0.5
     assert task.engine.I[K.I_GRID] == 1  # the cell grid, not all pairs
-    sizes = [a.size for a in K._workspace(n, task.k_nearest, True)]
-    assert max(sizes) <= n * max(K.SCRATCH_DIM, K.BODY_DIM, se.contact.CMAX * K.PAIR_DIM)
+    slots = st.nbr.shape[2] - 1
+    sizes = [a.size for a in K._workspace(n, task.k_nearest, True, slots)]
+    assert max(sizes) <= n * max(K.SCRATCH_DIM, K.BODY_DIM, slots * K.PAIR_DIM)
 
 
 def test_the_formation_keeps_the_papers_results_with_bodies_and_traction():
@@ -362,3 +363,35 @@ def test_the_formation_keeps_the_papers_results_with_bodies_and_traction():
     diff = frac["solid"] - frac["ideal"]
     half = 2.2 * diff.std(ddof=1) / np.sqrt(len(diff))  # the paired 95 % interval
     assert abs(diff.mean()) < max(half, 0.05), (diff.mean(), half)
+
+
+def test_a_robot_on_or_beyond_a_wall_is_pushed_back_inside():
+    """Walls are one-sided: centres placed on the left wall's line, and beyond the bottom
+    wall, end inside the arena (a two-sided wall would hold them outside)."""
+    task = se.make_task(n_robots=2, init_radius=0.5, delta=1.5, arena_size=1.4, action_level="torque")
+    pos = np.array([[[-0.7, 0.0], [0.0, -0.75]]])
+    st = engine.initial_state(task, [np.random.default_rng(0)], positions=pos, headings=np.zeros((1, 2)))
+    states, outs = run(task, st, np.zeros(2), 20)
+    assert np.abs(states[-1].pos[0]).max() <= 0.7 - D / 2 + 0.02 * D
+
+
+def test_a_long_control_period_keeps_every_candidate():
+    """At a 0.1 s control period the skin is 0.26 m; 55 robots packed in a hexagon at full
+    voltage: no candidate is dropped and nothing overlaps by 2 %."""
+    rows = [(i - 0.5 * (j % 2), j * np.sqrt(3) / 2) for j in range(-3, 4) for i in range(-4, 4)][:55]
+    pos = (D + 0.002) * np.array(rows)
+    task = se.make_task(n_robots=55, init_radius=1.0, delta=0.5, control_period=0.1, action_level="torque")
+    st = engine.initial_state(task, [np.random.default_rng(0)], positions=pos[None],
+                              headings=np.random.default_rng(1).uniform(-np.pi, np.pi, (1, 55)))
+    assert st.nbr.shape[2] - 1 > se.contact.CMAX
+    states, outs = run(task, st, np.random.default_rng(2).uniform(-1, 1, (1, 55, 2)), 30)
+    info = outs[-1].world_info()
+    assert info["candidates_dropped"][0] == 0 and info["overlap_max"][0] < 0.02 * D
+
+
+def test_robots_the_contact_skin_was_not_sized_for_are_refused():
+    task = se.make_task()
+    with pytest.raises(ValueError, match="no-load speed"):
+        engine.initial_state(task, [np.random.default_rng(0)], coef_scale={"motor": 0.3})
+    with pytest.raises(ValueError, match="inertia"):
+        se.make_task(randomize={"inertia": 0.95})
