@@ -264,6 +264,7 @@ def test_no_run_overlaps_by_more_than_two_percent():
     runs = [
         se.make_task(scenario="aggregation", episode_seconds=30.0),
         se.make_task(scenario="formation", episode_seconds=30.0),
+        se.make_task(scenario="formation", init_radius=3.0, episode_seconds=30.0),  # the sparse start
         se.make_task(scenario="formation", n_robots=40, init_radius=1.5, episode_seconds=30.0),
         se.make_task(scenario="aggregation", episode_seconds=30.0, randomize=dict(mass=0.3, motor=0.3,
                      traction=(0.5, 1.5)), range_noise=0.02, bearing_noise=0.05, dropout=0.1),
