@@ -92,7 +92,11 @@ def _table(rows, cols) -> list[str]:
     lines = ["| " + " | ".join(c for c, _ in cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
         lines.append("| " + " | ".join(_fmt(r[k]) for _, k in cols) + " |")
-    mean = {k: float(np.nanmean([r[k] for r in rows])) for _, k in cols if k != "seed"}
+    def nanmean(values):  # nan, without numpy's warning, where every value is undefined
+        v = np.asarray(values, dtype=float)
+        return float(np.nanmean(v)) if np.any(~np.isnan(v)) else float("nan")
+
+    mean = {k: nanmean([r[k] for r in rows]) for _, k in cols if k != "seed"}
     lines.append("| mean | " + " | ".join(_fmt(mean[k]) for _, k in cols if k != "seed") + " |")
     return lines
 
