@@ -146,18 +146,17 @@ def disc_project(k11, k12, k22, l1, l2, c):
     x1, x2 = l1, l2
     for _ in range(30):
         a11, a22 = k11 + nu, k22 + nu
-        det = a11 * a22 - k12 * k12
-        x1 = (a22 * b1 - k12 * b2) / det
-        x2 = (a11 * b2 - k12 * b1) / det
-        norm = math.sqrt(x1 * x1 + x2 * x2)
-        if abs(norm - c) <= 1e-12 * c:
+        inv = 1.0 / (a11 * a22 - k12 * k12)
+        x1 = (a22 * b1 - k12 * b2) * inv
+        x2 = (a11 * b2 - k12 * b1) * inv
+        n2 = x1 * x1 + x2 * x2
+        norm = math.sqrt(n2)
+        if abs(norm - c) <= 1e-10 * c:  # (Newton converges quadratically: the next step is ~1e-20)
             break
-        # y = (K + νI)⁻¹ x; φ' = xᵀ y / |x|³
-        y1 = (a22 * x1 - k12 * x2) / det
-        y2 = (a11 * x2 - k12 * x1) / det
-        phi = 1.0 / norm - 1.0 / c
-        dphi = (x1 * y1 + x2 * y2) / (norm * norm * norm)
-        nu = max(nu - phi / dphi, 0.0)
+        # y = (K + νI)⁻¹ x; φ = 1/|x| − 1/c, φ' = xᵀ y / |x|³, so φ/φ' = |x|² (1 − |x|/c) / xᵀy
+        y1 = (a22 * x1 - k12 * x2) * inv
+        y2 = (a11 * x2 - k12 * x1) * inv
+        nu = max(nu - n2 * (1.0 - norm / c) / (x1 * y1 + x2 * y2), 0.0)
     norm = math.sqrt(x1 * x1 + x2 * x2)
     s = c / norm if norm > c else 1.0
     return x1 * s, x2 * s
@@ -178,9 +177,9 @@ def wheel_block(vx, vy, om, w, ce, se, side, invm, invi, dc, iwinv, r, l, lam_l,
     k11 = invm + l * l * invi + r * r * iwinv
     k12 = side * l * dc * invi
     k22 = invm + dc * dc * invi
-    det = k11 * k22 - k12 * k12
-    nl = lam_l - (k22 * sl - k12 * st) / det
-    nt = lam_t - (k11 * st - k12 * sl) / det
+    inv = 1.0 / (k11 * k22 - k12 * k12)
+    nl = lam_l - (k22 * sl - k12 * st) * inv
+    nt = lam_t - (k11 * st - k12 * sl) * inv
     clamped = False
     if nl * nl + nt * nt > cone * cone:
         nl, nt = disc_project(k11, k12, k22, nl, nt, cone)
