@@ -17,7 +17,6 @@ The state of every robot is one row of ``(..., N, STATE_DIM)`` float64::
                       the yaw rate [rad/s]; while the wheels grip, U and OM follow from
                       the wheel speeds and V = 0 (the kinematics below)
     GRIP              1 while both wheels grip (eq. 26 holds), 0 while one slips
-    ZONE              1 where the DPD's last command was a stop (the proximity zone)
 
 Wheel 1 is the right wheel, wheel 2 the left one. The wheel-space dynamics with the
 servomotors is eq. (26) of the paper,
@@ -44,8 +43,8 @@ from ._jit import jit
 from .params import Coefficients
 
 # robot state columns
-X, Y, BETA, Q1, Q2, W1, W2, QD1, QD2, WD1, WD2, UV, UB, U, V, OM, GRIP, ZONE = range(18)
-STATE_DIM = 18
+X, Y, BETA, Q1, Q2, W1, W2, QD1, QD2, WD1, WD2, UV, UB, U, V, OM, GRIP = range(17)
+STATE_DIM = 17
 POS = slice(0, 2)
 Q = slice(3, 5)
 QDOT = slice(5, 7)

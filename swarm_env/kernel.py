@@ -80,7 +80,6 @@ from .dynamics import (
     W2,
     WD1,
     WD2,
-    ZONE,
     U,
     V,
     X,
@@ -116,8 +115,8 @@ MODE_TORQUE, MODE_VELOCITY, MODE_REFERENCE = 0, 1, 2
 (P_DT, P_R, P_L, P_EPS_F, P_V_MAX_VOLT, P_PERIOD, P_DELTA, P_SR, P_DIAM, P_REACH, P_RSTD, P_BSTD,
  P_DROP, P_BAND, P_CAND, P_K_DP, P_K_DD, P_LAM, P_V_MAX, P_WS_MAX, P_ACC_MAX, P_EPS_P, P_BD_MAX, P_K_P,
  P_K_D, P_ET_MAX, P_CONV_TOL, P_W_SPEED, P_SPEED_SCALE, P_W_ANGLE, P_ANGLE_SCALE, P_W_EFFORT, P_W_FORM,
- P_W_COLL, P_W_ISO, P_W_ACT, P_EPS_EXIT, P_BACC_MAX, P_RADIUS, P_SLOP, P_SKIN) = range(41)
-P_DIM = 41
+ P_W_COLL, P_W_ISO, P_W_ACT, P_EPS_EXIT, P_BACC_MAX, P_RADIUS, P_SLOP) = range(40)
+P_DIM = 40
 P_SENSING = slice(P_DELTA, P_CAND + 1)  # the sensing vector ``sp`` of swarm_env.sensing
 # int parameters I
 (I_SUBSTEPS, I_K, I_GRID, I_NOISY, I_O_ET, I_O_W, I_O_WD, I_O_CMD, I_O_EV, I_O_PSI, I_O_NB,
@@ -224,7 +223,6 @@ def _act(mode, advance_, w, i, x_in, x, coef, act, P, I, scratch):
     v1, v2, volt_clipped = voltage_limit(u1, u2, u_max)
     x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2] = qd1, qd2, wd1, wd2
     x[w, i, UV], x[w, i, UB] = uv, ub
-    x[w, i, ZONE] = x_in[w, i, ZONE]
     scratch[i, T_ASQ] = a1 * a1 + a2 * a2
     scratch[i, T_ACT_CLIP] = 1.0 if (c1 or c2) else 0.0
     scratch[i, T_VOLT_CLIP] = 1.0 if volt_clipped else 0.0
@@ -304,11 +302,14 @@ def _lone(w, i, x_in, x, coef, P, I, scratch, px, py, beta, q1, q2, w1, w2, u1, 
 
 
 @jit
-def _mark(w, nbr, scratch):
-    """Which robots of world ``w`` have a contact candidate this period (``T_COUPLED``)."""
+def _mark(w, advance_, nbr, I, scratch):
+    """Which robots of world ``w`` have a contact candidate this period (``T_COUPLED``);
+    returns whether any has (never at a reset or with contacts off)."""
     n = nbr.shape[1]
     for i in range(n):
         scratch[i, T_COUPLED] = 0.0
+    if not advance_ or I[I_CONTACTS] == 0:
+        return False
     any_pair = False
     for i in range(n):
         cnt = nbr[w, i, 0]
@@ -550,14 +551,13 @@ def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi,
     r, l = P[P_R], P[P_L]
     if mode != MODE_VELOCITY:
         stopped = uv == 0.0 and ub == 0.0  # the zone's memory: the command in force is a standstill
-        raw_v, raw_b, zone = dpd(e_delta, psi, P[P_K_DP], P[P_K_DD], P[P_LAM], P[P_EPS_P], P[P_EPS_EXIT],
+        raw_v, raw_b, _ = dpd(e_delta, psi, P[P_K_DP], P[P_K_DD], P[P_LAM], P[P_EPS_P], P[P_EPS_EXIT],
                                  stopped)  # (14), (16)
         uv, ub = shape(raw_v, raw_b, uv, ub, P[P_V_MAX], P[P_ACC_MAX], P[P_BACC_MAX], P[P_PERIOD],
                        P[P_WS_MAX], r, l)
         qd1, qd2, wd1, wd2 = advance(qd1, qd2, q1, q2, uv, ub, r, l, P[P_PERIOD], P[P_ET_MAX])
         x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2], x[w, i, UV], x[w, i, UB] = (
             qd1, qd2, wd1, wd2, uv, ub)
-        x[w, i, ZONE] = 1.0 if zone else 0.0
     if I[I_OBS_DIM] > 0:  # the observation, robot frame (swarm_env.observation.ObsLayout)
         c, s = math.cos(beta), math.sin(beta)
         o = I[I_O_ET]
@@ -741,10 +741,7 @@ def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, 
     (:func:`_workspace`, reused from world to world)."""
     scratch, sensed, near, dist, cand, body, pairs = ws
     n = x_in.shape[1]
-    coupled = advance_ and I[I_CONTACTS] != 0 and _mark(w, nbr_in, scratch)
-    if not coupled:
-        for i in range(n):
-            scratch[i, T_COUPLED] = 0.0
+    coupled = _mark(w, advance_, nbr_in, I, scratch)
     for i in range(n):
         _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
     if coupled:
@@ -810,10 +807,7 @@ def run_robots(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I,
     scratch, sensed, near, dist, cand0, body, pairs = _workspace(n, I[I_K], use_grid, nbr_in.shape[2] - 1)
     cand = np.empty((n_chunks, n, 4))
     for w in range(x_in.shape[0]):
-        coupled = advance_ and I[I_CONTACTS] != 0 and _mark(w, nbr_in, scratch)
-        if not coupled:
-            for i in range(n):
-                scratch[i, T_COUPLED] = 0.0
+        coupled = _mark(w, advance_, nbr_in, I, scratch)
         for i in prange(n):
             _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
         if coupled:

@@ -18,13 +18,10 @@ from swarm_env.dynamics import (
     C_MD,
     GRIP,
     OM,
-    STATE_DIM,
     W1,
     W2,
     U,
     V,
-    X,
-    Y,
 )
 
 ROBOT = se.RobotParams()
@@ -288,10 +285,6 @@ def test_no_run_overlaps_by_more_than_two_percent():
     info = out.world_info()
     assert info["overlap_max"][0] < 0.02 * D and info["collisions"][0] > 20
     assert info["slip_fraction"][0] > 0.01
-
-
-def test_state_columns_are_consistent():
-    assert STATE_DIM == 18 and {X, Y} == {0, 1}
 
 
 def _against_oracle(task, st, periods, rng, scale=1.0):

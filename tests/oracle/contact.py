@@ -127,9 +127,9 @@ class _Robot:
 
 
 def oracle_period(task, x, coef, u):
-    """One control period of world 0: ``x`` ``(N, 18)`` kernel state, ``coef`` the robots'
+    """One control period of world 0: ``x`` ``(N, STATE_DIM)`` kernel state, ``coef`` the robots'
     :class:`~swarm_env.params.Coefficients` (nominal, scalars), ``u`` ``(N, 2)`` the held
-    input [N·m]. Returns the new state ``(N, 18)``."""
+    input [N·m]. Returns the new state ``(N, STATE_DIM)``."""
     cfg = task.config
     ph = cfg.physics
     h, S = cfg.sim.dt, cfg.sim.substeps
