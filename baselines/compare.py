@@ -26,6 +26,7 @@ import numpy as np
 
 from swarm_env.config import make_task
 
+from ._cli import positive_float, positive_int, report_errors
 from ._progress import Progress
 from .evaluation import EvalResult, evaluate
 from .reference import ReferencePolicy
@@ -181,7 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  formatter_class=DefaultsHelp)
     ap.add_argument("--policies", nargs="+", default=["reference"],
                     help="'reference' and/or paths to model.zip files written by train.py")
-    ap.add_argument("--seeds", type=int, default=8,
+    ap.add_argument("--seeds", type=positive_int, default=8,
                     help="number of seeded swarms K (seeds first-seed .. first-seed + K - 1)")
     ap.add_argument("--first-seed", type=int, default=1000,
                     help="first seed (kept apart from the training seeds)")
@@ -193,9 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
                            "range and bearing noise 0.01")
     ap.add_argument("--action-level", default=None, choices=["torque", "velocity"],
                     help="override the action level (default: the first model's, else torque)")
-    ap.add_argument("--n-robots", type=int, default=None,
+    ap.add_argument("--n-robots", type=positive_int, default=None,
                     help="evaluate on a swarm of another size (the start disc keeps its density)")
-    ap.add_argument("--episode-seconds", type=float, default=None, help="episode length [s]")
+    ap.add_argument("--episode-seconds", type=positive_float, default=None, help="episode length [s]")
     ap.add_argument("--scenario", default=None, choices=["formation", "aggregation"], help="scenario")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
     return ap
@@ -203,8 +204,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.seeds < 1:
-        raise SystemExit("--seeds must be at least 1")
+    return report_errors("baselines.compare", lambda: _compare(args, argv), (ValueError, ImportError))
+
+
+def _compare(args: argparse.Namespace, argv: list[str] | None) -> int:
+    # everything that can be refused is checked before the output directory exists
+    if not args.no_figures:
+        from swarm_env.plotting import require_matplotlib
+
+        require_matplotlib()
     metas = []
     for spec in args.policies:
         if spec != "reference":

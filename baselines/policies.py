@@ -16,9 +16,9 @@ import numpy as np
 from swarm_env.config import TaskParams
 from swarm_env.observation import ObsLayout
 
-__all__ = ["META_KEY", "SB3Policy", "load_policy", "layout_of", "obs_rms_dict", "check_compatible"]
+from .checkpoints import META_KEY
 
-META_KEY = "swarm_env_meta"
+__all__ = ["META_KEY", "SB3Policy", "load_policy", "layout_of", "obs_rms_dict", "check_compatible"]
 
 
 def layout_of(task: TaskParams) -> dict[str, Any]:
@@ -85,26 +85,27 @@ class SB3Policy:
         return {a: acts[i] for i, a in enumerate(agents)}
 
 
-def load_policy(path: str | Path, task: TaskParams | None = None) -> SB3Policy:
-    """Load a ``model.zip`` written by ``train.py``; check it against ``task`` if given."""
-    from stable_baselines3 import PPO, SAC
+def load_policy(path: str | Path, task: TaskParams | None = None):
+    """Load a policy trained by ``train.py``; check it against ``task`` if given.
+
+    ``path`` is a ``model.zip`` (SB3), a run directory (its ``model.zip``, else its newest
+    checkpoint), or an RLlib checkpoint directory written by ``train.py --backend rllib``.
+    Nothing is unpickled (:func:`baselines.checkpoints.load_model`). Raises
+    ``FileNotFoundError`` or ``ValueError`` naming the file.
+    """
+    from .checkpoints import load_model, resolve_model_path
 
     path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"no model at {path}")
-    model = None
-    for cls in (PPO, SAC):
-        try:
-            model = cls.load(path, device="cpu")
-            break
-        except (ValueError, KeyError, TypeError):
-            continue
-    if model is None:
-        raise ValueError(f"{path} is not a PPO or SAC model")
-    meta = getattr(model, META_KEY, None)
-    if meta is None:
-        raise ValueError(f"{path} carries no swarm_env metadata (was it saved by train.py?)")
-    name = path.parent.name if path.name == "model.zip" else path.stem
+    if path.is_dir():
+        from .rllib_backend import is_rllib_checkpoint
+
+        if is_rllib_checkpoint(path):
+            from .rllib_backend import load_rllib_policy
+
+            return load_rllib_policy(path, task)
+    file = resolve_model_path(path)
+    model, meta = load_model(file)
+    name = file.parent.name if file.name in ("model.zip", "interrupted.zip") else file.stem
     if task is not None:
-        check_compatible(meta, task, str(path))
+        check_compatible(meta, task, str(file))
     return SB3Policy(model, meta, name=name)

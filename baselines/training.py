@@ -13,6 +13,8 @@ import argparse
 import ast
 import copy
 import json
+import math
+import os
 import signal
 import sys
 import time
@@ -21,20 +23,36 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env.parallel import UNDEFINED
+
+from ._cli import UsageError, non_negative_float, positive_float, positive_int, report_errors
+from .checkpoints import atomic_write_text, load_model, read_meta, resolve_model_path, save_model
+
 CONFIG_DIR = Path(__file__).parent / "configs"
 # keys of a config section that are ours, not the SB3 algorithm's
 SWARM_KEYS = ("n_timesteps", "n_worlds", "env", "normalize", "policy")
 
 
 def load_config(algo: str, action_level: str, path: str | Path | None = None) -> dict[str, Any]:
-    """The hyperparameters for ``algo`` at ``action_level`` from a YAML file (rl-zoo3 style)."""
+    """The hyperparameters for ``algo`` at ``action_level`` from a YAML file (rl-zoo3 style).
+
+    Raises ``FileNotFoundError`` or ``ValueError`` naming the file for a missing file,
+    invalid YAML or a missing section.
+    """
     import yaml
 
     path = Path(path) if path is not None else CONFIG_DIR / f"{algo}.yaml"
-    with open(path) as f:
-        data = yaml.safe_load(f)
-    if action_level not in data:
-        raise ValueError(f"{path}: no section {action_level!r}; sections: {sorted(data)}")
+    if not path.is_file():
+        raise FileNotFoundError(f"--config {path}: no such file")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise ValueError(f"--config {path}: not valid YAML ({' '.join(str(exc).split())})") from None
+    if not isinstance(data, dict) or action_level not in data:
+        have = sorted(data) if isinstance(data, dict) else type(data).__name__
+        raise ValueError(f"--config {path}: no section {action_level!r}; sections: {have}")
+    if not isinstance(data[action_level], dict):
+        raise ValueError(f"--config {path}: section {action_level!r} is not a mapping")
     return copy.deepcopy(data[action_level])
 
 
@@ -81,21 +99,102 @@ def _algo_class(algo: str):
     return classes[algo]
 
 
-def algo_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
+def algo_kwargs(cfg: dict[str, Any], algo: str = "ppo", source: str = "config") -> dict[str, Any]:
+    """The config's keys for the SB3 algorithm's constructor; an unknown key is a
+    ``ValueError`` naming it (SB3 would raise a ``TypeError`` deep inside)."""
+    import inspect
+
     kw = {k: v for k, v in cfg.items() if k not in SWARM_KEYS}
+    allowed = set(inspect.signature(_algo_class(algo).__init__).parameters) - {"self", "policy", "env"}
+    unknown = sorted(set(kw) - allowed)
+    if unknown:
+        raise ValueError(f"{source}: unknown {algo.upper()} key(s) {unknown}; allowed: {sorted(allowed)} "
+                         f"and ours {list(SWARM_KEYS)}")
     if isinstance(kw.get("policy_kwargs"), str):
-        kw["policy_kwargs"] = _eval_policy_kwargs(kw["policy_kwargs"])
+        try:
+            kw["policy_kwargs"] = parse_policy_kwargs(kw["policy_kwargs"])
+        except ValueError as exc:
+            raise ValueError(f"{source}: {exc}") from None
     return kw
 
 
-def _eval_policy_kwargs(expr: str) -> dict[str, Any]:
-    """Evaluate an rl-zoo3 ``policy_kwargs`` string such as ``dict(net_arch=[64, 64])``."""
-    tree = ast.parse(expr, mode="eval")
-    allowed = {"dict": dict, "list": list}
-    import torch.nn as nn
+#: the names a ``policy_kwargs`` expression may use besides literals, ``dict`` and ``list``
+POLICY_NAMES = ("nn.ReLU", "nn.Tanh", "nn.ELU", "nn.LeakyReLU", "nn.SiLU", "nn.GELU", "nn.Sigmoid")
 
-    allowed.update({"nn": nn})
-    return eval(compile(tree, "<policy_kwargs>", "eval"), {"__builtins__": {}}, allowed)  # noqa: S307
+
+def parse_policy_kwargs(expr: str) -> dict[str, Any]:
+    """Parse an rl-zoo3 ``policy_kwargs`` string such as
+    ``dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)`` without ``eval``.
+
+    The grammar: numbers, strings, ``True``/``False``/``None``, lists, tuples, ``{...}`` and
+    ``dict(key=value, ...)``, and the activation names of :data:`POLICY_NAMES`. Anything else
+    (a call, an attribute, an import) is a ``ValueError`` naming what was refused.
+    """
+    try:
+        tree = ast.parse(expr, mode="eval")
+    except SyntaxError as exc:
+        raise ValueError(f"policy_kwargs {expr!r}: not an expression ({exc.msg})") from None
+
+    def refuse(node):
+        raise ValueError(f"policy_kwargs {expr!r}: {ast.unparse(node)!r} is not allowed; use literals, "
+                         f"dict(...), lists and {', '.join(POLICY_NAMES)}")
+
+    def value(node):
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float, str, bool, type(None))):
+            return node.value
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub) \
+                and isinstance(node.operand, ast.Constant) and type(node.operand.value) in (int, float):
+            return -node.operand.value
+        if isinstance(node, (ast.List, ast.Tuple)):
+            return [value(e) for e in node.elts]
+        if isinstance(node, ast.Dict):
+            if any(k is None for k in node.keys):
+                refuse(node)
+            return {value(k): value(v) for k, v in zip(node.keys, node.values, strict=True)}
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" \
+                and not node.args and all(k.arg is not None for k in node.keywords):
+            return {k.arg: value(k.value) for k in node.keywords}
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+                and f"{node.value.id}.{node.attr}" in POLICY_NAMES:
+            import torch.nn as nn
+
+            return getattr(nn, node.attr)
+        refuse(node)
+
+    out = value(tree.body)
+    if not isinstance(out, dict):
+        raise ValueError(f"policy_kwargs {expr!r}: must be a dict, got {type(out).__name__}")
+    return out
+
+
+class _Checkpointer:
+    """SB3 callback: every ``every`` robot-steps, ``checkpoints/model_<steps>_steps.zip`` with
+    the metadata (``attach_meta``) and ``progress.json``, both saved atomically."""
+
+    def __new__(cls, *args, **kwargs):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class Checkpointer(BaseCallback):
+            def __init__(self, out: Path, every: int, attach_meta, recorder):
+                super().__init__()
+                self.dir = out / "checkpoints"
+                self.every = every
+                self.attach_meta = attach_meta
+                self.recorder = recorder
+                self.next_at = None
+
+            def _on_training_start(self) -> None:
+                self.next_at = (self.num_timesteps // self.every + 1) * self.every
+
+            def _on_step(self) -> bool:
+                if self.num_timesteps >= self.next_at:
+                    self.attach_meta()
+                    save_model(self.model, self.dir / f"model_{self.num_timesteps}_steps.zip")
+                    self.recorder.save_curve()
+                    self.next_at = (self.num_timesteps // self.every + 1) * self.every
+                return True
+
+        return Checkpointer(*args, **kwargs)
 
 
 class _Recorder:
@@ -105,14 +204,15 @@ class _Recorder:
         from stable_baselines3.common.callbacks import BaseCallback
 
         class Recorder(BaseCallback):
-            def __init__(self, out: Path, total: int, verbose_lines: bool):
+            def __init__(self, out: Path, total: int, verbose_lines: bool,
+                         rows: list[dict[str, float]] | None = None):
                 super().__init__()
                 self.out = out
-                self.total = total
+                self.total = total  # of the whole run, resumed parts included
                 self.verbose_lines = verbose_lines
-                self.rows: list[dict[str, float]] = []
+                self.rows: list[dict[str, float]] = list(rows or [])  # a resumed run's rows so far
                 self.returns: np.ndarray | None = None
-                self.t0 = time.time()
+                self.t0 = time.time() - (self.rows[-1]["wall_s"] if self.rows else 0.0)
 
             def _on_training_start(self) -> None:
                 self.returns = np.zeros(self.training_env.num_envs)
@@ -123,7 +223,7 @@ class _Recorder:
                 infos = self.locals["infos"]
                 self.returns += rewards
                 if np.any(dones):
-                    sw = [i["swarm"] for i in infos if "swarm" in i]
+                    ended = [i for i in infos if "swarm_time" in i]
                     row = {
                         "timesteps": float(self.num_timesteps),
                         "wall_s": time.time() - self.t0,
@@ -131,7 +231,7 @@ class _Recorder:
                     }
                     for key in ("tracking_rmse_speed", "tracking_rmse_angle", "edge_error_mean",
                                 "collisions", "effort"):
-                        vals = [s[key] for s in sw if s.get(key) is not None]
+                        vals = [i[f"swarm_{key}"] for i in ended if i[f"swarm_{key}"] != UNDEFINED]
                         if vals:
                             row[key] = float(np.nanmean(vals))
                     self.rows.append(row)
@@ -150,8 +250,7 @@ class _Recorder:
                 return True
 
             def save_curve(self) -> None:
-                with open(self.out / "progress.json", "w") as f:
-                    json.dump(self.rows, f, indent=1)
+                atomic_write_text(self.out / "progress.json", json.dumps(self.rows, indent=1))
 
         return Recorder(*args, **kwargs)
 
@@ -203,36 +302,71 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         formatter_class=DefaultsHelp,
     )
+    ap.add_argument("--backend", default="sb3", choices=["sb3", "rllib"],
+                    help="stable-baselines3 on this machine, or Ray RLlib's PPO (the rllib extra), locally "
+                         "or on a Ray cluster")
     ap.add_argument("--algo", default="ppo", choices=["ppo", "sac"], help="RL algorithm")
     ap.add_argument("--action-level", default="torque", choices=["torque", "velocity"],
                     help="which stage of the paper's controller the policy replaces")
-    ap.add_argument("--timesteps", type=float, default=None,
-                    help="robot-steps to train for (default: the config's n_timesteps)")
-    ap.add_argument("--n-worlds", type=int, default=None,
+    ap.add_argument("--timesteps", type=positive_float, default=None,
+                    help="robot-steps to train for, in all (with --resume: the whole run's total; "
+                         "default: the config's n_timesteps, or the resumed run's)")
+    ap.add_argument("--n-worlds", type=positive_int, default=None,
                     help="worlds simulated in parallel (default: the config's n_worlds)")
-    ap.add_argument("--n-robots", type=int, default=None, help="robots per world (default: scenario's 21)")
+    ap.add_argument("--n-robots", type=positive_int, default=None,
+                    help="robots per world (default: scenario's 21)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the algorithm and of world w (seed + w)")
     ap.add_argument("--config", default=None,
                     help="YAML of hyperparameters, rl-zoo3 style (default: baselines/configs/<algo>.yaml)")
-    ap.add_argument("--out", type=Path, default=Path("results/train"), help="output directory")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="output directory (default: results/train; with --resume: the resumed run's)")
     ap.add_argument("--resume", type=Path, default=None,
-                    help="continue training a saved model.zip (its env options are reused)")
+                    help="continue a run: a model.zip, a checkpoint, or a run directory (its model.zip, "
+                         "interrupted.zip or newest checkpoint). Its env options, config and algorithm are "
+                         "used, and flags that would change them are refused")
     ap.add_argument("--progress-bar", action="store_true", help="show SB3's progress bar (tqdm + rich)")
     ap.add_argument("--tensorboard", action="store_true", help="log to OUT/tb for TensorBoard")
-    ap.add_argument("--checkpoint-every", type=int, default=500_000,
+    ap.add_argument("--checkpoint-every", type=positive_int, default=500_000,
                     help="save a checkpoint every this many robot-steps")
+    ray = ap.add_argument_group("Ray RLlib (--backend rllib)")
+    ray.add_argument("--ray-address", default=None,
+                     help="address of a running Ray cluster, e.g. ray://head:10001 or auto "
+                          "(default: start a local Ray instance)")
+    ray.add_argument("--num-env-runners", type=int, default=None,
+                     help="RLlib env runners sampling in parallel (default: 0, sample in the driver)")
     env = ap.add_argument_group("environment options (override the config's env section)")
     env.add_argument("--scenario", default=None, choices=["formation", "aggregation"], help="scenario")
-    env.add_argument("--episode-seconds", type=float, default=None, help="episode length [s]")
-    env.add_argument("--range-noise", type=float, default=None, help="range noise std [m]")
-    env.add_argument("--bearing-noise", type=float, default=None, help="bearing noise std [rad]")
-    env.add_argument("--dropout", type=float, default=None, help="neighbour dropout probability")
-    env.add_argument("--randomize-mass", type=float, default=None, help="mass ± fraction, e.g. 0.3")
-    env.add_argument("--randomize-inertia", type=float, default=None, help="yaw inertia ± fraction")
-    env.add_argument("--randomize-friction", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+    env.add_argument("--episode-seconds", type=positive_float, default=None, help="episode length [s]")
+    nonneg = non_negative_float
+    env.add_argument("--range-noise", type=nonneg, default=None, help="range noise std [m]")
+    env.add_argument("--bearing-noise", type=nonneg, default=None, help="bearing noise std [rad]")
+    env.add_argument("--dropout", type=nonneg, default=None, help="neighbour dropout probability")
+    env.add_argument("--randomize-mass", type=nonneg, default=None, help="mass ± fraction, e.g. 0.3")
+    env.add_argument("--randomize-inertia", type=nonneg, default=None, help="yaw inertia ± fraction")
+    env.add_argument("--randomize-friction", type=positive_float, nargs=2, default=None, metavar=("LO", "HI"),
                      help="rolling friction factor range, e.g. 0.5 2.0")
-    env.add_argument("--randomize-motor", type=float, default=None, help="motor constants ± fraction")
+    env.add_argument("--randomize-motor", type=nonneg, default=None, help="motor constants ± fraction")
     return ap
+
+
+#: flags a resumed run cannot honour: the checkpoint fixes them
+RESUME_FIXED = ("backend", "action_level", "config", "scenario", "n_robots", "episode_seconds",
+                "range_noise", "bearing_noise", "dropout", "randomize_mass", "randomize_inertia",
+                "randomize_friction", "randomize_motor")
+
+
+def explicit_flags(parser: argparse.ArgumentParser, argv: list[str] | None) -> set[str]:
+    """The destinations of the flags given on the command line (not left at a default)."""
+    quiet = copy.deepcopy(parser)
+    for action in quiet._actions:
+        action.default = argparse.SUPPRESS
+    ns, _ = quiet.parse_known_args(argv if argv is not None else sys.argv[1:])
+    return set(vars(ns))
+
+
+def run_dir_of(model_path: Path) -> Path:
+    """The run directory a model file belongs to (``run/model.zip``, ``run/checkpoints/x.zip``)."""
+    return model_path.parent.parent if model_path.parent.name == "checkpoints" else model_path.parent
 
 
 def reference_scores(options: dict[str, Any], seeds: list[int]) -> dict[str, float]:
@@ -251,47 +385,98 @@ def reference_scores(options: dict[str, Any], seeds: list[int]) -> dict[str, flo
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.backend == "rllib":
+        from baselines.rllib_backend import main as rllib_main
+
+        return rllib_main(args, argv)
+    return report_errors("train.py", lambda: _train(args, explicit_flags(parser, argv), argv), (ValueError,))
+
+
+def _resume_plan(args: argparse.Namespace, given: set[str]) -> dict[str, Any]:
+    """What a resumed run continues: the checkpoint, its metadata, the remaining steps.
+    Refuses (``UsageError``) every flag that the checkpoint fixes."""
+    path = resolve_model_path(args.resume)
+    data, meta = read_meta(path)
+    fixed = sorted(f"--{d.replace('_', '-')}" for d in given & set(RESUME_FIXED))
+    if fixed:
+        raise UsageError(f"--resume {path}: {', '.join(fixed)} cannot change in a resumed run (its "
+                         "checkpoint fixes them); leave them out")
+    if "algo" in given and args.algo != meta["algo"]:
+        raise UsageError(f"--resume {path}: the checkpoint was trained with --algo {meta['algo']}, "
+                         f"not {args.algo}")
+    n_worlds = int(meta.get("n_worlds", 16))
+    if args.n_worlds is not None and args.n_worlds != n_worlds:
+        raise UsageError(f"--resume {path}: --n-worlds {args.n_worlds} differs from the checkpoint's "
+                         f"{n_worlds} (the algorithm's buffers are sized by it)")
+    done = int(data.get("num_timesteps", 0))
+    total = int(args.timesteps if args.timesteps is not None else meta.get("timesteps", done))
+    if total <= done:
+        raise UsageError(f"--resume {path}: the checkpoint has {done:,} robot-steps of a run of "
+                         f"{total:,}; pass a larger --timesteps (the whole run's total)")
+    return {"path": path, "meta": meta, "done": done, "total": total, "n_worlds": n_worlds}
+
+
+def _previous_rows(out: Path, done: int) -> list[dict[str, float]]:
+    """A resumed run's learning-curve rows up to its checkpoint (``progress.json``)."""
+    try:
+        rows = json.loads((out / "progress.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
+        return []
+    if not isinstance(rows, list):
+        return []
+    return [r for r in rows if isinstance(r, dict) and r.get("timesteps", math.inf) <= done]
+
+
+def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) -> int:
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
     from baselines.policies import META_KEY, layout_of, obs_rms_dict
 
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    algo_cls = _algo_class(args.algo)
+    # everything that can be refused is checked before the output directory exists
+    plan = None
     if args.resume is not None:
-        model_probe = algo_cls.load(args.resume, device="cpu")
-        meta = getattr(model_probe, META_KEY)
-        cfg = meta["hyperparameters"]
-        options = meta["env_options"]
-        del model_probe
+        plan = _resume_plan(args, given)
+        meta = plan["meta"]
+        algo, cfg, options = meta["algo"], meta["hyperparameters"], meta["env_options"]
+        n_worlds, timesteps = plan["n_worlds"], plan["total"]
+        out = args.out if args.out is not None else run_dir_of(plan["path"])
     else:
-        cfg = load_config(args.algo, args.action_level, args.config)
+        algo = args.algo
+        cfg = load_config(algo, args.action_level, args.config)
         options = env_options_from_args(args, cfg.get("env", {}))
-    n_worlds = args.n_worlds or int(cfg.get("n_worlds", 16))
-    timesteps = int(args.timesteps if args.timesteps is not None else cfg["n_timesteps"])
-    venv = make_vec_env(options, n_worlds, args.seed)
+        n_worlds = args.n_worlds if args.n_worlds is not None else int(cfg.get("n_worlds", 16))
+        timesteps = int(args.timesteps if args.timesteps is not None else cfg["n_timesteps"])
+        out = args.out if args.out is not None else Path("results/train")
+        kw = algo_kwargs(cfg, algo, f"--config {args.config or CONFIG_DIR / f'{algo}.yaml'}")
+    _algo_class(algo)
+    venv = make_vec_env(options, n_worlds, args.seed)  # a bad option is a ValueError here
     env = VecNormalize(venv, norm_obs=True, norm_reward=False) if cfg.get("normalize", False) else venv
     tb = str(out / "tb") if args.tensorboard else None
-    if args.resume is not None:
-        model = algo_cls.load(args.resume, env=env, device="cpu", tensorboard_log=tb)
-        rms = getattr(model, META_KEY).get("obs_rms")
+    if plan is not None:
+        model, meta = load_model(plan["path"], env=env, tensorboard_log=tb)
+        rms = meta.get("obs_rms")
         if rms is not None and isinstance(env, VecNormalize):
-            env.obs_rms.mean = np.asarray(rms["mean"])
-            env.obs_rms.var = np.asarray(rms["var"])
-            env.obs_rms.count = rms["count"]
+            env.obs_rms.mean = np.asarray(rms["mean"], dtype=np.float64)
+            env.obs_rms.var = np.asarray(rms["var"], dtype=np.float64)
+            env.obs_rms.count = float(rms["count"])
+        if "seed" in given:
+            model.set_random_seed(args.seed)
+        sys.stderr.write(f"resuming {plan['path']} at {plan['done']:,} of {timesteps:,} robot-steps\n")
     else:
-        kw = algo_kwargs(cfg)
         rollout = kw.get("n_steps", 0) * venv.num_envs
-        if args.algo == "ppo" and kw.get("batch_size", 0) > rollout > 0:
+        if algo == "ppo" and kw.get("batch_size", 0) > rollout > 0:
             # the shipped batch size assumes 32 worlds x 21 robots; keep whole minibatches
             sys.stderr.write(f"batch_size {kw['batch_size']} > rollout {rollout}: using {rollout}\n")
             kw["batch_size"] = rollout
-        model = algo_cls(cfg.get("policy", "MlpPolicy"), env, seed=args.seed, device="cpu",
-                         tensorboard_log=tb, verbose=0, **kw)
+        model = _algo_class(algo)(cfg.get("policy", "MlpPolicy"), env, seed=args.seed, device="cpu",
+                                  tensorboard_log=tb, verbose=0, **kw)
+    out.mkdir(parents=True, exist_ok=True)
+    command = " ".join(["python train.py"] + (argv if argv is not None else sys.argv[1:]))
     resolved = {
-        "algo": args.algo,
+        "algo": algo,
         "hyperparameters": cfg,
         "env_options": options,
         "n_worlds": n_worlds,
@@ -299,50 +484,58 @@ def main(argv: list[str] | None = None) -> int:
         "timesteps": timesteps,
         "layout": layout_of(venv.task),
         "action_level": venv.task.action_level,
-        "command": " ".join(["python train.py"] + (argv if argv is not None else sys.argv[1:])),
+        "command": command,
+        "commands": (plan["meta"].get("commands", [plan["meta"].get("command")]) if plan else []) + [command],
     }
 
     def attach_meta() -> None:
         meta = dict(resolved)
+        meta["timesteps_done"] = int(model.num_timesteps)
         meta["obs_rms"] = obs_rms_dict(env) if isinstance(env, VecNormalize) else None
         setattr(model, META_KEY, meta)
 
-    recorder = _Recorder(out, timesteps, not args.progress_bar)
-    every = max(1, int(args.checkpoint_every // venv.num_envs))
-    ckpt = CheckpointCallback(save_freq=every, save_path=str(out / "checkpoints"), name_prefix="model",
-                              save_vecnormalize=isinstance(env, VecNormalize))
-    interrupted = False
+    rows = _previous_rows(out, plan["done"]) if plan is not None else []
+    recorder = _Recorder(out, timesteps, not args.progress_bar, rows)
+    checkpointer = _Checkpointer(out, args.checkpoint_every, attach_meta, recorder)
+    stopped_by: list[int] = []
 
-    def on_sigint(signum, frame):
+    def on_signal(signum, frame):
+        stopped_by.append(signum)
         raise KeyboardInterrupt
 
-    old = signal.signal(signal.SIGINT, on_sigint)
+    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     t0 = time.time()
+    done_before = int(model.num_timesteps) if plan is not None else 0
     try:
-        model.learn(total_timesteps=timesteps, callback=CallbackList([recorder, ckpt]),
-                    progress_bar=args.progress_bar, reset_num_timesteps=args.resume is None)
+        model.learn(total_timesteps=timesteps - done_before, callback=CallbackList([recorder, checkpointer]),
+                    progress_bar=args.progress_bar, reset_num_timesteps=plan is None)
     except KeyboardInterrupt:
-        interrupted = True
-        sys.stderr.write("\ninterrupted: saving a checkpoint\n")
+        if not stopped_by:
+            stopped_by.append(signal.SIGINT)
+        sys.stderr.write(f"\n{signal.Signals(stopped_by[0]).name}: saving a checkpoint\n")
     finally:
-        signal.signal(signal.SIGINT, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    interrupted = bool(stopped_by)
     wall = time.time() - t0
-    resolved["wall_seconds"] = wall
+    resolved["wall_seconds"] = wall + (plan["meta"].get("wall_seconds", 0.0) if plan else 0.0)
     resolved["timesteps_done"] = int(model.num_timesteps)
     resolved["interrupted"] = interrupted
     attach_meta()
     name = "interrupted.zip" if interrupted else "model.zip"
-    model.save(out / name)
+    save_model(model, out / name)
     if isinstance(env, VecNormalize):
-        env.save(str(out / "vecnormalize.pkl"))
-    (out / "config.json").write_text(json.dumps(resolved, indent=2, default=str))
+        env.save(str(out / ".vecnormalize.pkl.tmp"))  # for SB3's own tools; nothing here loads it
+        os.replace(out / ".vecnormalize.pkl.tmp", out / "vecnormalize.pkl")
+    atomic_write_text(out / "config.json", json.dumps(resolved, indent=2, default=str))
     recorder.save_curve()
-    try:
-        ref = reference_scores(options, [10_000, 10_001])
-        resolved["reference_scores"] = ref
-        (out / "config.json").write_text(json.dumps(resolved, indent=2, default=str))
-        plot_learning_curve(recorder.rows, out / "learning_curve.png", ref)
-    except ImportError as exc:  # matplotlib missing: the model is saved anyway
-        sys.stderr.write(f"no learning-curve figure: {exc}\n")
+    if not interrupted:
+        try:
+            ref = reference_scores(options, [10_000, 10_001])
+            resolved["reference_scores"] = ref
+            atomic_write_text(out / "config.json", json.dumps(resolved, indent=2, default=str))
+            plot_learning_curve(recorder.rows, out / "learning_curve.png", ref)
+        except ImportError as exc:  # matplotlib missing: the model is saved anyway
+            sys.stderr.write(f"no learning-curve figure: {exc}\n")
     print(f"saved {out / name} after {model.num_timesteps} robot-steps in {wall:.0f} s")
-    return 130 if interrupted else 0
+    return 128 + stopped_by[0] if interrupted else 0

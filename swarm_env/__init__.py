@@ -20,7 +20,7 @@ from .config import (
 )
 from .engine import SwarmState, control_period, initial_state
 from .observation import ObsLayout
-from .parallel import SwarmParallelEnv, env, parallel_env, raw_env, register_envs
+from .parallel import UNDEFINED, SwarmParallelEnv, env, parallel_env, raw_env, register_envs
 from .params import DPDParams, MotorParams, PDParams, PhysicsParams, RobotParams, SimParams, SwarmParams
 from .sim import Trajectory, simulate, simulate_batch
 
@@ -30,6 +30,7 @@ __version__ = "0.2.0"
 
 __all__ = [
     "SwarmParallelEnv",
+    "UNDEFINED",
     "parallel_env",
     "env",
     "raw_env",

@@ -22,7 +22,19 @@ from pettingzoo import ParallelEnv
 from .batched import STATE_COLUMNS, BatchedSwarm
 from .config import make_task
 
-__all__ = ["SwarmParallelEnv", "parallel_env", "env", "raw_env", "register_envs"]
+__all__ = ["SwarmParallelEnv", "UNDEFINED", "info_keys", "parallel_env", "env", "raw_env", "register_envs"]
+
+#: the value of a metric that is undefined (no edges yet, not converged, no robot within
+#: reach) in the flat infos and in JSON: every such metric is non-negative when defined
+UNDEFINED = -1.0
+
+
+def info_keys(robot_keys: tuple[str, ...]) -> tuple[str, ...]:
+    """The flat info keys: the robot's ``robot_keys``, then ``swarm_<metric>`` for each of
+    :data:`swarm_env.kernel.WORLD_COLUMNS`."""
+    from .kernel import WORLD_COLUMNS
+
+    return tuple(robot_keys) + tuple(f"swarm_{k}" for k in WORLD_COLUMNS)
 
 _NUMERIC = frozenset(np.dtype(t) for t in ("float16", "float32", "float64", "int8", "int16", "int32", "int64",
                                            "uint8", "uint16", "uint32", "uint64"))
@@ -93,11 +105,14 @@ class SwarmParallelEnv(ParallelEnv):
         self.world = BatchedSwarm(self.task, 1)
         from .kernel import WORLD_COLUMNS
 
-        self._world_keys = WORLD_COLUMNS
-        # a robot's info dict from its row of values and the shared swarm dict, as one dict
+        #: the keys of every agent's info dict, the same at reset and at every step: the
+        #: robot's own quantities, then the swarm's running metrics prefixed ``swarm_``
+        self.info_keys: tuple[str, ...] = info_keys(self.world.info_keys)
+        # a robot's flat info dict from its row of values and the swarm's values, as one dict
         # display (twice as fast as dict(zip(...)) on this hot path)
-        body = ", ".join(f"{k!r}: row[{c}]" for c, k in enumerate(self.world.info_keys))
-        self._robot_info = eval(f"lambda row, swarm: {{{body}, 'swarm': swarm}}", {})  # noqa: S307
+        body = ", ".join([f"{k!r}: row[{c}]" for c, k in enumerate(self.world.info_keys)]
+                         + [f"{'swarm_' + k!r}: swarm[{c}]" for c, k in enumerate(WORLD_COLUMNS)])
+        self._robot_info = eval(f"lambda row, swarm: {{{body}}}", {})  # noqa: S307
         self.layout = self.world.layout
         n = self.task.config.n
         self.possible_agents = [f"robot_{i}" for i in range(n)]
@@ -225,14 +240,14 @@ class SwarmParallelEnv(ParallelEnv):
     def _obs_dict(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         return dict(zip(self.possible_agents, obs, strict=True))
 
-    def _info_dict(self) -> dict[str, dict[str, Any]]:
-        # NaN (not converged yet, no edges) and inf (no robot within reach) are reported as
-        # None: comparable by PettingZoo's seed test and JSON-ready
+    def _info_dict(self) -> dict[str, dict[str, float]]:
+        # flat and numeric, the same keys at reset and at every step; an undefined metric
+        # (NaN: not converged yet, no edges; inf: no robot within reach) is UNDEFINED = -1.0
         w = self.world
-        world = dict(zip(self._world_keys, w.out.world[0].tolist(), strict=True))
-        for k, v in world.items():
+        world = w.out.world[0].tolist()
+        for c, v in enumerate(world):
             if not math.isfinite(v):
-                world[k] = None
+                world[c] = UNDEFINED
         # one tolist() for all robots and quantities, then one dict display per robot
         make = self._robot_info
         return {a: make(row, world) for a, row in

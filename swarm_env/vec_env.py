@@ -17,6 +17,7 @@ gets a dict of its own. Needs the ``train`` extra (stable-baselines3).
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from collections.abc import Sequence
@@ -29,6 +30,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from .batched import BatchedSwarm
 from .config import TaskParams, make_task
+from .parallel import UNDEFINED
 
 __all__ = ["SwarmVecEnv"]
 
@@ -169,9 +171,11 @@ class SwarmVecEnv(VecEnv):
                 infos[k]["episode"] = {"r": float(self._returns[k]), "l": length, "t": elapsed}
             world = self.last_world_info
             for w in range(self.n_worlds):
-                summary = {key: float(v[w]) for key, v in world.items()}
+                # flat, as the ParallelEnv's infos: swarm_<metric>, UNDEFINED where undefined
+                summary = {f"swarm_{key}": (float(v[w]) if math.isfinite(v[w]) else UNDEFINED)
+                           for key, v in world.items()}
                 for i in range(self.n_robots):
-                    infos[w * self.n_robots + i]["swarm"] = summary
+                    infos[w * self.n_robots + i].update(summary)
             obs = self.reset()
         return obs, rewards, dones, infos
 

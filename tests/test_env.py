@@ -1,5 +1,6 @@
 """The PettingZoo ParallelEnv: API checkers, determinism, equivalence, bad input, rendering."""
 
+import math
 import sys
 
 import numpy as np
@@ -89,7 +90,7 @@ def test_long_seeded_random_rollout_is_bit_identical():
     np.testing.assert_array_equal(r1, r2)
     np.testing.assert_array_equal(s1, s2)
     assert i1 == i2
-    assert i1["robot_0"]["swarm"]["clipped_actions"] > 0  # the ±1.2 actions were clipped and counted
+    assert i1["robot_0"]["swarm_clipped_actions"] > 0  # the ±1.2 actions were clipped and counted
 
 
 def test_reset_seed_none_continues_the_generator():
@@ -126,7 +127,7 @@ def test_reference_policy_rollout_equals_the_simulator(scenario):
     assert max(dev[:exact]) < 1e-6
     assert max(dev) < 2e-3
     m = trajectory_metrics(traj)
-    sw = info["robot_0"]["swarm"]
+    sw = swarm_of(info["robot_0"])
     rel = 1e-6 if scenario == "formation" else 1e-3
     for key in ["edge_error_mean", "edge_fraction_within_10pct", "neighbours_mean", "isolated_robots",
                 "tracking_rmse_speed", "tracking_rmse_angle", "effort", "radius_of_gyration", "min_distance"]:
@@ -251,7 +252,7 @@ def test_out_of_range_actions_are_clipped_and_counted():
     act["robot_1"] = np.array([5.0, 0.0])
     _, _, _, _, info = e.step(act)
     assert info["robot_1"]["action_clipped"] and not info["robot_0"]["action_clipped"]
-    assert info["robot_0"]["swarm"]["clipped_actions"] == 1
+    assert info["robot_0"]["swarm_clipped_actions"] == 1
 
 
 @pytest.mark.parametrize(
@@ -346,15 +347,43 @@ def test_randomisation_ranges_are_checked_at_every_corner(rand):
         se.parallel_env(randomize=rand).reset(seed=0)
 
 
-def test_infos_are_json_ready():
+def swarm_of(info: dict) -> dict:
+    """The swarm metrics of one agent's flat info dict, undefined ones as None."""
+    return {k[len("swarm_"):]: (None if v == se.UNDEFINED else v) for k, v in info.items()
+            if k.startswith("swarm_")}
+
+
+def test_infos_are_flat_numeric_with_the_same_keys_at_reset_and_step():
     import json
 
     e = small(n_robots=2, init_radius=3.0)
-    e.reset(seed=0, options={"positions": np.array([[0.0, 0.0], [30.0, 0.0]])})
+    _, info0 = e.reset(seed=0, options={"positions": np.array([[0.0, 0.0], [30.0, 0.0]])})
     _, _, _, _, info = e.step({a: np.zeros(2) for a in e.agents})
-    sw = info["robot_0"]["swarm"]
+    for infos in (info0, info):
+        assert set(infos) == set(e.possible_agents)
+        for d in infos.values():
+            assert tuple(d) == e.info_keys  # the same keys, in the same order, for every agent
+            assert all(type(v) is float and math.isfinite(v) for v in d.values())
+    sw = swarm_of(info["robot_0"])
     assert sw["min_distance"] is None and sw["edge_error_mean"] is None  # nobody within reach
+    assert info["robot_0"]["swarm_min_distance"] == -1.0
     json.dumps(info, allow_nan=False)
+    # a swarm in reach: the same metrics are defined and non-negative, so -1 is unambiguous
+    e.reset(seed=0, options={"positions": np.array([[0.0, 0.0], [1.0, 0.0]])})
+    _, _, _, _, info = e.step({a: np.zeros(2) for a in e.agents})
+    assert info["robot_0"]["swarm_min_distance"] == pytest.approx(1.0, abs=1e-3)
+    assert info["robot_0"]["swarm_edge_error_mean"] >= 0.0
+
+
+def test_swarm_metrics_are_non_negative_or_undefined_in_a_random_run():
+    e = small(n_robots=6)
+    e.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        _, _, _, _, info = e.step({a: rng.uniform(-1, 1, 2) for a in e.agents})
+        for k, v in info["robot_0"].items():
+            if k.startswith("swarm_"):
+                assert v >= 0.0 or v == se.UNDEFINED, (k, v)
 
 
 def test_rewards_follow_their_documented_terms():

@@ -76,11 +76,12 @@ def test_wrong_layout_or_action_level_is_refused(trained):
 
 @pytest.mark.slow
 def test_resume_continues_training(trained, tmp_path):
-    rc = training.main(["--resume", str(trained / "model.zip"), "--timesteps", "1000", "--n-worlds", "2",
-                        "--out", str(tmp_path)])
+    before = json.loads((trained / "config.json").read_text())["timesteps_done"]
+    rc = training.main(["--resume", str(trained / "model.zip"), "--timesteps", str(before + 1000),
+                        "--n-worlds", "2", "--out", str(tmp_path)])
     assert rc == 0
     cfg = json.loads((tmp_path / "config.json").read_text())
-    assert cfg["timesteps_done"] > json.loads((trained / "config.json").read_text())["timesteps_done"]
+    assert before + 1000 <= cfg["timesteps_done"] < before + 1000 + 2 * 5 * 2048
 
 
 def test_train_help_explains_every_flag(capsys):
@@ -96,7 +97,7 @@ def test_shipped_configs_load_for_both_algorithms_and_levels():
     for algo in ["ppo", "sac"]:
         for level in ["torque", "velocity"]:
             cfg = training.load_config(algo, level)
-            kw = training.algo_kwargs(cfg)
+            kw = training.algo_kwargs(cfg, algo)
             assert isinstance(kw.get("policy_kwargs", {}), dict)
             assert cfg["n_timesteps"] > 0
     with pytest.raises(ValueError, match="section"):

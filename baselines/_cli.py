@@ -1,0 +1,54 @@
+"""What the command lines share: argument types that refuse bad numbers, and one clear line
+instead of a traceback for the errors a user can fix."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Callable
+
+__all__ = ["UsageError", "positive_int", "positive_float", "non_negative_float", "report_errors"]
+
+
+class UsageError(Exception):
+    """A mistake in the command line or in a file it names; reported as one line."""
+
+
+def _number(text: str, cast: Callable[[str], float | int], what: str, ok: Callable[[float], bool]):
+    try:
+        value = cast(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+    if not (math.isfinite(value) and ok(value)):
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An integer ≥ 1 (``--n-worlds 0`` is refused, not replaced by a default)."""
+    return _number(text, int, "an integer >= 1", lambda v: v >= 1)
+
+
+def _float_or_int(text: str) -> float:
+    return float(text)
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0 (``nan``, ``inf``, ``0`` and negatives are refused)."""
+    return _number(text, _float_or_int, "a finite number > 0", lambda v: v > 0)
+
+
+def non_negative_float(text: str) -> float:
+    """A finite number ≥ 0."""
+    return _number(text, _float_or_int, "a finite number >= 0", lambda v: v >= 0)
+
+
+def report_errors(prog: str, fn: Callable[[], int], errors: tuple[type[BaseException], ...] = ()) -> int:
+    """Run ``fn``; a :class:`UsageError`, ``FileNotFoundError`` or one of ``errors`` becomes
+    ``prog: error: <message>`` on stderr and exit status 2."""
+    try:
+        return fn()
+    except (UsageError, FileNotFoundError, *errors) as exc:
+        sys.stderr.write(f"{prog}: error: {exc}\n")
+        return 2
