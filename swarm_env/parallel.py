@@ -103,16 +103,15 @@ class SwarmParallelEnv(ParallelEnv):
         self.render_mode = render_mode
         self.options = dict(options)
         self.world = BatchedSwarm(self.task, 1)
-        from .kernel import WORLD_COLUMNS
 
         #: the keys of every agent's info dict, the same at reset and at every step: the
         #: robot's own quantities, then the swarm's running metrics prefixed ``swarm_``
         self.info_keys: tuple[str, ...] = info_keys(self.world.info_keys)
-        # a robot's flat info dict from its row of values and the swarm's values, as one dict
-        # display (twice as fast as dict(zip(...)) on this hot path)
-        body = ", ".join([f"{k!r}: row[{c}]" for c, k in enumerate(self.world.info_keys)]
-                         + [f"{'swarm_' + k!r}: swarm[{c}]" for c, k in enumerate(WORLD_COLUMNS)])
-        self._robot_info = eval(f"lambda row, swarm: {{{body}}}", {})  # noqa: S307
+        # a robot's own part of its info dict as one dict display (twice as fast as
+        # dict(zip(...)) on this hot path); the swarm's part is added by one update
+        body = ", ".join(f"{k!r}: row[{c}]" for c, k in enumerate(self.world.info_keys))
+        self._robot_info = eval(f"lambda row: {{{body}}}", {})  # noqa: S307
+        self._swarm_keys = self.info_keys[len(self.world.info_keys):]
         self.layout = self.world.layout
         n = self.task.config.n
         self.possible_agents = [f"robot_{i}" for i in range(n)]
@@ -248,10 +247,15 @@ class SwarmParallelEnv(ParallelEnv):
         for c, v in enumerate(world):
             if not math.isfinite(v):
                 world[c] = UNDEFINED
-        # one tolist() for all robots and quantities, then one dict display per robot
+        swarm = dict(zip(self._swarm_keys, world, strict=True))
+        # one tolist() for all robots and quantities, then one dict display and update per robot
         make = self._robot_info
-        return {a: make(row, world) for a, row in
-                zip(self.possible_agents, w.out.robot[0, :, :w.info_width].tolist(), strict=True)}
+        infos = {}
+        for a, row in zip(self.possible_agents, w.out.robot[0, :, :w.info_width].tolist(), strict=True):
+            d = make(row)
+            d.update(swarm)
+            infos[a] = d
+        return infos
 
     def _get_renderer(self):
         if self._renderer is None:
