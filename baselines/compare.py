@@ -29,7 +29,7 @@ from swarm_env.config import make_task
 from ._cli import positive_float, positive_int, report_errors
 from ._progress import Progress
 from .evaluation import EvalResult, evaluate
-from .reference import ReferencePolicy
+from .reference import ANALYTIC, analytic_policy
 from .training import DefaultsHelp
 
 # the randomised condition of the training issue
@@ -93,11 +93,17 @@ def resolve_options(args: argparse.Namespace, metas: list[dict[str, Any]]) -> di
 
 
 def load_policies(specs: list[str], task) -> list[tuple[str, Any]]:
+    """``(name, policy)`` for each spec: a name of :data:`baselines.reference.ANALYTIC` or a
+    path to a trained model (``model.zip``, a run directory, an RLlib checkpoint)."""
     out = []
     for spec in specs:
-        if spec == "reference":
-            stage = "PD" if task.action_level == "torque" else "DPD"
-            out.append((f"reference (paper's {stage})", ReferencePolicy(task)))
+        if spec in ANALYTIC:
+            pol = analytic_policy(spec, task)
+            if spec == "reference":
+                stage = "PD" if task.action_level == "torque" else "DPD"
+                out.append((f"reference (paper's {stage})", pol))
+            else:
+                out.append((spec, pol))
         else:
             from .policies import load_policy
 
@@ -181,7 +187,10 @@ def build_parser() -> argparse.ArgumentParser:
                                  description="Evaluate policies on the same seeded swarms and compare them.",
                                  formatter_class=DefaultsHelp)
     ap.add_argument("--policies", nargs="+", default=["reference"],
-                    help="'reference' and/or paths to model.zip files written by train.py")
+                    help="analytic policies (reference: the paper's controller; pd_ff: its PD with "
+                         "desired-speed feed-forward; computed_torque: inverse dynamics of eq. (26) plus PD; "
+                         "zero: do nothing) and/or trained models: a model.zip, a run directory or an RLlib "
+                         "checkpoint written by train.py")
     ap.add_argument("--seeds", type=positive_int, default=8,
                     help="number of seeded swarms K (seeds first-seed .. first-seed + K - 1)")
     ap.add_argument("--first-seed", type=int, default=1000,
@@ -215,7 +224,7 @@ def _compare(args: argparse.Namespace, argv: list[str] | None) -> int:
         require_matplotlib()
     metas = []
     for spec in args.policies:
-        if spec != "reference":
+        if spec not in ANALYTIC:
             from .policies import load_policy
 
             metas.append(load_policy(spec).meta)

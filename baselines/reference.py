@@ -19,7 +19,11 @@ from swarm_env import controllers as ctl
 from swarm_env.config import TaskParams
 from swarm_env.observation import ObsLayout
 
-__all__ = ["ReferencePolicy", "reference_policy"]
+__all__ = ["ANALYTIC", "ReferencePolicy", "TrackerPolicy", "ZeroPolicy", "analytic_policy",
+           "reference_policy"]
+
+#: the analytic policies by name, as ``baselines.compare --policies`` takes them
+ANALYTIC = ("reference", "pd_ff", "computed_torque", "zero")
 
 
 class ReferencePolicy:
@@ -28,6 +32,8 @@ class ReferencePolicy:
     Args:
         task: the task (action level, gains, limits) the observations come from.
     """
+
+    name = "reference"
 
     def __init__(self, task: TaskParams):
         self.task = task
@@ -76,6 +82,66 @@ class ReferencePolicy:
     ) -> tuple[np.ndarray, None]:
         """stable-baselines3's protocol: ``(actions, None)`` for a batch of observations."""
         return self.act(observation), None
+
+
+class TrackerPolicy(ReferencePolicy):
+    """A stronger stage 2 than the paper's PD, behind the same interface (torque level).
+
+    ``"pd_ff"``: the paper's gains with desired-speed feed-forward,
+    ``u = k_P e_t + k_D (q̇_d − q̇)`` (:func:`swarm_env.controllers.pd_ff`).
+    ``"computed_torque"``: inverse dynamics of eq. (26) with the nominal robot's
+    coefficients plus that PD per unit inertia (:func:`swarm_env.controllers.computed_torque`).
+    """
+
+    def __init__(self, task: TaskParams, kind: str = "pd_ff"):
+        if kind not in ("pd_ff", "computed_torque"):
+            raise ValueError(f"kind = {kind!r}; allowed 'pd_ff', 'computed_torque'")
+        if task.action_level != "torque":
+            raise ValueError(f"{kind} is a tracking stage: it acts at action_level 'torque', "
+                             f"not {task.action_level!r}")
+        super().__init__(task)
+        self.name = kind
+        self.inverse = kind == "computed_torque"
+        cfg = task.config
+        self.coef = cfg.robot.coefficients()  # nominal: not a randomised robot's true ones
+        self.eps_f = float(self.coef.eps_f)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs)
+        L = self.layout
+        if obs.shape[-1] != L.size:
+            raise ValueError(f"observation has {obs.shape[-1]} entries; this policy's layout has {L.size}")
+        flat = np.ascontiguousarray(obs.reshape(-1, L.size), dtype=np.float32)
+        c = self.coef
+        a = ctl.policy_tracker(flat, L.start("e_t"), float(L.scales["e_t"]), L.start("q_dot"),
+                               float(L.scales["q_dot"]), L.start("q_dot_d"), float(L.scales["q_dot_d"]),
+                               self.pd.k_p, self.pd.k_d, self.inverse, float(c.m11), float(c.m12),
+                               float(c.a4), float(c.b), float(c.f), self.eps_f, self.u_max)
+        return a.reshape(obs.shape[:-1] + (2,))
+
+
+class ZeroPolicy(ReferencePolicy):
+    """The do-nothing floor: zero voltage (torque level) or a zero command (velocity level)."""
+
+    name = "zero"
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs)
+        if obs.shape[-1] != self.layout.size:
+            raise ValueError(f"observation has {obs.shape[-1]} entries; this policy's layout has "
+                             f"{self.layout.size}")
+        return np.zeros(obs.shape[:-1] + (2,), dtype=np.float32)
+
+
+def analytic_policy(name: str, task: TaskParams) -> ReferencePolicy:
+    """The analytic policy ``name`` (one of :data:`ANALYTIC`) for ``task``."""
+    if name == "reference":
+        return ReferencePolicy(task)
+    if name in ("pd_ff", "computed_torque"):
+        return TrackerPolicy(task, name)
+    if name == "zero":
+        return ZeroPolicy(task)
+    raise ValueError(f"policy {name!r}; analytic policies: {list(ANALYTIC)}")
 
 
 def reference_policy(env: Any) -> ReferencePolicy:

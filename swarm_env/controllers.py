@@ -28,13 +28,14 @@ import math
 import numpy as np
 
 from ._jit import jit
-from .dynamics import C_M11, C_M12, energy, wheel_speeds, wrap
+from .dynamics import C_M11, C_M12, coriolis, energy, tanh, wheel_speeds, wrap
 from .params import Coefficients, DPDParams, PDParams
 
 __all__ = [
     "polar", "dpd", "shape", "advance", "pd", "lyapunov",
     "polar_error", "dpd_command", "shape_command", "advance_desired", "pd_torque",
     "beta_dot_max", "lyapunov_dpd", "lyapunov_pd", "policy_torque", "policy_velocity",
+    "pd_ff", "computed_torque", "policy_tracker",
 ]
 
 
@@ -110,6 +111,31 @@ def pd(e1, e2, w1, w2, k_p, k_d):
 
 
 @jit
+def pd_ff(e1, e2, w1, w2, wd1, wd2, k_p, k_d):
+    """Eq. (27) with desired-speed feed-forward: ``u = k_P e_t + k_D (q̇_d − q̇)`` [N·m]
+    (the paper's PD damps ``q̇`` itself, so it lags a moving ``q_d``)."""
+    return k_p * e1 + k_d * (wd1 - w1), k_p * e2 + k_d * (wd2 - w2)
+
+
+@jit
+def computed_torque(e1, e2, w1, w2, wd1, wd2, k_p, k_d, m11, m12, a4, b, f, eps_f):
+    """Inverse dynamics of eq. (26) plus PD on the errors [N·m]:
+
+        u = [M+J] r + C(q̇) q̇ + B q̇ + F(q̇),   r = (k_P e_t + k_D (q̇_d − q̇)) / m11
+
+    with the nominal coefficients. The gains are those of :func:`pd_ff` divided by the
+    wheel's inertia ``m11`` (the same closed-loop stiffness per unit inertia); ``q̈_d`` is
+    taken as 0, because the command ramp bounds it and the observation does not hold it.
+    """
+    r1 = (k_p * e1 + k_d * (wd1 - w1)) / m11
+    r2 = (k_p * e2 + k_d * (wd2 - w2)) / m11
+    c = coriolis(w1, w2, a4)
+    u1 = m11 * r1 + m12 * r2 + c * w2 + b * w1 + f * tanh(w1 / eps_f)
+    u2 = m12 * r1 + m11 * r2 - c * w1 + b * w2 + f * tanh(w2 / eps_f)
+    return u1, u2
+
+
+@jit
 def lyapunov(e_delta, psi):
     """Eq. (9): ``V = ½ e_δ² + ½ ψ²``."""
     return 0.5 * e_delta * e_delta + 0.5 * psi * psi
@@ -129,6 +155,31 @@ def policy_torque(obs, o_et, s_et, o_w, s_w, k_p, k_d, u_max):
         w1 = np.float64(obs[k, o_w]) * s_w
         w2 = np.float64(obs[k, o_w + 1]) * s_w
         u1, u2 = pd(e1, e2, w1, w2, k_p, k_d)
+        out[k, 0] = _clip(u1 / u_max, -1.0, 1.0)
+        out[k, 1] = _clip(u2 / u_max, -1.0, 1.0)
+    return out
+
+
+@jit
+def policy_tracker(obs, o_et, s_et, o_w, s_w, o_wd, s_wd, k_p, k_d, inverse, m11, m12, a4, b, f, eps_f,
+                   u_max):
+    """A stronger tracker than eq. (27) on observations ``(M, D)``: normalised voltages.
+
+    ``inverse`` False: :func:`pd_ff`; True: :func:`computed_torque` with the coefficients
+    given (the nominal robot's: the policy does not know a randomised robot's).
+    """
+    out = np.empty((obs.shape[0], 2), dtype=np.float32)
+    for k in range(obs.shape[0]):
+        e1 = np.float64(obs[k, o_et]) * s_et
+        e2 = np.float64(obs[k, o_et + 1]) * s_et
+        w1 = np.float64(obs[k, o_w]) * s_w
+        w2 = np.float64(obs[k, o_w + 1]) * s_w
+        wd1 = np.float64(obs[k, o_wd]) * s_wd
+        wd2 = np.float64(obs[k, o_wd + 1]) * s_wd
+        if inverse:
+            u1, u2 = computed_torque(e1, e2, w1, w2, wd1, wd2, k_p, k_d, m11, m12, a4, b, f, eps_f)
+        else:
+            u1, u2 = pd_ff(e1, e2, w1, w2, wd1, wd2, k_p, k_d)
         out[k, 0] = _clip(u1 / u_max, -1.0, 1.0)
         out[k, 1] = _clip(u2 / u_max, -1.0, 1.0)
     return out

@@ -135,3 +135,47 @@ def test_three_robots_settle_as_an_equilateral_triangle():
     tr = _run_small([[0.0, 0.0], [0.5, 0.1], [0.2, 0.6]], [0.0, 2.0, -2.0], 30.0)
     d = pair_distances(tr.pos[-1])
     np.testing.assert_allclose(d, 1.5, atol=0.05)
+
+
+# ------------------------------------------------------- stronger analytic trackers (issue 10)
+def test_pd_ff_is_the_pd_with_desired_speed_feed_forward():
+    from swarm_env.controllers import pd, pd_ff
+
+    e1, e2, w1, w2, wd1, wd2, kp, kd = 0.3, -0.2, 5.0, -4.0, 7.0, -1.0, 3.0, 0.2
+    u = pd_ff(e1, e2, w1, w2, wd1, wd2, kp, kd)
+    assert u == pytest.approx((kp * e1 + kd * (wd1 - w1), kp * e2 + kd * (wd2 - w2)))
+    assert pd_ff(e1, e2, w1, w2, 0.0, 0.0, kp, kd) == pytest.approx(pd(e1, e2, w1, w2, kp, kd))
+
+
+def test_computed_torque_inverts_eq_26():
+    """Applied to the nominal robot, the computed torque produces exactly the commanded
+    acceleration ``(k_P e_t + k_D (q̇_d − q̇)) / m11`` (eq. 26 solved forward)."""
+    from swarm_env.controllers import computed_torque
+    from swarm_env.dynamics import wheel_acceleration
+
+    c = se.RobotParams().coefficients()
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        e = rng.normal(size=2)
+        w = rng.uniform(-30, 30, size=2)
+        wd = rng.uniform(-30, 30, size=2)
+        u = computed_torque(e[0], e[1], w[0], w[1], wd[0], wd[1], 3.0, 0.2, float(c.m11), float(c.m12),
+                            float(c.a4), float(c.b), float(c.f), float(c.eps_f))
+        acc = wheel_acceleration(w, np.array(u), c)
+        np.testing.assert_allclose(acc, (3.0 * e + 0.2 * (wd - w)) / float(c.m11), rtol=1e-9, atol=1e-9)
+
+
+def test_stronger_trackers_track_better_and_zero_does_nothing():
+    from baselines.evaluation import evaluate
+    from baselines.reference import ANALYTIC, analytic_policy
+
+    task = se.make_task(n_robots=7, init_radius=1.0, episode_seconds=3.0)
+    rmse = {n: float(np.mean(evaluate(analytic_policy(n, task), task, [5, 6]).metrics["tracking_rmse_speed"]))
+            for n in ANALYTIC}
+    assert rmse["computed_torque"] < rmse["pd_ff"] < rmse["reference"] < rmse["zero"]
+    obs = np.ones((4, analytic_policy("zero", task).layout.size), np.float32)
+    assert not analytic_policy("zero", task).predict(obs)[0].any()
+    with pytest.raises(ValueError, match="action_level 'torque'"):
+        analytic_policy("pd_ff", se.make_task(action_level="velocity"))
+    with pytest.raises(ValueError, match="analytic policies"):
+        analytic_policy("pid", task)
