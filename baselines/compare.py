@@ -36,23 +36,46 @@ from .training import DefaultsHelp
 RANDOMIZED = {"randomize": {"mass": 0.3, "friction": [0.5, 2.0], "motor": 0.2},
               "range_noise": 0.01, "bearing_noise": 0.01}
 
-# metrics shown in the table, in order, with their direction (lower is better: -1)
-TABLE = [
+# metrics shown in the table, in order, with their direction (lower is better: -1): first
+# the outcomes a swarm user cares about (lattice, settling, safety, slip, effort), then the
+# diagnostics (tracking errors: the torque-level reward is built from them)
+OUTCOMES = [
+    ("edge_fraction_within_10pct", "edges within 10 % of δ", 1),
+    ("edge_error_mean", "edge error \\|l−δ\\|/δ", -1),
+    ("convergence_time", "time to settle [s]", -1),
+    ("collisions", "collisions (contact onsets)", -1),
+    ("contact_time", "time in contact [pair·s]", -1),
+    ("overlap_max", "deepest overlap [m]", -1),
+    ("slip_fraction", "wheel-time slipping", -1),
+    ("effort", "effort ∫\\|u\\|²dt [N²m²s]", -1),
+]
+DIAGNOSTICS = [
     ("tracking_rmse_speed", "tracking RMSE q̇ [rad/s]", -1),
     ("tracking_rmse_angle", "tracking RMSE e_t [rad]", -1),
-    ("effort", "effort ∫|u|²dt [N²m²s]", -1),
     ("clipped_fraction", "voltage-clipped fraction", -1),
-    ("edge_error_mean", "edge error \\|l−δ\\|/δ", -1),
-    ("edge_fraction_within_10pct", "edges within 10 %", 1),
-    ("neighbours_mean", "neighbours / robot", 0),
-    ("convergence_time", "convergence time [s]", -1),
     ("e_delta_final_mean", "final mean e_δ [m]", -1),
     ("lyapunov_final_mean", "final mean V (9)", -1),
+    ("neighbours_mean", "neighbours / robot", 0),
     ("min_distance", "min distance [m]", 1),
-    ("collisions", "collisions", -1),
     ("radius_of_gyration", "radius of gyration [m]", 0),
     ("nearest_neighbour_mean", "mean nearest neighbour [m]", 0),
 ]
+TABLE = OUTCOMES + DIAGNOSTICS
+#: metrics that are fractions, drawn on [0, 1]
+FRACTIONS = ("edge_fraction_within_10pct", "slip_fraction", "clipped_fraction")
+
+
+def json_ready(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by ``None`` (JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {k: json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
 
 
 def ci95(values: list[float]) -> tuple[float, float, int]:
@@ -114,18 +137,21 @@ def load_policies(specs: list[str], task) -> list[tuple[str, Any]]:
 
 def write_table(results: dict[str, EvalResult], path: Path, header: list[str]) -> str:
     names = list(results)
-    lines = header + ["", "| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-    for key, label, _ in TABLE:
-        cells = []
-        for n in names:
-            m, h, k = ci95(results[n].metrics.get(key, []))
-            if k == 0:
-                cells.append("—")
-            elif math.isnan(h):
-                cells.append(f"{m:.4g} (n={k})")
-            else:
-                cells.append(f"{m:.4g} ± {h:.2g}" + ("" if k == len(results[n].seeds) else f" (n={k})"))
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    lines = list(header)
+    for title, rows in (("Outcomes", OUTCOMES), ("Diagnostics", DIAGNOSTICS)):
+        lines += ["", f"**{title}**", "", "| metric | " + " | ".join(names) + " |",
+                  "|---|" + "---|" * len(names)]
+        for key, label, _ in rows:
+            cells = []
+            for n in names:
+                m, h, k = ci95(results[n].metrics.get(key, []))
+                if k == 0:
+                    cells.append("—")
+                elif math.isnan(h):
+                    cells.append(f"{m:.4g} (n={k})")
+                else:
+                    cells.append(f"{m:.4g} ± {h:.2g}" + ("" if k == len(results[n].seeds) else f" (n={k})"))
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
     text = "\n".join(lines) + "\n"
     path.write_text(text)
     return text
@@ -137,20 +163,33 @@ def figures(results: dict[str, EvalResult], out: Path) -> list[Path]:
     plt = require_matplotlib()
     names = list(results)
     paths = []
-    # metric bars
-    keys = [k for k, _, _ in TABLE if k in results[names[0]].metrics][:8]
-    fig, axs = plt.subplots(2, 4, figsize=(14, 6))
-    for ax, key in zip(axs.flat, keys, strict=False):
-        stats = [ci95(results[n].metrics[key]) for n in names]
-        err = [0 if math.isnan(s[1]) else s[1] for s in stats]
-        ax.bar(range(len(names)), [s[0] for s in stats], yerr=err,
-               color=[f"C{i}" for i in range(len(names))], capsize=4)
-        ax.set_xticks(range(len(names)), [n[:18] for n in names], rotation=20, fontsize=8)
-        ax.set_title(dict((k, lab) for k, lab, _ in TABLE)[key].replace("\\", ""), fontsize=9)
+    # metric bars: the outcomes
+    labels = dict((k, lab.replace("\\", "")) for k, lab, _ in TABLE)
+    fig, axs = plt.subplots(2, 4, figsize=(15, 7))
+    for ax, (key, _, _) in zip(axs.flat, OUTCOMES, strict=True):
+        stats = [ci95(results[n].metrics.get(key, [])) for n in names]
+        ax.set_title(labels[key], fontsize=9)
+        ax.set_xticks(range(len(names)), [n[:22] for n in names], rotation=25, ha="right", fontsize=8)
+        if all(k == 0 for _, _, k in stats):
+            ax.text(0.5, 0.5, "undefined on every seed\n(e.g. never settled)", transform=ax.transAxes,
+                    ha="center", va="center", fontsize=9, color="0.4")
+            continue
+        means = [0.0 if k == 0 else m for m, _, k in stats]
+        err = [0.0 if (k == 0 or math.isnan(h)) else h for _, h, k in stats]
+        # every outcome is non-negative, and a fraction's interval never leaves [0, 1]
+        lo = [min(e, m) for m, e in zip(means, err, strict=True)]
+        hi = [min(e, 1.0 - m) for m, e in zip(means, err, strict=True)] if key in FRACTIONS else err
+        err = [lo, hi]
+        if key in FRACTIONS:
+            ax.set_ylim(0.0, 1.0)
+        ax.bar(range(len(names)), means, yerr=err, color=[f"C{i}" for i in range(len(names))], capsize=4)
+        for i, (_, _, k) in enumerate(stats):
+            if k < len(results[names[i]].seeds):
+                ax.text(i, 0.0, f"n={k}", ha="center", va="bottom", fontsize=7)
         ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     paths.append(out / "metrics.png")
-    fig.savefig(paths[-1], dpi=110)
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
     plt.close(fig)
     # tracking error time series, seed 0, mean over robots and wheels
     fig, axs = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
@@ -169,7 +208,7 @@ def figures(results: dict[str, EvalResult], out: Path) -> list[Path]:
     axs[0].set_title(f"tracking error over the swarm, seed {results[names[0]].seeds[0]}")
     fig.tight_layout()
     paths.append(out / "tracking_error.png")
-    fig.savefig(paths[-1], dpi=110)
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
     plt.close(fig)
     # final formations side by side
     fig, axs = plt.subplots(1, len(names), figsize=(5.2 * len(names), 5.2), squeeze=False)
@@ -177,7 +216,7 @@ def figures(results: dict[str, EvalResult], out: Path) -> list[Path]:
         plot_swarm(results[n].trajectories[0], ax, title=n)
     fig.tight_layout()
     paths.append(out / "formations.png")
-    fig.savefig(paths[-1], dpi=100)
+    fig.savefig(paths[-1], dpi=100, bbox_inches="tight")
     plt.close(fig)
     return paths
 
@@ -208,6 +247,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--episode-seconds", type=positive_float, default=None, help="episode length [s]")
     ap.add_argument("--scenario", default=None, choices=["formation", "aggregation"], help="scenario")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
+    ap.add_argument("--torch-threads", type=positive_int, default=1,
+                    help="torch threads for the learned policies' inference (small batches: more "
+                         "threads are slower; on a 2-core machine 2 threads made a comparison 8x slower)")
     return ap
 
 
@@ -222,12 +264,21 @@ def _compare(args: argparse.Namespace, argv: list[str] | None) -> int:
         from swarm_env.plotting import require_matplotlib
 
         require_matplotlib()
+    try:
+        import torch
+
+        torch.set_num_threads(args.torch_threads)
+    except ImportError:  # analytic policies only
+        pass
     metas = []
     for spec in args.policies:
         if spec not in ANALYTIC:
             from .policies import load_policy
 
-            metas.append(load_policy(spec).meta)
+            try:
+                metas.append(load_policy(spec).meta)
+            except FileNotFoundError as exc:
+                raise FileNotFoundError(f"{exc} (analytic policies: {', '.join(ANALYTIC)})") from None
     options = resolve_options(args, metas)
     task = make_task(**options)
     policies = load_policies(args.policies, task)
@@ -248,7 +299,7 @@ def _compare(args: argparse.Namespace, argv: list[str] | None) -> int:
                                      for k, v in results[n].metrics.items()}}
                      for (n, _), s in zip(policies, args.policies, strict=True)},
     }
-    (args.out / "comparison.json").write_text(json.dumps(summary, indent=1, default=float))
+    (args.out / "comparison.json").write_text(json.dumps(json_ready(summary), indent=1, allow_nan=False))
     header = [
         f"# Comparison on {len(seeds)} seeded swarms (seeds {seeds[0]}–{seeds[-1]})",
         "",
@@ -259,9 +310,11 @@ def _compare(args: argparse.Namespace, argv: list[str] | None) -> int:
         f"Command: `python -m baselines.compare {' '.join(argv if argv is not None else sys.argv[1:])}`",
     ]
     text = write_table(results, args.out / "comparison.md", header)
+    written = [args.out / "comparison.json", args.out / "comparison.md"]
     if not args.no_figures:
-        figures(results, args.out)
+        written += figures(results, args.out)
     print(text)
+    print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
 
