@@ -1,0 +1,201 @@
+"""Tuned gains, the paper's future work: Optuna searches the DPD gains (and optionally the PD's).
+
+    python -m baselines.tune --scenario formation --trials 40 --out results/tune
+    python -m baselines.tune --scenario formation --trials 40 --out results/tune \\
+        --storage postgresql://user@host/db --study-name formation   # several machines, one study
+
+Each trial runs the paper's controller with the trial's gains (``k_DP``, ``k_DD``, ``λ`` of
+eqs. 12-16; with ``--tune-pd`` also ``k_P``, ``k_D`` of eq. 27) on the *training* seeds and
+scores it by :func:`objective_value`: the final edge error plus a settling and a collision
+penalty. The best gains are then evaluated, beside the paper's, on *held-out* seeds that
+the search never saw. Writes into ``--out``: ``study.db`` (the default, embedded SQLite
+storage; pass ``--storage`` to share a study), ``best_gains.json``, ``tuning.md`` (held-out
+metrics of both gain sets) and ``history.png`` (the optimisation history).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm_env.config import make_task
+
+from ._cli import UsageError, positive_float, positive_int, report_errors
+from .compare import OUTCOMES, ci95, json_ready
+from .evaluation import evaluate
+from .reference import ReferencePolicy
+from .training import DefaultsHelp
+
+#: the search space: name -> (section, field, low, high) on a log scale
+SPACE = {
+    "k_dp": ("dpd", "k_dp", 0.2, 10.0),
+    "k_dd": ("dpd", "k_dd", 0.05, 10.0),
+    "lam": ("dpd", "lam", 0.5, 40.0),
+    "k_p": ("pd", "k_p", 0.5, 20.0),
+    "k_d": ("pd", "k_d", 0.02, 2.0),
+}
+SETTLE_WEIGHT = 0.1      # per episode length: a run that never settles costs 0.1
+COLLISION_WEIGHT = 0.02  # per contact onset
+
+
+def objective_value(metrics: dict[str, list[float]], episode_seconds: float) -> float:
+    """The score to minimise, the mean over seeds of
+
+        edge_error_mean + 0.1 · settle / T + 0.02 · collisions
+
+    where ``settle`` is the convergence time (``T`` when the run never settles) and ``T`` the
+    episode length: lattice quality first, then settling and contacts."""
+    err = np.asarray(metrics["edge_error_mean"], dtype=float)
+    settle = np.asarray(metrics["convergence_time"], dtype=float)
+    settle = np.where(np.isfinite(settle), settle, episode_seconds) / episode_seconds
+    coll = np.asarray(metrics["collisions"], dtype=float)
+    err = np.where(np.isfinite(err), err, 1.0)  # no edges at all: as bad as it gets
+    return float(np.mean(err + SETTLE_WEIGHT * settle + COLLISION_WEIGHT * coll))
+
+
+def task_with(options: dict[str, Any], gains: dict[str, float]):
+    """The task of ``options`` with ``gains`` (names of :data:`SPACE`) in their sections."""
+    opts = dict(options)
+    for name, value in gains.items():
+        section, field = SPACE[name][:2]
+        opts[section] = dict(opts.get(section) or {}, **{field: float(value)})
+    return make_task(**opts)
+
+
+def score(options: dict[str, Any], gains: dict[str, float], seeds: list[int]):
+    """``(objective, metrics)`` of the paper's controller with ``gains`` on ``seeds``."""
+    task = task_with(options, gains)
+    res = evaluate(ReferencePolicy(task), task, seeds)
+    return objective_value(res.metrics, task.episode_seconds), res.metrics
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m baselines.tune", formatter_class=DefaultsHelp,
+                                 description="Tune the paper's controller gains with Optuna on training "
+                                             "seeds; report the best on held-out seeds.")
+    ap.add_argument("--scenario", default="formation", choices=["formation", "aggregation"], help="scenario")
+    ap.add_argument("--trials", type=positive_int, default=40, help="trials to run (added to the study)")
+    ap.add_argument("--out", type=Path, required=True, help="output directory")
+    ap.add_argument("--storage", default=None,
+                    help="Optuna storage URL shared by several machines (default: sqlite:///OUT/study.db)")
+    ap.add_argument("--study-name", default=None, help="study name (default: tune_<scenario>)")
+    ap.add_argument("--tune-pd", action="store_true", help="also tune k_P and k_D of the PD (eq. 27)")
+    ap.add_argument("--train-seeds", type=int, nargs="+", default=[0, 1, 2, 3],
+                    help="seeds the objective is measured on")
+    ap.add_argument("--test-seeds", type=int, nargs="+", default=list(range(1000, 1008)),
+                    help="held-out seeds the result is reported on")
+    ap.add_argument("--episode-seconds", type=positive_float, default=30.0, help="episode length [s]")
+    ap.add_argument("--n-robots", type=positive_int, default=None, help="robots (default: the scenario's)")
+    ap.add_argument("--sampler-seed", type=int, default=0, help="seed of Optuna's TPE sampler")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return report_errors("baselines.tune", lambda: _tune(args), (ValueError, ImportError))
+
+
+def _tune(args: argparse.Namespace) -> int:
+    try:
+        import optuna
+    except ImportError:
+        raise ImportError("tuning needs optuna: pip install -e '.[tune]'") from None
+    from swarm_env.plotting import require_matplotlib
+
+    plt = require_matplotlib()
+    if set(args.train_seeds) & set(args.test_seeds):
+        both = sorted(set(args.train_seeds) & set(args.test_seeds))
+        raise UsageError(f"--train-seeds and --test-seeds overlap: {both}")
+    options: dict[str, Any] = {"scenario": args.scenario, "episode_seconds": args.episode_seconds}
+    if args.n_robots is not None:
+        options["n_robots"] = args.n_robots
+    make_task(**options)  # a bad option is refused before anything is written
+    names = ["k_dp", "k_dd", "lam"] + (["k_p", "k_d"] if args.tune_pd else [])
+    args.out.mkdir(parents=True, exist_ok=True)
+    storage = args.storage or f"sqlite:///{(args.out / 'study.db').resolve()}"
+    study = optuna.create_study(study_name=args.study_name or f"tune_{args.scenario}", storage=storage,
+                                load_if_exists=True, direction="minimize",
+                                sampler=optuna.samplers.TPESampler(seed=args.sampler_seed))
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    paper = {n: getattr(getattr(make_task(**options).config, SPACE[n][0]), SPACE[n][1]) for n in names}
+    if not study.trials:  # the paper's gains are the first trial: the search starts from them
+        study.enqueue_trial(paper)
+    t0 = time.time()
+
+    def objective(trial) -> float:
+        gains = {n: trial.suggest_float(n, SPACE[n][2], SPACE[n][3], log=True) for n in names}
+        try:
+            value, metrics = score(options, gains, args.train_seeds)
+        except ValueError as exc:  # gains the config refuses (e.g. a dt too coarse): pruned
+            raise optuna.TrialPruned(str(exc)) from None
+        trial.set_user_attr("edges_within_10pct", float(np.nanmean(metrics["edge_fraction_within_10pct"])))
+        return value
+
+    def progress(study, trial) -> None:
+        best = study.best_value if study.best_trials else math.nan
+        value = "pruned" if trial.value is None else f"{trial.value:.4f}"
+        sys.stderr.write(f"[tune] trial {trial.number + 1} ({len(study.trials)} in the study), "
+                         f"{time.time() - t0:5.0f} s: value {value}, best {best:.4f}\n")
+
+    study.optimize(objective, n_trials=args.trials, callbacks=[progress])
+    best = dict(study.best_params)
+    # the held-out report: the paper's gains and the best ones on seeds the search never saw
+    report = {}
+    for label, gains in (("paper", paper), ("tuned", best)):
+        value, metrics = score(options, gains, args.test_seeds)
+        report[label] = {"gains": gains, "objective": value,
+                         "metrics": {k: dict(zip(("mean", "ci95", "n"), ci95(v), strict=True)) | {"values": v}
+                                     for k, v in metrics.items()}}
+    result = {"scenario": args.scenario, "options": options, "storage": storage, "study": study.study_name,
+              "trials": len(study.trials), "train_seeds": args.train_seeds, "test_seeds": args.test_seeds,
+              "objective": "edge_error_mean + 0.1 settle/T + 0.02 collisions (mean over seeds)",
+              "best_train_objective": study.best_value,
+              "paper_train_objective": score(options, paper, args.train_seeds)[0], "held_out": report}
+    (args.out / "best_gains.json").write_text(json.dumps(json_ready(result), indent=1, allow_nan=False))
+    lines = [f"# Tuned gains, {args.scenario} ({len(study.trials)} trials, Optuna TPE)", "",
+             f"Objective on training seeds {args.train_seeds}: `{result['objective']}`; reported on "
+             f"held-out seeds {args.test_seeds[0]}–{args.test_seeds[-1]}.", "",
+             "| | " + " | ".join(names) + " | held-out objective |", "|---|" + "---|" * (len(names) + 1)]
+    for label in ("paper", "tuned"):
+        g = report[label]["gains"]
+        lines.append(f"| {label} | " + " | ".join(f"{g[n]:.4g}" for n in names)
+                     + f" | {report[label]['objective']:.4f} |")
+    lines += ["", "| held-out metric | paper's gains | tuned gains |", "|---|---|---|"]
+    for key, label, _ in OUTCOMES:
+        cells = []
+        for which in ("paper", "tuned"):
+            m = report[which]["metrics"].get(key)
+            cells.append("—" if m is None or m["n"] == 0 else
+                         f"{m['mean']:.4g}" + ("" if m["ci95"] is None or not math.isfinite(m["ci95"])
+                                               else f" ± {m['ci95']:.2g}")
+                         + ("" if m["n"] == len(args.test_seeds) else f" (n={m['n']})"))
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    (args.out / "tuning.md").write_text("\n".join(lines) + "\n")
+    # the optimisation history
+    values = [t.value for t in study.trials if t.value is not None]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(range(1, len(values) + 1), values, ".", color="C0", label="trial (training seeds)")
+    ax.plot(range(1, len(values) + 1), np.minimum.accumulate(values), "-", color="C1", label="best so far")
+    ax.axhline(result["paper_train_objective"], color="k", ls="--", lw=0.8, label="the paper's gains")
+    ax.set_xlabel("trial")
+    ax.set_ylabel("objective (lower is better)")
+    ax.set_title(f"Optuna TPE, {args.scenario}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(args.out / "history.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    print("\n".join(lines))
+    print(f"wrote {args.out / 'best_gains.json'}, {args.out / 'tuning.md'}, {args.out / 'history.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,44 @@
+"""baselines.tune: the objective, and a tiny Optuna study from start to report."""
+
+import json
+import math
+
+import pytest
+
+from baselines import tune
+
+optuna = pytest.importorskip("optuna")
+
+
+def test_objective_value_is_the_documented_sum():
+    m = {"edge_error_mean": [0.1, 0.3], "convergence_time": [5.0, math.nan], "collisions": [0.0, 2.0]}
+    # seed 0: 0.1 + 0.1 * 5/10; seed 1: 0.3 + 0.1 * 1 (never settled) + 0.02 * 2
+    assert tune.objective_value(m, 10.0) == pytest.approx(((0.1 + 0.05) + (0.3 + 0.1 + 0.04)) / 2)
+
+
+def test_task_with_puts_gains_in_their_sections():
+    t = tune.task_with({"scenario": "formation"}, {"k_dp": 1.5, "lam": 3.0, "k_d": 0.4})
+    assert (t.config.dpd.k_dp, t.config.dpd.lam, t.config.pd.k_d) == (1.5, 3.0, 0.4)
+    assert t.config.dpd.k_dd == 1.3  # untouched
+
+
+@pytest.mark.slow
+def test_a_tiny_study_reports_held_out_and_resumes_from_its_storage(tmp_path):
+    argv = ["--trials", "3", "--out", str(tmp_path), "--episode-seconds", "1.5", "--n-robots", "6",
+            "--train-seeds", "0", "--test-seeds", "100", "101", "--tune-pd"]
+    assert tune.main(argv) == 0
+    res = json.loads((tmp_path / "best_gains.json").read_text())
+    assert (tmp_path / "study.db").exists() and (tmp_path / "history.png").exists()
+    # the paper's gains are the study's first trial, so the best can only be as good or better
+    assert res["best_train_objective"] <= res["paper_train_objective"] + 1e-12
+    assert set(res["held_out"]["tuned"]["gains"]) == {"k_dp", "k_dd", "lam", "k_p", "k_d"}
+    assert len(res["held_out"]["paper"]["metrics"]["edge_error_mean"]["values"]) == 2
+    # a second run adds its trials to the same study (the storage several machines share)
+    assert tune.main(argv) == 0
+    assert json.loads((tmp_path / "best_gains.json").read_text())["trials"] == 6
+    assert "held-out metric" in (tmp_path / "tuning.md").read_text()
+
+
+def test_overlapping_seeds_are_refused(tmp_path, capsys):
+    assert tune.main(["--out", str(tmp_path / "t"), "--train-seeds", "1", "--test-seeds", "1"]) == 2
+    assert "overlap" in capsys.readouterr().err and not (tmp_path / "t").exists()
