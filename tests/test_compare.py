@@ -44,3 +44,33 @@ def test_compare_refuses_bad_numbers_and_names(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "no such model file" in err and "computed_torque" in err
     assert not (tmp_path / "x").exists()
+
+
+def test_claim_correlates_outcomes_with_tracking_error(tmp_path, capsys):
+    from baselines import claim
+
+    def write(cond, rows):
+        d = tmp_path / cond
+        d.mkdir()
+        pols = {}
+        for name, xs, settle, frac in rows:
+            pols[name] = {"metrics": {"tracking_rmse_speed": {"values": xs},
+                                      "convergence_time": {"values": settle},
+                                      "edge_fraction_within_10pct": {"values": frac}}}
+        (d / "comparison.json").write_text(json.dumps({"seeds": [0, 1], "policies": pols}))
+        return d
+
+    # settle time rises with the error (rho = +1), the lattice share falls with it (rho = -1);
+    # a run that never settled (null) is left out of the settle-time test and counted
+    a = write("nominal", [("pd", [1.0, 2.0], [3.0, 4.0], [0.9, 0.8]),
+                          ("ff", [0.5, 0.7], [1.0, 2.0], [0.95, 0.92])])
+    b = write("randomized", [("pd", [3.0, 4.0], [5.0, None], [0.7, 0.6])])
+    pytest.importorskip("matplotlib")
+    assert claim.main(["--inputs", str(a), str(b), "--out", str(tmp_path / "claim.png")]) == 0
+    side = json.loads((tmp_path / "claim.json").read_text())
+    assert side["correlations"]["convergence_time"] == pytest.approx(
+        {"rho": 1.0, "p": 0.0, "points": 5, "undefined": 1}, abs=1e-9)
+    assert side["correlations"]["edge_fraction_within_10pct"]["rho"] == pytest.approx(-1.0)
+    assert (tmp_path / "claim.png").exists()
+    assert claim.main(["--inputs", str(tmp_path / "none"), "--out", str(tmp_path / "c.png")]) == 2
+    assert "no comparison.json" in capsys.readouterr().err
