@@ -10,21 +10,28 @@ renderer from the recorded trajectory), ``formation_swarm.png`` and
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import swarm_env as se
 from swarm_env.plotting import plot_robot_series, plot_swarm, require_matplotlib
-from swarm_env.render import save_video, trajectory_frames
+from swarm_env.render import require_pillow, save_video, trajectory_frames
+
+from .reproduce import OneLineParser, out_arg, seed_arg
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m baselines.figures", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", type=Path, default=Path("docs/figures"), help="output directory")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the initial swarms")
+    ap = OneLineParser(prog="python -m baselines.figures", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=out_arg, default=Path("docs/figures"),
+                    help="output directory (created once the arguments and matplotlib are checked)")
+    ap.add_argument("--seed", type=seed_arg, default=0,
+                    help="seed of the initial swarms, a non-negative integer (default 0)")
     args = ap.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
-    plt = require_matplotlib()
+    try:  # before anything is simulated or written
+        plt = require_matplotlib()
+        require_pillow()
+    except ImportError as exc:
+        ap.fail(str(exc))
+    ap.make_out(args.out)
     formation = se.SwarmConfig.scenario("formation")
     short = se.simulate(formation, 20.0, args.seed)
     save_video(trajectory_frames(short, every=20, size=360, trail=2000), args.out / "formation.gif", fps=10)

@@ -27,11 +27,13 @@ import json
 import math
 import time
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
 import swarm_env as se
 from swarm_env.metrics import trajectory_metrics
+from swarm_env.plotting import require_matplotlib
 
 from ._progress import Progress
 
@@ -88,15 +90,17 @@ def _fmt(v) -> str:
     return str(v)
 
 
+def _nanmean(values) -> float:
+    """The mean of the defined values; nan, without numpy's warning, where none is defined."""
+    v = np.asarray(values, dtype=float)
+    return float(np.nanmean(v)) if np.any(~np.isnan(v)) else float("nan")
+
+
 def _table(rows, cols) -> list[str]:
     lines = ["| " + " | ".join(c for c, _ in cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
         lines.append("| " + " | ".join(_fmt(r[k]) for _, k in cols) + " |")
-    def nanmean(values):  # nan, without numpy's warning, where every value is undefined
-        v = np.asarray(values, dtype=float)
-        return float(np.nanmean(v)) if np.any(~np.isnan(v)) else float("nan")
-
-    mean = {k: nanmean([r[k] for r in rows]) for _, k in cols if k != "seed"}
+    mean = {k: _nanmean([r[k] for r in rows]) for _, k in cols if k != "seed"}
     lines.append("| mean | " + " | ".join(_fmt(mean[k]) for _, k in cols if k != "seed") + " |")
     return lines
 
@@ -154,13 +158,13 @@ def write_report(out: Path, results: dict, seconds: float) -> Path:
         ]
     if "formation" in results:
         _, rows, _ = results["formation"]
-        reach = np.nanmean([r["robot5_reach_time"] for r in rows])
+        reach = _nanmean([r["robot5_reach_time"] for r in rows])
         frac = np.mean([r["edge_fraction_within_10pct"] for r in rows])
         err = np.mean([r["edge_error_mean"] for r in rows])
         ideal_t = ideal = ""
         if "formation_ideal" in results:
             _, irows, _ = results["formation_ideal"]
-            i_reach = np.nanmean([r["robot5_reach_time"] for r in irows])
+            i_reach = _nanmean([r["robot5_reach_time"] for r in irows])
             i_frac = np.mean([r["edge_fraction_within_10pct"] for r in irows])
             i_err = np.mean([r["edge_error_mean"] for r in irows])
             ideal_t = f" (the paper's model on the same seeds: {i_reach:.1f} s)"
@@ -205,20 +209,87 @@ def write_report(out: Path, results: dict, seconds: float) -> Path:
     return path
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line on stderr (exit status 2), never a
+    usage block or a traceback; :meth:`fail` does the same for errors found after parsing."""
+
+    def error(self, message: str) -> NoReturn:
+        self.fail(f"{message} (see --help)", status=2)
+
+    def fail(self, message: str, status: int = 1) -> NoReturn:
+        self.exit(status, f"{self.prog}: error: {message}\n")
+
+    def make_out(self, out: Path) -> None:
+        """Create the output directory ``out``, or fail in one line; call it only once every
+        other check has passed, so that a failed start leaves no empty directory behind."""
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            self.fail(f"argument --out: cannot create {out}: {exc.strerror or exc}")
+
+
+def seed_arg(text: str) -> int:
+    """A seed of ``numpy.random.default_rng``: a non-negative integer (argparse ``type``)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid seed {text!r}: a non-negative integer is needed") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"invalid seed {value}: a non-negative integer is needed")
+    return value
+
+
+def out_arg(text: str) -> Path:
+    """An output directory: a path that is a directory or does not exist yet (argparse ``type``)."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} exists and is not a directory")
+    return path
+
+
+#: Shortest and longest simulated run [s]: at least one control period (two samples, so that
+#: every metric is defined) and at most 10 min (4 seeds then record about 2 GB).
+SECONDS_RANGE = (se.SimParams().control_period, 600.0)
+
+
+def seconds_arg(text: str) -> float:
+    """The simulated time per run, in ``SECONDS_RANGE`` (argparse ``type``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid number of seconds {text!r}") from None
+    lo, hi = SECONDS_RANGE
+    if not lo <= value <= hi:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"{text} s is out of range: allowed [{lo:g}, {hi:g}] s")
+    return value
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="python -m baselines.reproduce",
         description="Reproduce the paper's formation and aggregation simulations (section 3).",
     )
-    ap.add_argument("--out", type=Path, required=True, help="output directory (created)")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3],
-                    help="seeds of the random initial swarms (default: 0 1 2 3)")
-    ap.add_argument("--seconds", type=float, default=60.0, help="simulated time per run [s] (default 60)")
+    ap.add_argument("--out", type=out_arg, required=True,
+                    help="output directory (created once the arguments are checked)")
+    ap.add_argument("--seeds", type=seed_arg, nargs="+", default=[0, 1, 2, 3],
+                    help="seeds of the random initial swarms, distinct non-negative integers "
+                         "(default: 0 1 2 3)")
+    ap.add_argument("--seconds", type=seconds_arg, default=60.0,
+                    help=f"simulated time per run, {SECONDS_RANGE[0]:g} to {SECONDS_RANGE[1]:g} s "
+                         "(default 60)")
     ap.add_argument("--experiments", nargs="+", default=list(EXPERIMENTS), choices=list(EXPERIMENTS),
                     help="which experiments to run (default: all)")
-    ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    ap.add_argument("--no-figures", action="store_true",
+                    help="skip the PNG figures (the run then needs no matplotlib)")
     args = ap.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+    if len(set(args.seeds)) != len(args.seeds):
+        ap.error(f"argument --seeds: {args.seeds} repeats a seed (each writes seed_<K>/)")
+    if not args.no_figures:  # before anything is simulated or written
+        try:
+            require_matplotlib()
+        except ImportError as exc:
+            ap.fail(f"{exc}; or pass --no-figures")
+    ap.make_out(args.out)
     results = {}
     for name in args.experiments:
         results[name] = run_experiment(name, args.seeds, args.seconds, args.out, not args.no_figures)

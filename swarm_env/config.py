@@ -21,12 +21,13 @@ import functools
 import itertools
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from .dynamics import check_step, stiffness
 from .params import (
+    LENGTH_MAX,
     DPDParams,
     MotorParams,
     OptionTypeError,
@@ -42,6 +43,8 @@ from .params import (
 
 __all__ = [
     "ACTION_LEVELS",
+    "EPISODE_SECONDS_MAX",
+    "MAX_CYCLES",
     "SCENARIOS",
     "SENSING_METHODS",
     "SwarmConfig",
@@ -55,6 +58,10 @@ __all__ = [
 
 ACTION_LEVELS = ("torque", "velocity")
 SENSING_METHODS = ("auto", "all_pairs", "grid")
+#: Longest episode in control periods: the step counter is a float64, exact to 2**53.
+MAX_CYCLES = 2**53
+#: Longest episode given in seconds [s] (about 30 years; its periods stay below MAX_CYCLES).
+EPISODE_SECONDS_MAX = 1e9
 
 # Scenario presets of the paper's section 3 (see docs/model.md for the choices).
 SCENARIOS: dict[str, dict[str, Any]] = {
@@ -171,8 +178,10 @@ class SensorNoise:
     """Sensor imperfections (drawn per directed measurement, :mod:`swarm_env.sensing`).
 
     Attributes:
-        range_noise: standard deviation of the Gaussian range noise [m].
-        bearing_noise: standard deviation of the Gaussian bearing noise [rad].
+        range_noise: standard deviation of the Gaussian range noise, at most ``LENGTH_MAX``
+            (1e4 m) [m].
+        bearing_noise: standard deviation of the Gaussian bearing noise, at most π (a
+            bearing spread over the whole circle) [rad].
         dropout: probability that one robot misses one neighbour in one period, in [0, 1) [-].
     """
 
@@ -181,8 +190,8 @@ class SensorNoise:
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
-        check_range("SensorNoise", "range_noise", self.range_noise, 0.0)
-        check_range("SensorNoise", "bearing_noise", self.bearing_noise, 0.0)
+        check_range("SensorNoise", "range_noise", self.range_noise, 0.0, LENGTH_MAX)
+        check_range("SensorNoise", "bearing_noise", self.bearing_noise, 0.0, math.pi)
         check_range("SensorNoise", "dropout", self.dropout, 0.0, 1.0, hi_open=True)
 
     @property
@@ -195,9 +204,11 @@ class SensorNoise:
 class Randomization:
     """Per-reset randomisation of each robot's dynamics, as multiplicative factors.
 
-    Each field is either a ± fraction ``f`` in [0, 1) (factor uniform in ``[1 − f, 1 + f]``)
-    or an explicit ``(lo, hi)`` factor range (e.g. ``friction=(0.5, 2.0)``, drawn
-    log-uniformly when ``hi / lo > 2``, else uniformly). ``0`` disables a field.
+    Each field is either a ± fraction ``f`` in [0, 0.999] (factor uniform in
+    ``[1 − f, 1 + f]``) or an explicit ``(lo, hi)`` factor range within ``FACTOR_RANGE``
+    (1e-3 to 1e3; e.g. ``friction=(0.5, 2.0)``, drawn log-uniformly when ``hi / lo > 2``,
+    else uniformly). ``0`` disables a field. Beyond that range a robot's coefficients, or
+    their squares, leave float64 (a traction limit that underflows gives NaN forces).
 
     Attributes:
         mass: all masses and inertias of the robot (``a1 .. a4``, rolling load).
@@ -213,11 +224,14 @@ class Randomization:
     motor: float | tuple[float, float] = 0.0
     traction: float | tuple[float, float] = 0.0
 
+    FACTOR_RANGE: ClassVar[tuple[float, float]] = (1e-3, 1e3)
+
     def __post_init__(self) -> None:
+        f_min, f_max = self.FACTOR_RANGE
         for f in dataclasses.fields(self):
             lo, hi = self.bounds(f.name)
-            check_range("Randomization", f.name, lo, 0.0, lo_open=True)
-            check_range("Randomization", f.name, hi, lo)
+            check_range("Randomization", f.name, lo, f_min, f_max)
+            check_range("Randomization", f.name, hi, lo, f_max)
 
     def bounds(self, name: str) -> tuple[float, float]:
         """The factor range ``(lo, hi)`` of a field."""
@@ -228,7 +242,7 @@ class Randomization:
             for x in v:
                 check_number("Randomization", name, x)
             return float(v[0]), float(v[1])
-        check_range("Randomization", name, v, 0.0, 1.0, hi_open=True)
+        check_range("Randomization", name, v, 0.0, 1.0 - self.FACTOR_RANGE[0])
         return 1.0 - float(v), 1.0 + float(v)
 
     def corners(self) -> list[dict[str, float]]:
@@ -265,7 +279,14 @@ class RewardParams:
 
     ``"velocity"``: ``r = −(w_formation (e_δ / SR)² + w_collision · contacts
     + w_isolated · [no neighbour sensed] + w_action |a|²)``.
+
+    Weights lie in ``[0, WEIGHT_MAX]``, scales in ``[SCALE_MIN, SCALE_MAX]`` (1e6 and
+    1e-6, 1e6), so that every reward stays finite, in float32 too.
     """
+
+    WEIGHT_MAX: ClassVar[float] = 1e6
+    SCALE_MIN: ClassVar[float] = 1e-6
+    SCALE_MAX: ClassVar[float] = 1e6
 
     w_speed: float = 1.0
     speed_scale: float = 10.0  # rad/s
@@ -279,8 +300,8 @@ class RewardParams:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            lo_open = f.name.endswith("_scale")
-            check_range("RewardParams", f.name, getattr(self, f.name), 0.0, lo_open=lo_open)
+            lo, hi = (self.SCALE_MIN, self.SCALE_MAX) if f.name.endswith("_scale") else (0.0, self.WEIGHT_MAX)
+            check_range("RewardParams", f.name, getattr(self, f.name), lo, hi)
 
 
 @dataclass(frozen=True)
@@ -290,7 +311,8 @@ class TaskParams:
     Attributes:
         config: the swarm world (robot, controller, swarm, time step).
         action_level: ``"torque"`` or ``"velocity"``.
-        max_cycles: episode length in control periods; the episode is truncated then.
+        max_cycles: episode length in control periods, at most ``MAX_CYCLES``; the episode
+            is truncated then.
         k_nearest: neighbours reported in each observation, 0 to 64.
         noise: sensor noise and dropout.
         randomization: per-reset randomisation of the robots' dynamics.
@@ -312,7 +334,7 @@ class TaskParams:
         _choice("TaskParams", "action_level", self.action_level, ACTION_LEVELS)
         for name in ("max_cycles", "k_nearest"):
             check_number("TaskParams", name, getattr(self, name), integer=True)
-        check_range("TaskParams", "max_cycles", self.max_cycles, 1)
+        check_range("TaskParams", "max_cycles", self.max_cycles, 1, MAX_CYCLES)
         check_range("TaskParams", "k_nearest", self.k_nearest, 0, 64)
         # RK4 must be stable for the stiffest robot the randomisation can draw.
         robot = self.config.robot
@@ -398,8 +420,9 @@ def make_task(*, scenario: str = "formation", action_level: str = "torque", epis
         physics=physics,
         sensing_method=sensing_method,
     )
+    # checked even when max_cycles overrides it, so that a wrong value never passes unseen
+    check_range("swarm_env", "episode_seconds", episode_seconds, 0.0, EPISODE_SECONDS_MAX, lo_open=True)
     if max_cycles is None:
-        check_range("swarm_env", "episode_seconds", episode_seconds, 0.0, lo_open=True)
         max_cycles = max(1, int(round(episode_seconds / sim.control_period)))
     return TaskParams(
         config=cfg,

@@ -302,9 +302,10 @@ def sample_positions(swarm: Any, diameter: float, rng: np.random.Generator) -> n
     n, radius = swarm.n_robots, swarm.init_radius
     sep = diameter if swarm.init_min_separation is None else swarm.init_min_separation
     if n * (0.5 * sep) ** 2 > 0.5 * radius**2:
+        which = "init_min_separation" if swarm.init_min_separation is not None else "one robot diameter"
         raise ValueError(
             f"SwarmParams.init_radius = {radius!r} is too small for n_robots = {n} at a minimum "
-            f"separation of {sep} m; allowed init_radius >= {sep * np.sqrt(n / 2):.4g}"
+            f"separation of {sep} m ({which}); allowed init_radius >= {sep * np.sqrt(n / 2):.4g}"
         )
     rho = radius * np.sqrt(rng.random(n))
     phi = 2.0 * np.pi * rng.random(n)

@@ -7,11 +7,13 @@ are scored by the same code.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
 
 from .controllers import lyapunov_dpd
+from .params import check_range
 
 __all__ = [
     "EDGE_BAND",
@@ -23,6 +25,7 @@ __all__ = [
     "tracking_metrics",
     "aggregation_metrics",
     "convergence_time",
+    "check_finite",
     "trajectory_metrics",
 ]
 
@@ -184,13 +187,44 @@ def convergence_time(t: np.ndarray, e_delta: np.ndarray, tol: float) -> float:
     return float(t[0] if bad.size == 0 else t[bad[-1] + 1])
 
 
+def check_finite(traj: Any) -> None:
+    """Raise ``ValueError`` naming the first array of ``traj`` that holds a NaN or an
+    infinity, with the index of its first such entry.
+
+    Every recorded quantity of a trajectory is finite (none uses inf as a sentinel), so
+    either value means a broken recording or file; the metrics would turn it into
+    plausible-looking numbers (a NaN distance is never "below" a threshold).
+    """
+    if dataclasses.is_dataclass(traj):
+        names = [f.name for f in dataclasses.fields(traj)]
+    else:
+        names = list(vars(traj))
+    for name in names:
+        a = getattr(traj, name)
+        if name == "config" or a is None:
+            continue
+        a = np.asarray(a)
+        if a.dtype.kind not in "fc":  # integers and bools are finite
+            continue
+        bad = ~np.isfinite(a)
+        if bad.any():
+            idx = tuple(int(i) for i in np.argwhere(bad)[0])
+            raise ValueError(f"trajectory_metrics: array {name!r} holds {a[idx].item()!r} at index {idx} "
+                             f"(shape {a.shape}); the metrics need finite arrays")
+
+
 def trajectory_metrics(traj: Any, tol: float | None = None) -> dict[str, Any]:
     """Every metric of ``docs/model.md`` §4 for one trajectory, as a flat JSON-ready dict.
 
     ``tol`` is the convergence tolerance on ``max_i e_δ`` [m]; default: 2.5 × the
     proximity-zone radius (the zone stops robots just inside ``eps_p``, and the sampled
-    ramp lets them coast a little beyond it).
+    ramp lets them coast a little beyond it). A NaN or infinity in any array of the
+    trajectory raises ``ValueError`` naming it (:func:`check_finite`) before anything is
+    computed.
     """
+    check_finite(traj)
+    if tol is not None:
+        check_range("trajectory_metrics", "tol", tol, 0.0, lo_open=True)
     cfg = traj.config
     delta = cfg["swarm"]["delta"]
     sr = cfg["swarm"]["sensing_range"] or 1.2 * delta

@@ -25,6 +25,9 @@ GRAVITY = 9.81  # m/s²
 __all__ = [
     "GRAVITY",
     "MAX_ROBOTS",
+    "LENGTH_MAX",
+    "MU_MIN",
+    "INIT_RADIUS_MIN",
     "OptionTypeError",
     "MotorParams",
     "RobotParams",
@@ -40,6 +43,15 @@ __all__ = [
 
 
 MAX_ROBOTS = 100_000  # robots per world; memory grows about 1 kB per robot
+#: Largest length option [m] (desired distance, sensing range, start disc and separation,
+#: arena, range noise): positions and their squares stay finite and finely resolved.
+LENGTH_MAX = 1e4
+#: Smallest non-zero wheel-floor friction coefficient μ [-] (the traction solve squares
+#: the impulse limit μ N dt, which underflows for a vanishing μ; 0 is a frictionless floor).
+MU_MIN = 1e-6
+#: Smallest start disc [m]: the separated draw compares squared distances, which vanish
+#: in a disc of a vanishing radius.
+INIT_RADIUS_MIN = 1e-3
 
 
 class OptionTypeError(TypeError, ValueError):
@@ -85,7 +97,10 @@ def check_range(
             raise OptionTypeError(f"{owner}.{name} has dtype {value.dtype}; a numeric array is needed")
     else:
         check_number(owner, name, value)
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except OverflowError:  # a Python int beyond float64, e.g. 10**400
+        arr = np.asarray(math.inf if value > 0 else -math.inf)
     ok = ~np.isnan(arr)
     ok &= (arr > lo) if lo_open else (arr >= lo)
     ok &= (arr < hi) if hi_open else (arr <= hi)
@@ -501,10 +516,12 @@ class SwarmParams:
         sensing_range: sensing range ``SR`` [m]; ``None`` means ``1.2 δ``.
         allow_any_range: accept a sensing range outside ``(δ, δ√3)`` of eq. (4), which
             the aggregation scenario needs; otherwise such a range raises.
-        init_radius: robots start uniformly in a disc of this radius about the origin,
-            at most 1e6 m [m].
+        init_radius: robots start uniformly in a disc of this radius about the origin, at
+            least ``INIT_RADIUS_MIN`` (1 mm) [m].
         init_min_separation: smallest initial centre distance; ``None`` means one robot
             diameter [m].
+
+    Lengths are at most ``LENGTH_MAX`` (1e4 m).
     """
 
     n_robots: int = 21
@@ -519,9 +536,9 @@ class SwarmParams:
         check_range("SwarmParams", "n_robots", self.n_robots, 1, MAX_ROBOTS)
         if not isinstance(self.allow_any_range, bool):
             raise OptionTypeError(f"SwarmParams.allow_any_range = {self.allow_any_range!r} is not a bool")
-        check_range("SwarmParams", "delta", self.delta, 0.0)
+        check_range("SwarmParams", "delta", self.delta, 0.0, LENGTH_MAX)
         if self.sensing_range is not None:
-            check_range("SwarmParams", "sensing_range", self.sensing_range, 0.0, lo_open=True)
+            check_range("SwarmParams", "sensing_range", self.sensing_range, 0.0, LENGTH_MAX, lo_open=True)
         sr = self.sr
         if not self.allow_any_range and not (self.delta < sr < self.delta * math.sqrt(3.0)):
             raise ValueError(
@@ -529,9 +546,9 @@ class SwarmParams:
                 f"delta < SR < delta*sqrt(3), i.e. ({self.delta}, {self.delta * math.sqrt(3.0):.6g}) "
                 f"for delta = {self.delta}; pass allow_any_range=True to use it anyway"
             )
-        check_range("SwarmParams", "init_radius", self.init_radius, 0.0, 1e6, lo_open=True)
+        check_range("SwarmParams", "init_radius", self.init_radius, INIT_RADIUS_MIN, LENGTH_MAX)
         if self.init_min_separation is not None:
-            check_range("SwarmParams", "init_min_separation", self.init_min_separation, 0.0)
+            check_range("SwarmParams", "init_min_separation", self.init_min_separation, 0.0, LENGTH_MAX)
 
     @property
     def sr(self) -> float:
@@ -588,14 +605,15 @@ class PhysicsParams:
             each other, as in the paper's model.
         traction: each wheel grips only up to ``μ N``; ``False`` is perfect grip (eq. 26
             holds at any force).
-        mu: wheel–floor friction coefficient μ (rubber on a hard floor: 0.6-1.0), at most
-            1000 (a grip that never gives, for tests of the limit) [-].
+        mu: wheel–floor friction coefficient μ (rubber on a hard floor: 0.6-1.0): 0 (a
+            frictionless floor) or from ``MU_MIN`` (1e-6) to 1000 (a grip that never gives,
+            for tests of the limit) [-].
         contact_iterations: sweeps of the impulse solver per physics step [-].
         position_iterations: sweeps of the position correction per physics step [-].
         contact_slop: overlap left to the position correction, a fraction of the
             diameter [-].
-        arena_size: side of a square arena of walls centred on the origin; ``None``: no
-            walls [m].
+        arena_size: side of a square arena of walls centred on the origin, at most
+            ``LENGTH_MAX`` (1e4 m); ``None``: no walls [m].
     """
 
     contacts: bool = True
@@ -611,12 +629,16 @@ class PhysicsParams:
             if not isinstance(getattr(self, name), bool):
                 raise OptionTypeError(f"PhysicsParams.{name} = {getattr(self, name)!r} is not a bool")
         check_range("PhysicsParams", "mu", self.mu, 0.0, 1000.0)
+        if 0.0 < self.mu < MU_MIN:
+            raise ValueError(
+                f"PhysicsParams.mu = {self.mu!r} is out of range: allowed 0 or [{MU_MIN}, 1000.0]"
+            )
         for name in ("contact_iterations", "position_iterations"):
             check_number("PhysicsParams", name, getattr(self, name), integer=True)
             check_range("PhysicsParams", name, getattr(self, name), 1, 1000)
         check_range("PhysicsParams", "contact_slop", self.contact_slop, 0.0, 0.02)
         if self.arena_size is not None:
-            check_range("PhysicsParams", "arena_size", self.arena_size, 0.0, 1e6, lo_open=True)
+            check_range("PhysicsParams", "arena_size", self.arena_size, 0.0, LENGTH_MAX, lo_open=True)
 
     @property
     def mu_in_force(self) -> float:

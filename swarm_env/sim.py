@@ -8,9 +8,12 @@ initial one, and saves to / loads from ``.npz``.
 
 from __future__ import annotations
 
+import errno
 import json
+import zipfile
+import zlib
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -119,10 +122,38 @@ class Trajectory:
 
     @classmethod
     def load(cls, path: str | Path) -> Trajectory:
-        with np.load(path, allow_pickle=False) as z:
-            kw = {f.name: z[f.name] for f in fields(cls) if f.name != "config" and f.name in z.files}
-            kw["config"] = json.loads(str(z["config"]))
-        return cls(**kw)
+        """Read a trajectory written by :meth:`save`, checking it whole.
+
+        Raises ``FileNotFoundError`` for a missing file and ``ValueError`` naming the file
+        (and the array) for anything that is not such a trajectory: a file that is not an
+        ``.npz`` archive, a truncated or corrupt one, a missing array, an array of the wrong
+        dtype or shape (every array has the ``T`` samples of ``t`` and the ``N`` robots of
+        the config, layout in the class docstring), a ``t`` that is not finite and
+        increasing, or a config that :meth:`SwarmConfig.from_dict` refuses. Arrays of other
+        names are ignored.
+        """
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(errno.ENOENT, "no such trajectory file", str(path))
+        if not path.is_file():
+            raise ValueError(f"{path}: not a file, so not a trajectory .npz archive")
+        with open(path, "rb") as fh:
+            head = fh.read(8)
+        if not head.startswith(b"PK"):  # a text file, a pickle, a single .npy array, an empty file
+            raise ValueError(f"{path}: not a trajectory .npz archive; it begins {head!r}, not with a zip "
+                             "file's b'PK'")
+        try:
+            z = np.load(path, allow_pickle=False)
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+            raise ValueError(f"{path}: not a readable .npz archive, truncated or corrupt "
+                             f"({type(exc).__name__}: {exc})") from exc
+        with z:
+            arrays = {name: _read_array(path, z, name) for name in z.files if name in _KNOWN}
+        if "config" not in arrays:
+            raise ValueError(f"{path}: array 'config' is missing (the SwarmConfig as JSON)")
+        config = _read_config(path, arrays.pop("config"))
+        kw = _check_arrays(path, arrays, config.n)
+        return cls(config=config.to_dict(), **kw)
 
 
 RECORDED = [
@@ -133,6 +164,80 @@ RECORDED = [
 ]
 _AFTER = (("slip", K.R_SLIP), ("slip_speed", K.R_SLIP_SPEED), ("contact_force", K.R_FORCE),
           ("overlap", K.R_OVERLAP))
+
+
+#: Trailing shape after ``(T, N)`` and dtype kinds of each array of a :class:`Trajectory`
+#: but ``t``: the recorded quantities, with the state ``s`` split into pose and wheels.
+_LAYOUT: dict[str, tuple[tuple[int, ...], str]] = {
+    "x": ((), "f"), "y": ((), "f"), "beta": ((), "f"), "q": ((2,), "f"), "q_dot": ((2,), "f"),
+    **{name: (tail, "iu" if dt is int else np.dtype(dt).kind) for name, tail, dt in RECORDED if name != "s"},
+}
+#: Arrays a trajectory may lack (one recorded without bodies); the body records of
+#: :func:`swarm_env.metrics.body_metrics` come all together or not at all.
+_OPTIONAL = tuple(f.name for f in fields(Trajectory) if f.default is not MISSING)
+_TOGETHER = tuple(name for name, _ in _AFTER)
+_KNOWN = frozenset(("config", "t", *_LAYOUT))
+
+
+def _read_array(path: Path, z: Any, name: str) -> np.ndarray:
+    """Member ``name`` of an open ``.npz``, or a ``ValueError`` naming the file and it."""
+    try:
+        a = z[name]
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        raise ValueError(f"{path}: array {name!r} cannot be read; the archive is truncated or corrupt, "
+                         f"or the array holds Python objects ({type(exc).__name__}: {exc})") from exc
+    if not isinstance(a, np.ndarray):  # numpy hands back the raw bytes of a member that is no .npy
+        raise ValueError(f"{path}: array {name!r} cannot be read; its member is not .npy data")
+    return a
+
+
+def _read_config(path: Path, raw: np.ndarray) -> SwarmConfig:
+    """The :class:`SwarmConfig` saved as JSON in a 0-d string array, validated."""
+    if raw.shape != () or raw.dtype.kind != "U":
+        raise ValueError(f"{path}: array 'config' must be a JSON string, got dtype {raw.dtype} "
+                         f"shape {raw.shape}")
+    try:
+        d = json.loads(str(raw))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: array 'config' is not valid JSON ({exc})") from exc
+    if not isinstance(d, dict):
+        raise ValueError(f"{path}: array 'config' must hold a JSON object, got {type(d).__name__}")
+    try:  # every value is checked there: NaN anywhere, inf where not allowed, wrong types, unknown keys
+        return SwarmConfig.from_dict(d)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: array 'config' is not a valid SwarmConfig: {exc}") from exc
+
+
+def _check_arrays(path: Path, arrays: dict[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
+    """The trajectory's arrays from ``arrays``, each checked against ``t`` and the ``n`` robots."""
+    if "t" not in arrays:
+        raise ValueError(f"{path}: array 't' is missing")
+    t = arrays["t"]
+    if t.dtype.kind != "f" or t.ndim != 1 or t.size == 0:
+        raise ValueError(f"{path}: array 't' must be a non-empty 1-D float array, got dtype {t.dtype} "
+                         f"shape {t.shape}")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0.0):
+        raise ValueError(f"{path}: array 't' must be finite and increasing")
+    T = t.size
+    out = {"t": t}
+    for name, (tail, kinds) in _LAYOUT.items():
+        if name not in arrays:
+            if name in _OPTIONAL:
+                continue
+            raise ValueError(f"{path}: array {name!r} is missing")
+        a = arrays[name]
+        if a.dtype.kind not in kinds:
+            want = {"f": "float", "iu": "integer", "b": "bool"}[kinds]
+            raise ValueError(f"{path}: array {name!r} has dtype {a.dtype}, a {want} array is needed")
+        if a.shape != (T, n) + tail:
+            raise ValueError(f"{path}: array {name!r} has shape {a.shape} but t has {T} samples and the "
+                             f"config {n} robots: expected {(T, n) + tail}")
+        out[name] = a
+    present = [name for name in _TOGETHER if name in out]
+    if present and len(present) < len(_TOGETHER):
+        missing = [name for name in _TOGETHER if name not in out]
+        raise ValueError(f"{path}: array(s) {missing} are missing; they are saved together with {present}")
+    return out
 
 
 def new_record(T: int, E: int, N: int) -> dict[str, np.ndarray]:

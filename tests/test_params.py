@@ -20,11 +20,13 @@ BAD = {
                    "eps_p_exit": [0.5, 11.0], "eps_p_per_delta": [-0.1, 2.0],
                    "beta_acc_max": [0.0, math.nan]},
     se.PDParams: {"k_p": [0.0], "k_d": [-0.2], "e_t_max": [0.0]},
-    se.SwarmParams: {"n_robots": [0, -3, 100_001], "delta": [-1.0, math.nan], "sensing_range": [0.0, -1.0],
-                     "init_radius": [0.0, 1e7], "init_min_separation": [-0.1]},
+    se.SwarmParams: {"n_robots": [0, -3, 100_001], "delta": [-1.0, math.nan, 1e5],
+                     "sensing_range": [0.0, -1.0, 1e5], "init_radius": [0.0, 1e-4, 1e5, 1e7],
+                     "init_min_separation": [-0.1, 1e5]},
     se.SimParams: {"dt": [0.0, 0.02, -0.001, 5e-5], "control_period": [0.0, 2.0]},
-    se.PhysicsParams: {"mu": [-0.1, 1001.0, math.nan], "contact_iterations": [0, 1001],
-                       "position_iterations": [0], "contact_slop": [-0.01, 0.05], "arena_size": [0.0, -1.0]},
+    se.PhysicsParams: {"mu": [-0.1, 1001.0, math.nan, 1e-9], "contact_iterations": [0, 1001],
+                       "position_iterations": [0], "contact_slop": [-0.01, 0.05],
+                       "arena_size": [0.0, -1.0, 1e5]},
 }
 CASES = [(cls, name, v) for cls, fields in BAD.items() for name, vals in fields.items() for v in vals]
 
