@@ -48,12 +48,17 @@ def evaluate(policy: Any, task: TaskParams, seeds: list[int], *, progress=None) 
     N = task.config.n
     rec = new_record(T, E, N)
     velocity = task.action_level == "velocity"
+    repeat = task.policy_repeat  # the policy acts every `repeat` control periods, held between
+    act = None
     for k in range(T):
         state, out = world.state, world.out
-        act, _ = policy.predict(obs.reshape(E * N, -1), deterministic=True)
-        act = np.asarray(act, dtype=np.float64).reshape(E, N, 2)
+        if k % repeat == 0:
+            act, _ = policy.predict(obs.reshape(E * N, -1), deterministic=True)
+            act = np.asarray(act, dtype=np.float64).reshape(E, N, 2)
+        elif k % repeat == 1:
+            act = np.clip(act, -1.0, 1.0)  # held: clipped and counted once, as the env does
         if k < T - 1:
-            obs = world.step(act).obs
+            obs = world.step(act, periods=1).obs
             new_state, after = world.state, world.out
         else:  # the last sample: what the policy would apply next, not applied
             new_state, after = engine.control_period(task, state, act)

@@ -86,19 +86,32 @@ class BatchedSwarm:
         self.previous = self.state
         return self.out.obs
 
-    def step(self, action: np.ndarray, info: bool = True) -> StepResult:
-        """Advance every world by one control period under ``action`` ``(E, N, 2)``.
+    def step(self, action: np.ndarray, info: bool = True, periods: int | None = None) -> StepResult:
+        """Advance every world by one policy period under ``action`` ``(E, N, 2)``.
 
-        Actions must be finite; values outside ``[-1, 1]`` are clipped and counted. With
-        ``info=False`` the per-robot infos are not written (``out.robot`` is ``None``); the
-        world metrics always are.
+        A policy period is ``periods`` control periods (default: the task's
+        ``policy_repeat``, 1 unless ``policy_period`` says otherwise) with the action held;
+        the rewards are summed over them, and the episode ends at the first policy period
+        that reaches ``max_cycles``. Actions must be finite; values outside ``[-1, 1]`` are
+        clipped and counted once. With ``info=False`` the per-robot infos are not written
+        (``out.robot`` is ``None``); the world metrics always are. The per-robot infos are
+        those of the last control period.
         """
         if self.state is None:
             raise RuntimeError("step() called before reset()")
-        self.previous = self.state
-        self.state, self.out = engine.control_period(self.task, self.state, action, info=info)
+        n = self.task.policy_repeat if periods is None else int(periods)
+        reward = None
+        for k in range(n):
+            self.previous = self.state
+            last = k == n - 1
+            self.state, self.out = engine.control_period(self.task, self.state, action, info=info and last)
+            reward = self.out.reward if reward is None else reward + self.out.reward
+            if k == 0 and n > 1 and action is not None:
+                action = np.clip(action, -1.0, 1.0)  # checked and counted by the first period
+            if not last and (self.state.acc[:, K.A_STEPS] >= self.task.max_cycles).any():
+                break  # pragma: no cover - make_task makes max_cycles a whole number of policy periods
         truncated = self.state.acc[:, K.A_STEPS] >= self.task.max_cycles
-        return StepResult(self.out.obs, self.out.reward, truncated)
+        return StepResult(self.out.obs, reward, truncated)
 
     # ------------------------------------------------------------------ readers
     def in_force(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

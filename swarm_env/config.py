@@ -314,6 +314,9 @@ class TaskParams:
         max_cycles: episode length in control periods, at most ``MAX_CYCLES``; the episode
             is truncated then.
         k_nearest: neighbours reported in each observation, 0 to 64.
+        policy_repeat: control periods per policy period (the env's step), 1 to 1000: the
+            policy acts every ``policy_repeat`` control periods and its action is held in
+            between, while the stages inside the env run every control period.
         noise: sensor noise and dropout.
         randomization: per-reset randomisation of the robots' dynamics.
         reward: reward weights.
@@ -323,6 +326,7 @@ class TaskParams:
     action_level: str = "torque"
     max_cycles: int = 3000
     k_nearest: int = 6
+    policy_repeat: int = 1
     noise: SensorNoise = field(default_factory=SensorNoise)
     randomization: Randomization = field(default_factory=Randomization)
     reward: RewardParams = field(default_factory=RewardParams)
@@ -332,10 +336,15 @@ class TaskParams:
                           ("randomization", Randomization), ("reward", RewardParams)]:
             _need("TaskParams", name, getattr(self, name), cls)
         _choice("TaskParams", "action_level", self.action_level, ACTION_LEVELS)
-        for name in ("max_cycles", "k_nearest"):
+        for name in ("max_cycles", "k_nearest", "policy_repeat"):
             check_number("TaskParams", name, getattr(self, name), integer=True)
         check_range("TaskParams", "max_cycles", self.max_cycles, 1, MAX_CYCLES)
         check_range("TaskParams", "k_nearest", self.k_nearest, 0, 64)
+        check_range("TaskParams", "policy_repeat", self.policy_repeat, 1, 1000)
+        if self.max_cycles % self.policy_repeat:
+            raise ValueError(f"TaskParams.max_cycles = {self.max_cycles} is not a whole number of policy "
+                             f"periods of {self.policy_repeat} control periods; allowed: multiples of "
+                             f"{self.policy_repeat}")
         # RK4 must be stable for the stiffest robot the randomisation can draw.
         robot = self.config.robot
         worst = max(self.randomization.corners(), key=lambda c: stiffness(robot.coefficients(**c)))
@@ -346,6 +355,11 @@ class TaskParams:
     def episode_seconds(self) -> float:
         """Episode length [s]."""
         return self.max_cycles * self.config.sim.control_period
+
+    @property
+    def policy_period(self) -> float:
+        """The policy's period, one env step [s]."""
+        return self.policy_repeat * self.config.sim.control_period
 
     @functools.cached_property
     def engine(self):
@@ -358,7 +372,7 @@ class TaskParams:
 # ------------------------------------------------------------------------- make_task
 #: Options of make_task that are not fields of a parameter dataclass.
 _TASK_OPTIONS = ("scenario", "action_level", "episode_seconds", "max_cycles", "k_nearest", "randomize",
-                 "reward", "robot", "dpd", "pd", "sensing_method")
+                 "reward", "robot", "dpd", "pd", "sensing_method", "policy_period")
 _SWARM_FIELDS = tuple(f.name for f in dataclasses.fields(SwarmParams))
 _SIM_FIELDS = tuple(f.name for f in dataclasses.fields(SimParams))
 _NOISE_FIELDS = tuple(f.name for f in dataclasses.fields(SensorNoise))
@@ -388,7 +402,7 @@ def _params(owner: str, cls: type, value: Any) -> Any:
 def make_task(*, scenario: str = "formation", action_level: str = "torque", episode_seconds: float = 30.0,
               max_cycles: int | None = None, k_nearest: int = 6, randomize: Any = None, reward: Any = None,
               robot: RobotParams | None = None, dpd: Any = None, pd: Any = None,
-              sensing_method: str = "auto", **fields: Any) -> TaskParams:
+              sensing_method: str = "auto", policy_period: float | None = None, **fields: Any) -> TaskParams:
     """Build :class:`TaskParams` from the environment's keyword options.
 
     ``fields`` are fields of :class:`SwarmParams` (``n_robots``, ``delta``, …, overriding
@@ -422,13 +436,24 @@ def make_task(*, scenario: str = "formation", action_level: str = "torque", epis
     )
     # checked even when max_cycles overrides it, so that a wrong value never passes unseen
     check_range("swarm_env", "episode_seconds", episode_seconds, 0.0, EPISODE_SECONDS_MAX, lo_open=True)
+    repeat = 1
+    if policy_period is not None:
+        check_number("swarm_env", "policy_period", policy_period)
+        period = sim.control_period
+        check_range("swarm_env", "policy_period", policy_period, period, 1000 * period)
+        repeat = int(round(policy_period / sim.control_period))
+        if abs(repeat * sim.control_period - policy_period) > 1e-9 * policy_period:
+            raise ValueError(f"swarm_env: policy_period = {policy_period!r} is not a whole number of control "
+                             f"periods of {sim.control_period} s; allowed: multiples of the control period")
     if max_cycles is None:
         max_cycles = max(1, int(round(episode_seconds / sim.control_period)))
+        max_cycles = -(-max_cycles // repeat) * repeat  # a whole number of policy periods
     return TaskParams(
         config=cfg,
         action_level=action_level,
         max_cycles=max_cycles,
         k_nearest=k_nearest,
+        policy_repeat=repeat,
         noise=noise,
         randomization=_params("randomize", Randomization, randomize),
         reward=_params("reward", RewardParams, reward),

@@ -63,6 +63,11 @@ class SwarmParallelEnv(ParallelEnv):
       is truncated (never terminated) after ``max_cycles`` control periods.
     - ``control_period`` [0.01 s], ``dt`` [0.005 s, at least 1e-4 s]: policy period and
       physics step (:class:`~swarm_env.params.SimParams`).
+    - ``policy_period`` [None s: the control period]: the policy acts every policy period,
+      a whole number of control periods, and its action is held in between while the
+      stages inside run every control period (e.g. 0.1 s: a 10 Hz policy over the 100 Hz
+      PD). One env step is one policy period; its reward is the sum over its control
+      periods, and its per-robot infos are those of its last control period.
     - ``k_nearest`` [6]: neighbours in each observation.
     - ``range_noise`` [0 m], ``bearing_noise`` [0 rad]: Gaussian sensor noise (std);
       ``dropout`` [0]: probability of missing one neighbour in one period

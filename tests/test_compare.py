@@ -74,3 +74,31 @@ def test_claim_correlates_outcomes_with_tracking_error(tmp_path, capsys):
     assert (tmp_path / "claim.png").exists()
     assert claim.main(["--inputs", str(tmp_path / "none"), "--out", str(tmp_path / "c.png")]) == 2
     assert "no comparison.json" in capsys.readouterr().err
+
+
+def test_evaluate_queries_the_policy_once_per_policy_period_as_the_env_does():
+    import numpy as np
+
+    import swarm_env as se
+    from baselines.evaluation import evaluate
+    from baselines.reference import ReferencePolicy
+
+    opts = dict(action_level="velocity", policy_period=0.05, episode_seconds=0.5, n_robots=5, init_radius=1.0)
+    task = se.make_task(**opts)
+
+    class Counting(ReferencePolicy):
+        calls = 0
+
+        def predict(self, obs, *a, **k):
+            Counting.calls += 1
+            return super().predict(obs)
+
+    res = evaluate(Counting(task), task, [4])
+    assert Counting.calls == 11  # 10 policy periods, and the last sample's would-be action
+    env = se.parallel_env(**opts)
+    obs, _ = env.reset(seed=4)
+    pol = ReferencePolicy(task)
+    while env.agents:
+        obs, *_ = env.step(pol(obs))
+    tr = res.trajectories[0]
+    np.testing.assert_allclose(np.stack([tr.x[-1], tr.y[-1]], axis=1), env.state()[:, :2], atol=1e-6)

@@ -442,3 +442,33 @@ def test_state_and_render_before_reset_raise():
         e.state()
     with pytest.raises(RuntimeError, match="reset"):
         e.render()
+
+
+@pytest.mark.parametrize("level", ["torque", "velocity"])
+def test_policy_period_holds_the_action_over_control_periods(level):
+    """One step at policy_period = 5 control periods equals five steps of the 100 Hz env
+    with the action held: the same state, the rewards summed, the clip counted once."""
+    slow = small(action_level=level, policy_period=0.05, episode_seconds=0.5)
+    fast = small(action_level=level, episode_seconds=0.5)
+    assert slow.task.policy_repeat == 5 and slow.task.policy_period == pytest.approx(0.05)
+    slow.reset(seed=2)
+    fast.reset(seed=2)
+    rng = np.random.default_rng(0)
+    steps = 0
+    while slow.agents:
+        act = {a: rng.uniform(-1.2, 1.2, 2) for a in slow.agents}
+        _, r_slow, _, trunc, info = slow.step(act)
+        total = dict.fromkeys(fast.agents, 0.0)
+        for k in range(5):
+            _, r, _, _, _ = fast.step(act if k == 0 else {a: np.clip(v, -1, 1) for a, v in act.items()})
+            total = {a: total[a] + r[a] for a in total}
+        steps += 1
+        np.testing.assert_array_equal(slow.state(), fast.state())
+        np.testing.assert_allclose([r_slow[a] for a in slow.possible_agents],
+                                   [total[a] for a in slow.possible_agents], rtol=1e-12)
+    assert steps == 10 and not fast.agents  # both episodes end together, after 0.5 s
+    assert info["robot_0"]["swarm_clipped_actions"] > 0
+    with pytest.raises(ValueError, match="policy_period"):
+        small(policy_period=0.015)
+    with pytest.raises(ValueError, match="policy_period"):
+        small(policy_period=0.001)
