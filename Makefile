@@ -1,6 +1,8 @@
 # One command sets up and runs the main job, one sets up and runs the tests.
 #   make reproduce   -> .venv with the package, then the paper's section 3 into results/paper
-#   make test        -> .venv with every extra, then ruff and the whole test suite
+#   make test        -> .venv with every extra, then ruff and the whole test suite, then the
+#                       RLlib tests in .venv-rllib (ray pins gymnasium: a venv of its own)
+#   make test-fast   -> the tests not marked slow (each under 5 s), for the edit-test loop
 # torch is installed first from TORCH_SPEC (on the project's machines a CPU build of
 # torch 2.13.0 lies on disk and pip takes it); elsewhere pass the build you want, e.g.
 #   make test TORCH_SPEC="torch --index-url https://download.pytorch.org/whl/cpu"
@@ -9,19 +11,19 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 
-.PHONY: setup setup-train reproduce figures train compare test lint bench clean
+.PHONY: setup setup-train reproduce figures train compare tune test test-fast test-rllib lint bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 
 $(VENV)/.core: pyproject.toml | $(BIN)/python
-	$(BIN)/pip install -q -e '.[plot,dev]'
+	$(BIN)/pip install -q -e '.[plot]'
 	touch $@
 
 $(VENV)/.train: pyproject.toml | $(BIN)/python
 	$(BIN)/pip install -q $(TORCH_SPEC)
-	$(BIN)/pip install -q -e '.[plot,dev,train]'
+	$(BIN)/pip install -q -e '.[plot,dev,train,tune]'
 	touch $(VENV)/.core $@
 
 setup: $(VENV)/.core
@@ -36,18 +38,42 @@ figures: setup
 train: setup-train
 	$(BIN)/python train.py --out results/train
 
-COMPARE_POLICIES := reference models/ppo_torque/model.zip models/ppo_torque_randomized/model.zip
+# torch inference of small batches: one thread (compare's default); numba: its default of 2
+COMPARE_POLICIES := reference pd_ff computed_torque zero models/ppo_torque/model.zip \
+	models/ppo_torque_randomized/model.zip
 compare: setup-train
 	$(BIN)/python -m baselines.compare --policies $(COMPARE_POLICIES) --seeds 8 --episode-seconds 30 \
 		--nominal --out docs/results/compare_nominal
 	$(BIN)/python -m baselines.compare --policies $(COMPARE_POLICIES) --seeds 8 --episode-seconds 30 \
 		--randomized --out docs/results/compare_randomized
+	$(BIN)/python -m baselines.claim --inputs docs/results/compare_nominal docs/results/compare_randomized \
+		--out docs/figures/claim.png
+
+tune: setup-train
+	$(BIN)/python -m baselines.tune --scenario formation --trials 40 --out docs/results/tune_formation
 
 test: setup-train
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
+	$(MAKE) test-rllib
 
-lint: setup
+test-fast: setup-train
+	$(BIN)/python -m pytest -q -m "not slow"
+
+# Ray RLlib in a venv of its own (ray pins gymnasium exactly): a tiny training, resume and compare
+RLLIB_VENV := .venv-rllib
+
+$(RLLIB_VENV)/.rllib: pyproject.toml
+	$(PYTHON) -m venv $(RLLIB_VENV)
+	$(RLLIB_VENV)/bin/python -m pip install -q --upgrade pip
+	$(RLLIB_VENV)/bin/pip install -q $(TORCH_SPEC)
+	$(RLLIB_VENV)/bin/pip install -q -e '.[rllib,plot,dev]'
+	touch $@
+
+test-rllib: $(RLLIB_VENV)/.rllib
+	$(RLLIB_VENV)/bin/python -m pytest -q tests_rllib
+
+lint: setup-train
 	$(BIN)/ruff check .
 
 bench: setup-train
@@ -56,4 +82,4 @@ bench: setup-train
 		| tee docs/results/bench_step.txt
 
 clean:
-	rm -rf $(VENV) results .pytest_cache .ruff_cache
+	rm -rf $(VENV) $(RLLIB_VENV) results .pytest_cache .ruff_cache

@@ -8,7 +8,8 @@ import math
 import sys
 from collections.abc import Callable
 
-__all__ = ["UsageError", "positive_int", "positive_float", "non_negative_float", "report_errors"]
+__all__ = ["UsageError", "positive_int", "non_negative_int", "positive_float", "non_negative_float",
+           "report_errors"]
 
 
 class UsageError(Exception):
@@ -28,6 +29,11 @@ def _number(text: str, cast: Callable[[str], float | int], what: str, ok: Callab
 def positive_int(text: str) -> int:
     """An integer ≥ 1 (``--n-worlds 0`` is refused, not replaced by a default)."""
     return _number(text, int, "an integer >= 1", lambda v: v >= 1)
+
+
+def non_negative_int(text: str) -> int:
+    """An integer ≥ 0."""
+    return _number(text, int, "an integer >= 0", lambda v: v >= 0)
 
 
 def _float_or_int(text: str) -> float:

@@ -25,7 +25,14 @@ import numpy as np
 
 from swarm_env.parallel import UNDEFINED
 
-from ._cli import UsageError, non_negative_float, positive_float, positive_int, report_errors
+from ._cli import (
+    UsageError,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    report_errors,
+)
 from .checkpoints import atomic_write_text, load_model, read_meta, resolve_model_path, save_model
 
 CONFIG_DIR = Path(__file__).parent / "configs"
@@ -312,7 +319,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="robot-steps to train for, in all (with --resume: the whole run's total; "
                          "default: the config's n_timesteps, or the resumed run's)")
     ap.add_argument("--n-worlds", type=positive_int, default=None,
-                    help="worlds simulated in parallel (default: the config's n_worlds)")
+                    help="worlds simulated in parallel (default: the config's n_worlds; rllib: worlds "
+                         "per env runner)")
     ap.add_argument("--n-robots", type=positive_int, default=None,
                     help="robots per world (default: scenario's 21)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the algorithm and of world w (seed + w)")
@@ -330,9 +338,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="save a checkpoint every this many robot-steps")
     ray = ap.add_argument_group("Ray RLlib (--backend rllib)")
     ray.add_argument("--ray-address", default=None,
-                     help="address of a running Ray cluster, e.g. ray://head:10001 or auto "
-                          "(default: start a local Ray instance)")
-    ray.add_argument("--num-env-runners", type=int, default=None,
+                     help="address of a running Ray cluster, e.g. auto or HEAD_IP:6379, with train.py "
+                          "run on a cluster node (default: start a local Ray instance)")
+    ray.add_argument("--num-env-runners", type=non_negative_int, default=None,
                      help="RLlib env runners sampling in parallel (default: 0, sample in the driver)")
     env = ap.add_argument_group("environment options (override the config's env section)")
     env.add_argument("--scenario", default=None, choices=["formation", "aggregation"], help="scenario")
