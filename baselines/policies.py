@@ -18,7 +18,8 @@ from swarm_env.observation import ObsLayout
 
 from .checkpoints import META_KEY
 
-__all__ = ["META_KEY", "SB3Policy", "load_policy", "layout_of", "obs_rms_dict", "check_compatible"]
+__all__ = ["META_KEY", "LearnedPolicy", "SB3Policy", "load_policy", "layout_of", "obs_rms_dict",
+           "check_compatible"]
 
 
 def layout_of(task: TaskParams) -> dict[str, Any]:
@@ -47,7 +48,25 @@ def check_compatible(meta: dict[str, Any], task: TaskParams, name: str = "model"
                          f"slices differing: {diff or 'scales'})")
 
 
-class SB3Policy:
+class LearnedPolicy:
+    """What every trained policy offers besides its ``act(obs (M, D)) -> (M, 2)``:
+    stable-baselines3's ``predict`` and PettingZoo's dict call."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """SB3's protocol: ``(actions, None)``; always deterministic."""
+        return self.act(observation), None
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """PettingZoo loops: ``actions = policy(observations)``."""
+        agents = list(observations)
+        acts = self.act(np.stack([observations[a] for a in agents]))
+        return {a: acts[i] for i, a in enumerate(agents)}
+
+
+class SB3Policy(LearnedPolicy):
     """A trained SB3 model acting on raw environment observations.
 
     ``predict`` normalises the observations with the saved statistics (as the
@@ -75,14 +94,6 @@ class SB3Policy:
     def act(self, obs: np.ndarray) -> np.ndarray:
         a, _ = self.model.predict(self.normalise(np.asarray(obs)), deterministic=True)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        return self.act(observation), None
-
-    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        agents = list(observations)
-        acts = self.act(np.stack([observations[a] for a in agents]))
-        return {a: acts[i] for i, a in enumerate(agents)}
 
 
 def load_policy(path: str | Path, task: TaskParams | None = None):

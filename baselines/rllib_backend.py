@@ -43,6 +43,8 @@ from typing import Any
 
 import numpy as np
 
+from .policies import LearnedPolicy
+
 __all__ = ["ALGO", "META_FILE", "MODULE_ID", "RLlibPolicy", "RunPlan", "is_rllib_checkpoint",
            "load_rllib_policy", "main", "plan_run", "read_meta", "resolve_checkpoint", "run_dir_of"]
 
@@ -575,7 +577,7 @@ def _loop(algo: Any, ray: Any, plan: RunPlan, args: argparse.Namespace, run_seed
 # ------------------------------------------------------------------ evaluation
 
 
-class RLlibPolicy:
+class RLlibPolicy(LearnedPolicy):
     """The shared RLModule of an RLlib checkpoint acting on raw environment observations.
 
     ``predict(obs (M, obs_dim))`` returns the deterministic action (the mean of the action
@@ -602,15 +604,6 @@ class RLlibPolicy:
             a = dist.to_deterministic().sample().cpu().numpy()
         a = np.clip(a, -1.0, 1.0).astype(np.float32)
         return a[0] if single else a
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        """SB3's protocol: ``(actions, None)``; always deterministic."""
-        return self.act(observation), None
-
-    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        agents = list(observations)
-        acts = self.act(np.stack([observations[a] for a in agents]))
-        return {a: acts[i] for i, a in enumerate(agents)}
 
 
 def _module_dir(path: Path) -> Path:
