@@ -132,7 +132,9 @@ def load_policies(specs: list[str], task) -> list[tuple[str, Any]]:
 
             pol = load_policy(spec, task)
             out.append((pol.name, pol))
-    return out
+    # two models of the same name (run directories named alike): tell them apart by position
+    names = [n for n, _ in out]
+    return [(f"{n} ({i + 1})" if names.count(n) > 1 else n, p) for i, (n, p) in enumerate(out)]
 
 
 def write_table(results: dict[str, EvalResult], path: Path, header: list[str]) -> str:

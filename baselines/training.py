@@ -37,7 +37,7 @@ from .checkpoints import atomic_write_text, load_model, read_meta, resolve_model
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 # keys of a config section that are ours, not the SB3 algorithm's
-SWARM_KEYS = ("n_timesteps", "n_worlds", "env", "normalize", "policy")
+SWARM_KEYS = ("n_timesteps", "n_worlds", "env", "normalize", "normalize_reward", "policy")
 
 
 def load_config(algo: str, action_level: str, path: str | Path | None = None) -> dict[str, Any]:
@@ -461,7 +461,11 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
         kw = algo_kwargs(cfg, algo, f"--config {args.config or CONFIG_DIR / f'{algo}.yaml'}")
     _algo_class(algo)
     venv = make_vec_env(options, n_worlds, args.seed)  # a bad option is a ValueError here
-    env = VecNormalize(venv, norm_obs=True, norm_reward=False) if cfg.get("normalize", False) else venv
+    env = venv
+    if cfg.get("normalize", False) or cfg.get("normalize_reward", False):
+        env = VecNormalize(venv, norm_obs=bool(cfg.get("normalize", False)),
+                           norm_reward=bool(cfg.get("normalize_reward", False)),
+                           gamma=float(cfg.get("gamma", 0.99)))
     tb = str(out / "tb") if args.tensorboard else None
     if plan is not None:
         model, meta = load_model(plan["path"], env=env, tensorboard_log=tb)
@@ -470,6 +474,10 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
             env.obs_rms.mean = np.asarray(rms["mean"], dtype=np.float64)
             env.obs_rms.var = np.asarray(rms["var"], dtype=np.float64)
             env.obs_rms.count = float(rms["count"])
+        ret = meta.get("ret_rms")
+        if ret is not None and isinstance(env, VecNormalize):
+            env.ret_rms.mean, env.ret_rms.var, env.ret_rms.count = (float(ret[k])
+                                                                   for k in ("mean", "var", "count"))
         if "seed" in given:
             model.set_random_seed(args.seed)
         sys.stderr.write(f"resuming {plan['path']} at {plan['done']:,} of {timesteps:,} robot-steps\n")
@@ -499,7 +507,10 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
     def attach_meta() -> None:
         meta = dict(resolved)
         meta["timesteps_done"] = int(model.num_timesteps)
-        meta["obs_rms"] = obs_rms_dict(env) if isinstance(env, VecNormalize) else None
+        norm = isinstance(env, VecNormalize)
+        meta["obs_rms"] = obs_rms_dict(env) if norm and env.norm_obs else None
+        meta["ret_rms"] = ({"mean": float(env.ret_rms.mean), "var": float(env.ret_rms.var),
+                            "count": float(env.ret_rms.count)} if norm and env.norm_reward else None)
         setattr(model, META_KEY, meta)
 
     rows = _previous_rows(out, plan["done"]) if plan is not None else []

@@ -102,3 +102,10 @@ def test_evaluate_queries_the_policy_once_per_policy_period_as_the_env_does():
         obs, *_ = env.step(pol(obs))
     tr = res.trajectories[0]
     np.testing.assert_allclose(np.stack([tr.x[-1], tr.y[-1]], axis=1), env.state()[:, :2], atol=1e-6)
+
+
+def test_policies_of_the_same_name_stay_apart():
+    import swarm_env as se
+
+    names = [n for n, _ in compare.load_policies(["zero", "pd_ff", "zero"], se.make_task())]
+    assert names == ["zero (1)", "pd_ff", "zero (3)"]
