@@ -274,8 +274,9 @@ class RewardParams:
     """Weights and scales of the per-robot rewards (:mod:`swarm_env.rewards`, ``docs/env.md``).
 
     ``"torque"``: ``r = −(w_speed (|q̇_d − q̇| / speed_scale)² + w_angle (|e_t| / angle_scale)²
-    + w_effort |a|²)``, from the state at the end of the period and the desired values
-    that were in force during it.
+    + w_effort |a|² + w_slip · slip)``, from the state at the end of the period and the
+    desired values that were in force during it; ``slip`` is the share of the robot's
+    wheel-substeps that slipped in the period.
 
     ``"velocity"``: ``r = −(w_formation (e_δ / SR)² + w_collision · contacts
     + w_isolated · [no neighbour sensed] + w_action |a|²)``.
@@ -293,6 +294,7 @@ class RewardParams:
     w_angle: float = 0.1
     angle_scale: float = 1.0  # rad
     w_effort: float = 0.01
+    w_slip: float = 0.0
     w_formation: float = 1.0
     w_collision: float = 1.0
     w_isolated: float = 1.0

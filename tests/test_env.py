@@ -403,6 +403,17 @@ def test_rewards_follow_their_documented_terms():
     _, rew, _, _, info = ev.step({a: np.zeros(2) for a in ev.agents})
     assert info["robot_2"]["reward_isolated"] == -1.0 and info["robot_0"]["reward_isolated"] == 0.0
     assert rew["robot_2"] == pytest.approx(-1.0)
+    # the slip term: w_slip times the share of wheel-substeps that slipped (full voltage slips)
+    es = small(action_level="torque", reward={"w_slip": 2.0})
+    es.reset(seed=0)
+    _, rew, _, _, info = es.step({a: np.array([1.0, -1.0]) for a in es.agents})
+    slips = [info[a]["slip"] for a in es.agents]
+    assert max(slips) > 0.5
+    for a in es.agents:
+        d = info[a]
+        assert d["reward_slip"] == pytest.approx(-2.0 * d["slip"], abs=1e-15)
+        assert rew[a] == pytest.approx(d["reward_speed"] + d["reward_angle"] + d["reward_effort"]
+                                       + d["reward_slip"], rel=1e-12)
 
 
 def test_episode_video_helper(tmp_path):
