@@ -7,6 +7,7 @@ import pytest
 from baselines import compare
 
 
+@pytest.mark.slow
 def test_compare_analytic_policies_writes_valid_json_and_leads_with_outcomes(tmp_path, capsys):
     out = tmp_path / "cmp"
     pytest.importorskip("matplotlib")

@@ -245,6 +245,7 @@ def test_the_grip_check_balances_the_wheels_of_eq_26():
     assert g == pytest.approx(ROBOT.md * om_dot + ROBOT.m * om * v, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_walls_of_the_arena_hold_the_robots():
     """Robots driven at full voltage into the arena's walls stay inside, within the slop."""
     task, st = world(3, [[0.0, 0.0], [0.5, 0.3], [-0.4, -0.5]], [0.0, 1.0, -2.0], arena_size=1.4,
@@ -255,6 +256,7 @@ def test_walls_of_the_arena_hold_the_robots():
     assert outs[-1].world_info()["pushing"][0] >= 1
 
 
+@pytest.mark.slow
 def test_no_run_overlaps_by_more_than_two_percent():
     """The paper's scenarios, random full-voltage driving and randomised dynamics with
     sensor noise: no overlap deeper than 2 % of the diameter in any physics step."""
@@ -316,6 +318,7 @@ def test_the_kernel_agrees_with_a_plain_oracle_of_the_model():
     assert info["collisions"][0] >= 3 and info["slip_fraction"][0] > 0.05
 
 
+@pytest.mark.slow
 def test_ten_thousand_robots_agree_with_the_oracle_without_an_n_by_n_array():
     """N = 10,000 at formation density, where some hundreds of robots start within a
     contact's reach of another: one period under gentle random torques (most wheels grip,
@@ -333,6 +336,7 @@ def test_ten_thousand_robots_agree_with_the_oracle_without_an_n_by_n_array():
     assert max(sizes) <= n * max(K.SCRATCH_DIM, K.BODY_DIM, slots * K.PAIR_DIM)
 
 
+@pytest.mark.slow
 def test_the_formation_keeps_the_papers_results_with_bodies_and_traction():
     """On 12 seeds the paper's model (no bodies, perfect grip, the paper's DPD) and the
     default physics give the same lattice within noise, every run settles, and robot 5

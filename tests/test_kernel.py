@@ -35,6 +35,7 @@ def kernel_state(tr):
 
 @pytest.mark.parametrize("seed, cfg", [(0, IDEAL), (2, IDEAL), (0, STRONG), (1, STRONG)],
                          ids=["ideal-0", "ideal-2", "solid-strong-grip-0", "solid-strong-grip-1"])
+@pytest.mark.slow
 def test_kernel_equals_the_numpy_oracle_over_a_60s_formation(seed, cfg):
     """The paper's model (the oracle) over 60 s, to 1e-9, with contacts and traction off;
     and with them on, a grip that never gives (μ = 1000) and a run in which no two robots
@@ -151,6 +152,7 @@ def _digest(seconds=2.0):
     return h.hexdigest()
 
 
+@pytest.mark.slow
 def test_results_are_identical_across_processes_and_thread_counts():
     code = "import sys; sys.path.insert(0, 'tests'); from test_kernel import _digest; print(_digest())"
     here = _digest()
@@ -207,6 +209,7 @@ def test_collisions_equal_the_offline_count_when_robots_pile_up():
     np.testing.assert_allclose(runs[0], runs[1], rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_compiled_code_is_cached_in_numba_cache_dir(tmp_path):
     """A fresh process with NUMBA_CACHE_DIR compiles into that directory."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
