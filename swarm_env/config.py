@@ -278,7 +278,7 @@ class RewardParams:
     desired values that were in force during it; ``slip`` is the share of the robot's
     wheel-substeps that slipped in the period.
 
-    ``"velocity"``: ``r = −(w_formation (e_δ / SR)² + w_collision · contacts
+    ``"velocity"``: ``r = −(w_formation (e_δ / SR)^formation_power + w_collision · contacts
     + w_isolated · [no neighbour sensed] + w_action |a|²)``.
 
     Weights lie in ``[0, WEIGHT_MAX]``, scales in ``[SCALE_MIN, SCALE_MAX]`` (1e6 and
@@ -296,6 +296,7 @@ class RewardParams:
     w_effort: float = 0.01
     w_slip: float = 0.0
     w_formation: float = 1.0
+    formation_power: float = 2.0
     w_collision: float = 1.0
     w_isolated: float = 1.0
     w_action: float = 0.01
@@ -303,6 +304,8 @@ class RewardParams:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             lo, hi = (self.SCALE_MIN, self.SCALE_MAX) if f.name.endswith("_scale") else (0.0, self.WEIGHT_MAX)
+            if f.name == "formation_power":
+                lo, hi = 1.0, 4.0
             check_range("RewardParams", f.name, getattr(self, f.name), lo, hi)
 
 

@@ -205,6 +205,7 @@ class Engine:
         P[K.P_RADIUS], P[K.P_SLOP] = 0.5 * rob.diameter, ph.contact_slop * rob.diameter
         P[K.P_W_SPEED], P[K.P_SPEED_SCALE], P[K.P_W_ANGLE] = rw.w_speed, rw.speed_scale, rw.w_angle
         P[K.P_ANGLE_SCALE], P[K.P_W_EFFORT], P[K.P_W_SLIP] = rw.angle_scale, rw.w_effort, rw.w_slip
+        P[K.P_FORM_POW] = rw.formation_power
         P[K.P_W_FORM], P[K.P_W_COLL], P[K.P_W_ISO], P[K.P_W_ACT] = (rw.w_formation, rw.w_collision,
                                                                     rw.w_isolated, rw.w_action)
         L = self.layout

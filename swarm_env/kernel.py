@@ -115,8 +115,8 @@ MODE_TORQUE, MODE_VELOCITY, MODE_REFERENCE = 0, 1, 2
 (P_DT, P_R, P_L, P_EPS_F, P_V_MAX_VOLT, P_PERIOD, P_DELTA, P_SR, P_DIAM, P_REACH, P_RSTD, P_BSTD,
  P_DROP, P_BAND, P_CAND, P_K_DP, P_K_DD, P_LAM, P_V_MAX, P_WS_MAX, P_ACC_MAX, P_EPS_P, P_BD_MAX, P_K_P,
  P_K_D, P_ET_MAX, P_CONV_TOL, P_W_SPEED, P_SPEED_SCALE, P_W_ANGLE, P_ANGLE_SCALE, P_W_EFFORT, P_W_FORM,
- P_W_COLL, P_W_ISO, P_W_ACT, P_EPS_EXIT, P_BACC_MAX, P_RADIUS, P_SLOP, P_W_SLIP) = range(41)
-P_DIM = 41
+ P_W_COLL, P_W_ISO, P_W_ACT, P_EPS_EXIT, P_BACC_MAX, P_RADIUS, P_SLOP, P_W_SLIP, P_FORM_POW) = range(42)
+P_DIM = 42
 P_SENSING = slice(P_DELTA, P_CAND + 1)  # the sensing vector ``sp`` of swarm_env.sensing
 # int parameters I
 (I_SUBSTEPS, I_K, I_GRID, I_NOISY, I_O_ET, I_O_W, I_O_WD, I_O_CMD, I_O_EV, I_O_PSI, I_O_NB,
@@ -593,7 +593,7 @@ def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi,
         t0 = t1 = t2 = t3 = 0.0
     elif mode == MODE_VELOCITY:
         t0, t1, t2, t3 = velocity_terms(e_delta, contacts, count, scratch[i, T_ASQ], P[P_SR], P[P_W_FORM],
-                                        P[P_W_COLL], P[P_W_ISO], P[P_W_ACT])
+                                        P[P_W_COLL], P[P_W_ISO], P[P_W_ACT], P[P_FORM_POW])
     else:
         t0, t1, t2, t3 = torque_terms(se1, se2, ae1, ae2, scratch[i, T_ASQ],
                                       P[P_W_SPEED], P[P_SPEED_SCALE], P[P_W_ANGLE], P[P_ANGLE_SCALE],

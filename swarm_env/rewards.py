@@ -11,8 +11,10 @@ where ``slip`` is the share of the robot's wheel-substeps in the period whose wh
 
 ``"velocity"`` (the policy replaces the DPD):
 
-    r = −w_formation (e_δ / SR)² − w_collision · contacts − w_isolated · [no neighbour
-    sensed] − w_action |a|².
+    r = −w_formation (e_δ / SR)^p − w_collision · contacts − w_isolated · [no neighbour
+    sensed] − w_action |a|²,
+
+with ``p = formation_power`` (2 by default; 1 keeps the pull on ``e_δ`` as it nears zero).
 
 The kernel calls these functions once per robot; the weights live in
 :class:`swarm_env.config.RewardParams`.
@@ -41,8 +43,10 @@ def torque_terms(se1, se2, ae1, ae2, a_sq, w_speed, speed_scale, w_angle, angle_
 
 
 @jit
-def velocity_terms(e_delta, contacts, sensed, a_sq, sr, w_formation, w_collision, w_isolated, w_action):
+def velocity_terms(e_delta, contacts, sensed, a_sq, sr, w_formation, w_collision, w_isolated, w_action,
+                   power):
     """Formation, collision, isolation and action terms of the velocity level."""
     z = e_delta / sr
-    return (-w_formation * (z * z), -w_collision * contacts, -w_isolated * (1.0 if sensed == 0.0 else 0.0),
+    form = z * z if power == 2.0 else z**power
+    return (-w_formation * form, -w_collision * contacts, -w_isolated * (1.0 if sensed == 0.0 else 0.0),
             -w_action * a_sq)

@@ -403,6 +403,16 @@ def test_rewards_follow_their_documented_terms():
     _, rew, _, _, info = ev.step({a: np.zeros(2) for a in ev.agents})
     assert info["robot_2"]["reward_isolated"] == -1.0 and info["robot_0"]["reward_isolated"] == 0.0
     assert rew["robot_2"] == pytest.approx(-1.0)
+    # the formation term's power: (e_δ / SR)^p
+    for p in (1.0, 2.0, 3.0):
+        ef = small(action_level="velocity", reward={"formation_power": p, "w_formation": 2.0})
+        ef.reset(seed=1)
+        _, _, _, _, info = ef.step({a: np.zeros(2) for a in ef.agents})
+        sr = ef.task.config.swarm.sr
+        assert max(info[a]["e_delta"] for a in ef.agents) > 0.1
+        for a in ef.agents:
+            want = -2.0 * (info[a]["e_delta"] / sr) ** p
+            assert info[a]["reward_formation"] == pytest.approx(want, rel=1e-12)
     # the slip term: w_slip times the share of wheel-substeps that slipped (full voltage slips)
     es = small(action_level="torque", reward={"w_slip": 2.0})
     es.reset(seed=0)
