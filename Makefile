@@ -11,7 +11,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 
-.PHONY: setup setup-train reproduce figures train compare tune test test-fast test-rllib lint bench clean
+.PHONY: setup setup-train reproduce figures train compare compare-velocity tune test test-fast test-rllib lint bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -49,7 +49,19 @@ compare: setup-train
 	$(BIN)/python -m baselines.claim --inputs docs/results/compare_nominal docs/results/compare_randomized \
 		--out docs/figures/claim.png
 
+# the learned DPD stage (a 10 Hz policy) beside the paper's DPD at its own 100 Hz (a run of
+# its own: one table holds one set of env options) and at 10 Hz, at N = 21 and N = 40
+compare-velocity: setup-train
+	for n in 21 40; do \
+		$(BIN)/python -m baselines.compare --policies models/ppo_velocity reference zero --seeds 8 \
+			--episode-seconds 30 --n-robots $$n --out docs/results/compare_velocity_n$$n && \
+		$(BIN)/python -m baselines.compare --policies reference --action-level velocity --seeds 8 \
+			--episode-seconds 30 --n-robots $$n --out docs/results/compare_velocity_dpd100_n$$n || exit 1; \
+	done
+
+# a fresh study each time (the SQLite storage under OUT is not kept in git)
 tune: setup-train
+	rm -rf docs/results/tune_formation
 	$(BIN)/python -m baselines.tune --scenario formation --trials 40 --out docs/results/tune_formation
 
 test: setup-train

@@ -30,8 +30,9 @@ OUTCOMES = [("convergence_time", "time to settle [s]"),
 X = ("tracking_rmse_speed", "tracking RMSE of q̇ [rad/s]")
 
 
-def load_points(inputs: list[Path]) -> list[dict]:
-    """One row per (condition, policy, seed): the tracking error and the outcomes."""
+def load_points(inputs: list[Path], exclude: tuple[str, ...] = ()) -> list[dict]:
+    """One row per (condition, policy, seed): the tracking error and the outcomes; policies
+    named in ``exclude`` are left out."""
     rows = []
     for d in inputs:
         path = d / "comparison.json" if d.is_dir() else d
@@ -43,6 +44,8 @@ def load_points(inputs: list[Path]) -> list[dict]:
             raise UsageError(f"{path}: not valid JSON ({exc})") from None
         cond = path.parent.name
         for name, pol in data["policies"].items():
+            if name in exclude:
+                continue
             m = pol["metrics"]
             for k, seed in enumerate(data["seeds"]):
                 row = {"condition": cond, "policy": name, "seed": seed}
@@ -89,6 +92,11 @@ def figure(rows: list[dict], stats: dict, out: Path) -> Path:
         ax.set_title(f"{label}: Spearman ρ = {s['rho']:.2f} (p = {s['p']:.2g}, {s['points']} runs"
                      + (f", {s['undefined']} never settled" if s["undefined"] else "") + ")", fontsize=9)
         ax.set_xscale("log")
+        from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
+
+        ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(ScalarFormatter())
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel(X[1])
         ax.set_ylabel(label)
         if key == "edge_fraction_within_10pct":
@@ -111,19 +119,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--inputs", type=Path, nargs="+", required=True,
                     help="baselines.compare output directories (or their comparison.json)")
     ap.add_argument("--out", type=Path, required=True, help="figure to write (.png); the JSON goes beside it")
+    ap.add_argument("--exclude", nargs="*", default=["zero"],
+                    help="policies left out (the do-nothing floor tracks nothing: it is not a tracker)")
     args = ap.parse_args(argv)
 
     def run() -> int:
-        rows = load_points(args.inputs)
+        rows = load_points(args.inputs, tuple(args.exclude))
         stats = correlations(rows)
+        per = {c: correlations([r for r in rows if r["condition"] == c])
+               for c in dict.fromkeys(r["condition"] for r in rows)}
         path = figure(rows, stats, args.out)
         side = args.out.with_suffix(".json")
-        side.write_text(json.dumps(json_ready({"correlations": stats, "points": rows}), indent=1,
-                                   allow_nan=False))
-        for key, label in OUTCOMES:
-            s = stats[key]
-            print(f"{label}: Spearman rho = {s['rho']:.3f}, p = {s['p']:.3g} over {s['points']} runs "
-                  f"({s['undefined']} undefined)")
+        side.write_text(json.dumps(json_ready({"correlations": stats, "per_condition": per, "points": rows}),
+                                   indent=1, allow_nan=False))
+        for where, st in [("all", stats)] + list(per.items()):
+            for key, label in OUTCOMES:
+                s = st[key]
+                print(f"{where}: {label}: Spearman rho = {s['rho']:.3f}, p = {s['p']:.3g} over {s['points']} "
+                      f"runs ({s['undefined']} undefined)")
         print(f"wrote {path}, {side}")
         return 0
 
