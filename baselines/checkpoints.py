@@ -32,13 +32,15 @@ __all__ = ["META_KEY", "ALGOS", "SAFE_ENTRIES", "resolve_model_path", "read_meta
 META_KEY = "swarm_env_meta"
 ALGOS = ("ppo", "sac")
 
-#: the pickled entries of an SB3 PPO or SAC ``model.zip`` that :func:`load_model` replaces
-#: by objects of its own instead of unpickling them
+#: the pickled entries of an SB3 PPO or SAC ``model.zip`` that :func:`load_model` may replace
+#: by objects of its own (built from the metadata's JSON) instead of unpickling them; which
+#: ones apply depends on the algorithm (:func:`replacements`), and a pickled entry without a
+#: replacement is refused
 SAFE_ENTRIES = frozenset({
     "policy_class", "observation_space", "action_space", "_last_obs", "_last_original_obs",
     "_last_episode_starts", "ep_info_buffer", "ep_success_buffer", "rollout_buffer_class",
-    "replay_buffer_class", "clip_range", "lr_schedule", "learning_rate", "action_noise",
-    "replay_buffer_kwargs", "rollout_buffer_kwargs", "train_freq",
+    "replay_buffer_class", "clip_range", "clip_range_vf", "lr_schedule", "learning_rate", "action_noise",
+    "replay_buffer_kwargs", "rollout_buffer_kwargs", "train_freq", "policy_kwargs",
 })
 
 _CHECKPOINT = re.compile(r"model_(\d+)_steps\.zip$")
@@ -53,20 +55,29 @@ def checkpoint_steps(path: Path) -> int:
 
 
 def resolve_model_path(path: str | Path) -> Path:
-    """The ``.zip`` a path names: the file itself, or in a run directory its ``model.zip``,
-    else its ``interrupted.zip``, else the newest of ``checkpoints/model_*_steps.zip``."""
+    """The ``.zip`` a path names: the file itself, or of a run directory's ``model.zip``,
+    ``interrupted.zip`` and ``checkpoints/model_*_steps.zip`` the one trained furthest (by
+    its recorded step count; on a tie, in that order), so that a resumed run that was killed
+    again resumes from its newest checkpoint, not from an older ``interrupted.zip``."""
     p = Path(path)
     if p.is_dir():
-        for name in ("model.zip", "interrupted.zip"):
-            if (p / name).is_file():
-                return p / name
-        ckpts = sorted(p.glob("checkpoints/model_*_steps.zip"), key=checkpoint_steps)
-        if p.name == "checkpoints":
-            ckpts = sorted(p.glob("model_*_steps.zip"), key=checkpoint_steps)
-        if ckpts:
-            return ckpts[-1]
-        raise FileNotFoundError(f"{p}: a directory with no model.zip, interrupted.zip or "
-                                "checkpoints/model_<steps>_steps.zip")
+        base = p.parent if p.name == "checkpoints" else p
+        found = [base / n for n in ("model.zip", "interrupted.zip") if (base / n).is_file()]
+        found += sorted(base.glob("checkpoints/model_*_steps.zip"), key=checkpoint_steps, reverse=True)
+        if not found:
+            raise FileNotFoundError(f"{p}: a directory with no model.zip, interrupted.zip or "
+                                    "checkpoints/model_<steps>_steps.zip")
+        best, best_steps = None, -1
+        for f in found:
+            try:
+                steps = int(_read_data(f).get("num_timesteps", 0))
+            except (ValueError, TypeError):
+                continue  # an unreadable candidate is passed over; the others may be fine
+            if steps > best_steps:
+                best, best_steps = f, steps
+        if best is None:
+            raise ValueError(f"{p}: none of its models can be read ({', '.join(f.name for f in found)})")
+        return best
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no such model file")
     return p
@@ -117,11 +128,28 @@ def read_meta(path: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:
     rms = meta.get("obs_rms")
     if rms is not None:
         size = meta["layout"]["size"]
-        if (not isinstance(rms, dict) or len(rms.get("mean", ())) != size or len(rms.get("var", ())) != size
-                or not all(math.isfinite(x) for x in list(rms["mean"]) + list(rms["var"]))):
-            raise ValueError(f"{path}: wrong swarm_env metadata: obs_rms does not hold {size} finite "
-                             "means and variances")
+        scalars = ("count", "clip_obs", "epsilon")
+        ok = isinstance(rms, dict) and all(_finite_number(rms.get(k)) for k in scalars)
+        ok = ok and all(isinstance(rms.get(k), list) and len(rms[k]) == size
+                        and all(map(_finite_number, rms[k])) for k in ("mean", "var"))
+        if not ok:
+            raise ValueError(f"{path}: wrong swarm_env metadata: obs_rms must hold {size} finite means and "
+                             "variances and finite count, clip_obs, epsilon")
+    ret = meta.get("ret_rms")
+    if ret is not None and not (isinstance(ret, dict) and all(_finite_number(ret.get(k))
+                                                                for k in ("mean", "var", "count"))):
+        raise ValueError(f"{path}: wrong swarm_env metadata: ret_rms must hold finite mean, var, count")
+    for key in ("n_worlds", "timesteps", "seed"):
+        if key in meta and not (isinstance(meta[key], int) and not isinstance(meta[key], bool)):
+            raise ValueError(f"{path}: wrong swarm_env metadata: {key} = {meta[key]!r} is not an integer")
+    steps = data.get("num_timesteps", 0)
+    if not (isinstance(steps, int) and not isinstance(steps, bool) and steps >= 0):
+        raise ValueError(f"{path}: corrupt model file: num_timesteps = {steps!r}")
     return data, meta
+
+
+def _finite_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _algo_class(algo: str):
@@ -130,8 +158,9 @@ def _algo_class(algo: str):
     return {"ppo": PPO, "sac": SAC}[algo]
 
 
-def _replacements(meta: dict[str, Any]) -> dict[str, Any]:
-    """Our objects for the pickled entries of :data:`SAFE_ENTRIES`."""
+def replacements(meta: dict[str, Any]) -> dict[str, Any]:
+    """Our objects for the pickled entries a model of ``meta``'s algorithm may hold, built
+    from the metadata's JSON (the environment options and the hyperparameters)."""
     import numpy as np
     from gymnasium import spaces
 
@@ -151,15 +180,30 @@ def _replacements(meta: dict[str, Any]) -> dict[str, Any]:
         "_last_obs": None, "_last_original_obs": None, "_last_episode_starts": None,
         "ep_info_buffer": None, "ep_success_buffer": None, "lr_schedule": None, "action_noise": None,
     }
+    lr = hyper.get("learning_rate", 3e-4)
+    if _finite_number(lr):  # SB3 rebuilds its schedule from the number
+        out["learning_rate"] = float(lr)
+    kw = hyper.get("policy_kwargs")
+    if isinstance(kw, str):  # the config's string: our grammar, never eval (nn.Tanh makes SB3 pickle it)
+        from .training import parse_policy_kwargs
+
+        out["policy_kwargs"] = parse_policy_kwargs(kw)
+    elif kw is None or isinstance(kw, dict):
+        out["policy_kwargs"] = dict(kw or {})
     if meta["algo"] == "ppo":
         from stable_baselines3.common.buffers import RolloutBuffer
 
         out["rollout_buffer_class"] = RolloutBuffer
+        out["rollout_buffer_kwargs"] = {}
         out["clip_range"] = float(hyper.get("clip_range", 0.2))
+        vf = hyper.get("clip_range_vf")
+        if vf is None or _finite_number(vf):
+            out["clip_range_vf"] = None if vf is None else float(vf)
     else:
         from stable_baselines3.common.buffers import ReplayBuffer
 
         out["replay_buffer_class"] = ReplayBuffer
+        out["replay_buffer_kwargs"] = {}
         freq = hyper.get("train_freq", 1)  # SB3 turns an int or (n, unit) into its TrainFreq
         out["train_freq"] = tuple(freq) if isinstance(freq, list) else freq
     return out
@@ -175,14 +219,16 @@ def load_model(path: str | Path, env: Any = None, **kwargs: Any):
     path = resolve_model_path(path)
     data, meta = read_meta(path)
     pickled = sorted(k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v)
-    unknown = [k for k in pickled if k not in SAFE_ENTRIES]
-    if unknown:
-        raise ValueError(f"{path}: refusing to unpickle {unknown}: only {sorted(SAFE_ENTRIES)} may be "
-                         "pickled in a model this loader reads (load only files you made)")
     try:
-        custom = {k: v for k, v in _replacements(meta).items() if k in pickled}
+        ours = replacements(meta)
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{path}: wrong swarm_env metadata ({exc})") from None
+    # every pickled entry is replaced, or the file is refused: SB3 unpickles nothing
+    unknown = [k for k in pickled if k not in ours]
+    if unknown:
+        raise ValueError(f"{path}: refusing to unpickle {unknown}: a {meta['algo'].upper()} model this "
+                         f"loader reads may pickle only {sorted(ours)} (load only files you made)")
+    custom = {k: ours[k] for k in pickled}
     try:
         model = _algo_class(meta["algo"]).load(path, env=env, device="cpu", custom_objects=custom, **kwargs)
     except (ValueError, KeyError, TypeError, RuntimeError, OSError, EOFError, zipfile.BadZipFile) as exc:

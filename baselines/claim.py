@@ -42,6 +42,9 @@ def load_points(inputs: list[Path], exclude: tuple[str, ...] = ()) -> list[dict]
             raise FileNotFoundError(f"{path}: no comparison.json (run baselines.compare first)") from None
         except json.JSONDecodeError as exc:
             raise UsageError(f"{path}: not valid JSON ({exc})") from None
+        if not isinstance(data, dict) or not isinstance(data.get("policies"), dict) \
+                or not isinstance(data.get("seeds"), list):
+            raise UsageError(f"{path}: not a comparison.json of baselines.compare (no policies and seeds)")
         cond = path.parent.name
         for name, pol in data["policies"].items():
             if name in exclude:

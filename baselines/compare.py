@@ -26,7 +26,7 @@ import numpy as np
 
 from swarm_env.config import make_task
 
-from ._cli import positive_float, positive_int, report_errors
+from ._cli import UsageError, positive_float, positive_int, report_errors
 from ._progress import Progress
 from .evaluation import EvalResult, evaluate
 from .reference import ANALYTIC, analytic_policy
@@ -285,7 +285,10 @@ def _compare(args: argparse.Namespace, argv: list[str] | None) -> int:
     task = make_task(**options)
     policies = load_policies(args.policies, task)
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {args.out}: {exc.strerror or exc}") from None
     results: dict[str, EvalResult] = {}
     timing = {}
     for name, pol in policies:

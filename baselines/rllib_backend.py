@@ -195,11 +195,12 @@ def shared_policy(agent_id: str, *args: Any, **kwargs: Any) -> str:
 
 
 def _swarm_value(info: dict[str, Any], key: str) -> float | None:
-    """A swarm metric from a robot's info: flat ``swarm_<key>`` or nested ``info["swarm"][key]``."""
+    """A swarm metric from a robot's flat info ``swarm_<key>``; ``None`` where undefined
+    (``swarm_env.UNDEFINED``)."""
+    from swarm_env.parallel import UNDEFINED
+
     v = info.get(f"swarm_{key}")
-    if v is None and isinstance(info.get("swarm"), dict):
-        v = info["swarm"].get(key)
-    return None if v is None or not math.isfinite(v) else float(v)
+    return None if v is None or v == UNDEFINED or not math.isfinite(v) else float(v)
 
 
 def record_swarm_metrics(*, episode: Any, metrics_logger: Any = None, window: int = 10,

@@ -395,11 +395,19 @@ def reference_scores(options: dict[str, Any], seeds: list[int]) -> dict[str, flo
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    given = explicit_flags(parser, argv)
+    # a flag the chosen backend would ignore is refused, not dropped
+    other = {"sb3": {"ray_address", "num_env_runners"}, "rllib": {"progress_bar"}}[args.backend]
+    ignored = sorted(f"--{d.replace('_', '-')}" for d in given & other)
+    if ignored:
+        sys.stderr.write(f"train.py: error: {', '.join(ignored)} has no effect with "
+                         f"--backend {args.backend}\n")
+        return 2
     if args.backend == "rllib":
         from baselines.rllib_backend import main as rllib_main
 
         return rllib_main(args, argv)
-    return report_errors("train.py", lambda: _train(args, explicit_flags(parser, argv), argv), (ValueError,))
+    return report_errors("train.py", lambda: _train(args, given, argv), (ValueError,))
 
 
 def _resume_plan(args: argparse.Namespace, given: set[str]) -> dict[str, Any]:
@@ -426,11 +434,14 @@ def _resume_plan(args: argparse.Namespace, given: set[str]) -> dict[str, Any]:
     return {"path": path, "meta": meta, "done": done, "total": total, "n_worlds": n_worlds}
 
 
-def _previous_rows(out: Path, done: int) -> list[dict[str, float]]:
-    """A resumed run's learning-curve rows up to its checkpoint (``progress.json``)."""
+def _previous_rows(out: Path, done: int, run_dir: Path | None = None) -> list[dict[str, float]]:
+    """A resumed run's learning-curve rows up to its checkpoint (``progress.json`` in
+    ``out``, else in the resumed run's own directory)."""
     try:
         rows = json.loads((out / "progress.json").read_text())
-    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
+    except FileNotFoundError:
+        return _previous_rows(run_dir, done) if run_dir is not None and run_dir != out else []
+    except (json.JSONDecodeError, UnicodeDecodeError):
         return []
     if not isinstance(rows, list):
         return []
@@ -451,6 +462,7 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
         algo, cfg, options = meta["algo"], meta["hyperparameters"], meta["env_options"]
         n_worlds, timesteps = plan["n_worlds"], plan["total"]
         out = args.out if args.out is not None else run_dir_of(plan["path"])
+        seed = args.seed if "seed" in given else int(meta.get("seed", 0))
     else:
         algo = args.algo
         cfg = load_config(algo, args.action_level, args.config)
@@ -459,8 +471,16 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
         timesteps = int(args.timesteps if args.timesteps is not None else cfg["n_timesteps"])
         out = args.out if args.out is not None else Path("results/train")
         kw = algo_kwargs(cfg, algo, f"--config {args.config or CONFIG_DIR / f'{algo}.yaml'}")
+        seed = args.seed
+    if timesteps < 1:
+        raise UsageError(f"--timesteps {args.timesteps}: less than one robot-step")
     _algo_class(algo)
-    venv = make_vec_env(options, n_worlds, args.seed)  # a bad option is a ValueError here
+    # a resumed run's worlds start from new swarms: world w is seeded with seed + done + w
+    env_seed = seed + (plan["done"] if plan is not None else 0)
+    try:
+        venv = make_vec_env(options, n_worlds, env_seed)  # a bad option is a ValueError here
+    except TypeError as exc:  # an unknown option name in a file's env section
+        raise UsageError(f"{args.resume or args.config or 'env options'}: {exc}") from None
     env = venv
     if cfg.get("normalize", False) or cfg.get("normalize_reward", False):
         env = VecNormalize(venv, norm_obs=bool(cfg.get("normalize", False)),
@@ -496,7 +516,7 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
         "hyperparameters": cfg,
         "env_options": options,
         "n_worlds": n_worlds,
-        "seed": args.seed,
+        "seed": seed,
         "timesteps": timesteps,
         "layout": layout_of(venv.task),
         "action_level": venv.task.action_level,
@@ -513,7 +533,7 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
                             "count": float(env.ret_rms.count)} if norm and env.norm_reward else None)
         setattr(model, META_KEY, meta)
 
-    rows = _previous_rows(out, plan["done"]) if plan is not None else []
+    rows = _previous_rows(out, plan["done"], run_dir_of(plan["path"])) if plan is not None else []
     recorder = _Recorder(out, timesteps, not args.progress_bar, rows)
     checkpointer = _Checkpointer(out, args.checkpoint_every, attach_meta, recorder)
     stopped_by: list[int] = []

@@ -27,7 +27,7 @@ import numpy as np
 
 from swarm_env.config import make_task
 
-from ._cli import UsageError, positive_float, positive_int, report_errors
+from ._cli import UsageError, non_negative_int, positive_float, positive_int, report_errors
 from .compare import OUTCOMES, ci95, json_ready
 from .evaluation import evaluate
 from .reference import ReferencePolicy
@@ -87,9 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="Optuna storage URL shared by several machines (default: sqlite:///OUT/study.db)")
     ap.add_argument("--study-name", default=None, help="study name (default: tune_<scenario>)")
     ap.add_argument("--tune-pd", action="store_true", help="also tune k_P and k_D of the PD (eq. 27)")
-    ap.add_argument("--train-seeds", type=int, nargs="+", default=[0, 1, 2, 3],
+    ap.add_argument("--train-seeds", type=non_negative_int, nargs="+", default=[0, 1, 2, 3],
                     help="seeds the objective is measured on")
-    ap.add_argument("--test-seeds", type=int, nargs="+", default=list(range(1000, 1008)),
+    ap.add_argument("--test-seeds", type=non_negative_int, nargs="+", default=list(range(1000, 1008)),
                     help="held-out seeds the result is reported on")
     ap.add_argument("--episode-seconds", type=positive_float, default=30.0, help="episode length [s]")
     ap.add_argument("--n-robots", type=positive_int, default=None, help="robots (default: the scenario's)")
@@ -110,6 +110,9 @@ def _tune(args: argparse.Namespace) -> int:
     from swarm_env.plotting import require_matplotlib
 
     plt = require_matplotlib()
+    for flag, seeds in (("--train-seeds", args.train_seeds), ("--test-seeds", args.test_seeds)):
+        if len(set(seeds)) != len(seeds):
+            raise UsageError(f"{flag}: a seed is repeated: {seeds}")
     if set(args.train_seeds) & set(args.test_seeds):
         both = sorted(set(args.train_seeds) & set(args.test_seeds))
         raise UsageError(f"--train-seeds and --test-seeds overlap: {both}")
@@ -118,6 +121,14 @@ def _tune(args: argparse.Namespace) -> int:
         options["n_robots"] = args.n_robots
     make_task(**options)  # a bad option is refused before anything is written
     names = ["k_dp", "k_dd", "lam"] + (["k_p", "k_d"] if args.tune_pd else [])
+    if args.storage is not None:  # a bad URL is refused before OUT exists
+        try:
+            optuna.storages.get_storage(args.storage)
+        except Exception as exc:  # noqa: BLE001 - any driver's error: the URL is the user's
+            raise UsageError(f"--storage {args.storage}: {type(exc).__name__}: "
+                             f"{' '.join(str(exc).split())[:200]}") from None
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {args.out}: exists and is not a directory")
     args.out.mkdir(parents=True, exist_ok=True)
     storage = args.storage or f"sqlite:///{(args.out / 'study.db').resolve()}"
     study = optuna.create_study(study_name=args.study_name or f"tune_{args.scenario}", storage=storage,

@@ -240,6 +240,36 @@ def test_model_files_that_are_not_ours_are_refused_by_name(tiny_model, tmp_path,
     assert marker.exists()
 
 
+@pytest.mark.parametrize("key", sorted(SAFE_ENTRIES | {"hook", "policy_kwargs", "seed"}))
+def test_no_planted_pickle_runs_whatever_entry_it_hides_in(tiny_model, tmp_path, key):
+    """A live pickle under any entry, allowed or not, is either replaced by our object or
+    refused: it never runs."""
+    marker = tmp_path / "unpickled"
+    blob = base64.b64encode(pickle.dumps(_Plant(marker))).decode()
+    evil = tmp_path / "evil.zip"
+    _rewrite_data(tiny_model / "model.zip", evil,
+                  lambda d: d.update({key: {":type:": "<class 'x'>", ":serialized:": blob}}))
+    try:
+        load_policy(evil)
+    except ValueError as exc:
+        assert "refusing to unpickle" in str(exc) or "cannot be loaded" in str(exc), exc
+    assert not marker.exists(), key
+
+
+def test_a_tanh_policy_saves_and_loads_without_unpickling(tmp_path):
+    cfg = tmp_path / "tanh.yaml"
+    cfg.write_text("torque:\n  n_timesteps: 300\n  normalize: true\n  n_steps: 16\n  batch_size: 64\n"
+                   "  policy_kwargs: \"dict(net_arch=[8], activation_fn=nn.Tanh)\"\n  clip_range_vf: 0.3\n")
+    out = tmp_path / "run"
+    assert training.main(["--config", str(cfg), *TINY, "--episode-seconds", "0.2", "--out", str(out)]) == 0
+    data, _ = read_meta(out / "model.zip")
+    assert ":serialized:" in data["policy_kwargs"]  # SB3 pickled the class: we replace it
+    model, _ = load_model(out)
+    import torch.nn as nn
+
+    assert model.policy_kwargs["activation_fn"] is nn.Tanh and model.clip_range_vf(1.0) == pytest.approx(0.3)
+
+
 def test_a_directory_stands_for_its_model_and_the_zip_suffix_is_not_doubled(tiny_model, tmp_path):
     pol = load_policy(tiny_model)
     assert pol.name == tiny_model.name
@@ -249,3 +279,32 @@ def test_a_directory_stands_for_its_model_and_the_zip_suffix_is_not_doubled(tiny
         load_policy(tmp_path / "x.zip")
     with pytest.raises(FileNotFoundError, match="no model.zip"):
         load_policy(tmp_path)
+
+
+def test_a_run_directory_resumes_from_the_model_trained_furthest(tiny_model, tmp_path):
+    from baselines.checkpoints import resolve_model_path
+
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    good = tiny_model / "model.zip"
+    done = read_meta(good)[0]["num_timesteps"]
+    # an old interrupted.zip beside a newer checkpoint, as after a resumed run was killed
+    _rewrite_data(good, run / "interrupted.zip", lambda d: d.update(num_timesteps=done // 2))
+    _rewrite_data(good, run / "checkpoints" / "model_10_steps.zip", lambda d: d.update(num_timesteps=10))
+    (run / "checkpoints" / f"model_{done}_steps.zip").write_bytes(good.read_bytes())
+    assert resolve_model_path(run) == run / "checkpoints" / f"model_{done}_steps.zip"
+    assert resolve_model_path(run / "checkpoints") == run / "checkpoints" / f"model_{done}_steps.zip"
+
+
+def test_incomplete_metadata_and_backend_flags_are_refused_in_one_line(tiny_model, tmp_path, capsys):
+    bad = tmp_path / "no_eps.zip"
+    _rewrite_data(tiny_model / "model.zip", bad, lambda d: d["swarm_env_meta"]["obs_rms"].pop("epsilon"))
+    with pytest.raises(ValueError, match="no_eps.zip: wrong swarm_env metadata: obs_rms"):
+        load_policy(bad)
+    for argv, message in [(["--ray-address", "auto"], "--ray-address has no effect with --backend sb3"),
+                          (["--num-env-runners", "2"], "--num-env-runners has no effect"),
+                          (["--timesteps", "0.5"], "less than one robot-step")]:
+        assert training.main([*argv, *TINY, "--out", str(tmp_path / "never")]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+        assert not (tmp_path / "never").exists()

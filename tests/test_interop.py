@@ -6,14 +6,13 @@ These are real tests: torchrl and supersuit come with the ``dev`` extra, so CI r
 import numpy as np
 import pytest
 
-import swarm_env as se
-from swarm_env.parallel import ENV_IDS
-
-torch = pytest.importorskip("torch")
-pytest.importorskip("torchrl")
-
+# imported, not skipped: the dev extra installs torchrl, so CI fails rather than skips
+import torch  # noqa: E402
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
+
+import swarm_env as se
+from swarm_env.parallel import ENV_IDS
 
 SCENARIOS = sorted({kw["scenario"] for kw in ENV_IDS.values()})
 
@@ -65,8 +64,7 @@ def test_torchrl_pettingzoo_wrapper_checks_specs_and_rolls_out_with_state(scenar
 
 
 def test_supersuit_vector_env_with_sb3_learns_a_step():
-    ss = pytest.importorskip("supersuit")
-    pytest.importorskip("stable_baselines3")
+    import supersuit as ss
     from stable_baselines3 import PPO
 
     env = ss.pettingzoo_env_to_vec_env_v1(small("formation", "torque"))
