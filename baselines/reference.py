@@ -6,7 +6,8 @@ its proximity zone for ``"velocity"``. It decodes the observation through the
 environment's :class:`~swarm_env.observation.ObsLayout`, so it sees exactly what a learned
 policy sees, and offers both a PettingZoo dict call and stable-baselines3's ``predict``.
 The control laws are the compiled ones the simulator runs
-(:func:`swarm_env.controllers.policy_torque`, :func:`~swarm_env.controllers.policy_velocity`).
+(:func:`swarm_env.controllers.policy_torque` with the law of eq. 27 or a stronger one,
+:func:`~swarm_env.controllers.policy_velocity`).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ class ReferencePolicy:
     """
 
     name = "reference"
+    law = ctl.LAW_PD  # the tracking law at the torque level
 
     def __init__(self, task: TaskParams):
         self.task = task
@@ -45,18 +47,26 @@ class ReferencePolicy:
         # nominal constants: the policy does not know a randomised robot's true ones
         self.u_max = float(cfg.robot.motor.u_max)
         self.cmd_scale = np.array([cfg.dpd.v_max, cfg.beta_dot_max])
+        self.coef = cfg.robot.coefficients()  # nominal: not a randomised robot's true ones
+
+    def _flat(self, obs: np.ndarray) -> np.ndarray:
+        """Observations ``(..., D)`` as a contiguous ``(M, D)`` float32 array; a wrong ``D`` raises."""
+        if obs.shape[-1] != self.layout.size:
+            raise ValueError(f"observation has {obs.shape[-1]} entries; this policy's layout has "
+                             f"{self.layout.size}")
+        return np.ascontiguousarray(obs.reshape(-1, self.layout.size), dtype=np.float32)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions ``(..., 2)`` float32 in ``[-1, 1]`` for observations ``(..., D)``."""
         obs = np.asarray(obs)
-        if obs.shape[-1] != self.layout.size:
-            raise ValueError(f"observation has {obs.shape[-1]} entries; this policy's layout has "
-                             f"{self.layout.size}")
+        flat = self._flat(obs)
         L = self.layout
-        flat = np.ascontiguousarray(obs.reshape(-1, L.size), dtype=np.float32)
-        if self.action_level == "torque":  # eq. (27)
+        if self.action_level == "torque":  # eq. (27), or a stronger law of a subclass
+            c = self.coef
             a = ctl.policy_torque(flat, L.start("e_t"), float(L.scales["e_t"]), L.start("q_dot"),
-                                  float(L.scales["q_dot"]), self.pd.k_p, self.pd.k_d, self.u_max)
+                                  float(L.scales["q_dot"]), L.start("q_dot_d"), float(L.scales["q_dot_d"]),
+                                  self.law, self.pd.k_p, self.pd.k_d, float(c.m11), float(c.m12),
+                                  float(c.a4), float(c.b), float(c.f), float(c.eps_f), self.u_max)
         else:  # eqs. (5), (14), (16); the error vector is observed in the robot frame
             d = self.dpd
             eps = d.zone(self.task.config.swarm.delta)
@@ -101,23 +111,7 @@ class TrackerPolicy(ReferencePolicy):
                              f"not {task.action_level!r}")
         super().__init__(task)
         self.name = kind
-        self.inverse = kind == "computed_torque"
-        cfg = task.config
-        self.coef = cfg.robot.coefficients()  # nominal: not a randomised robot's true ones
-        self.eps_f = float(self.coef.eps_f)
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        obs = np.asarray(obs)
-        L = self.layout
-        if obs.shape[-1] != L.size:
-            raise ValueError(f"observation has {obs.shape[-1]} entries; this policy's layout has {L.size}")
-        flat = np.ascontiguousarray(obs.reshape(-1, L.size), dtype=np.float32)
-        c = self.coef
-        a = ctl.policy_tracker(flat, L.start("e_t"), float(L.scales["e_t"]), L.start("q_dot"),
-                               float(L.scales["q_dot"]), L.start("q_dot_d"), float(L.scales["q_dot_d"]),
-                               self.pd.k_p, self.pd.k_d, self.inverse, float(c.m11), float(c.m12),
-                               float(c.a4), float(c.b), float(c.f), self.eps_f, self.u_max)
-        return a.reshape(obs.shape[:-1] + (2,))
+        self.law = ctl.LAW_COMPUTED_TORQUE if kind == "computed_torque" else ctl.LAW_PD_FF
 
 
 class ZeroPolicy(ReferencePolicy):
@@ -127,9 +121,7 @@ class ZeroPolicy(ReferencePolicy):
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs)
-        if obs.shape[-1] != self.layout.size:
-            raise ValueError(f"observation has {obs.shape[-1]} entries; this policy's layout has "
-                             f"{self.layout.size}")
+        self._flat(obs)  # the same shape check
         return np.zeros(obs.shape[:-1] + (2,), dtype=np.float32)
 
 

@@ -35,7 +35,7 @@ __all__ = [
     "polar", "dpd", "shape", "advance", "pd", "lyapunov",
     "polar_error", "dpd_command", "shape_command", "advance_desired", "pd_torque",
     "beta_dot_max", "lyapunov_dpd", "lyapunov_pd", "policy_torque", "policy_velocity",
-    "pd_ff", "computed_torque", "policy_tracker",
+    "pd_ff", "computed_torque", "LAW_PD", "LAW_PD_FF", "LAW_COMPUTED_TORQUE",
 ]
 
 
@@ -142,31 +142,18 @@ def lyapunov(e_delta, psi):
 
 
 # ----------------------------------------------------------------- the reference policy
-@jit
-def policy_torque(obs, o_et, s_et, o_w, s_w, k_p, k_d, u_max):
-    """The PD of eq. (27) on observations ``(M, D)``: normalised voltages ``(M, 2)`` float32.
-
-    ``o_*`` are the slice starts of ``e_t`` and ``q̇`` in the layout, ``s_*`` their scales.
-    """
-    out = np.empty((obs.shape[0], 2), dtype=np.float32)
-    for k in range(obs.shape[0]):
-        e1 = np.float64(obs[k, o_et]) * s_et
-        e2 = np.float64(obs[k, o_et + 1]) * s_et
-        w1 = np.float64(obs[k, o_w]) * s_w
-        w2 = np.float64(obs[k, o_w + 1]) * s_w
-        u1, u2 = pd(e1, e2, w1, w2, k_p, k_d)
-        out[k, 0] = _clip(u1 / u_max, -1.0, 1.0)
-        out[k, 1] = _clip(u2 / u_max, -1.0, 1.0)
-    return out
+#: the tracking laws of :func:`policy_torque`
+LAW_PD, LAW_PD_FF, LAW_COMPUTED_TORQUE = 0, 1, 2
 
 
 @jit
-def policy_tracker(obs, o_et, s_et, o_w, s_w, o_wd, s_wd, k_p, k_d, inverse, m11, m12, a4, b, f, eps_f,
-                   u_max):
-    """A stronger tracker than eq. (27) on observations ``(M, D)``: normalised voltages.
+def policy_torque(obs, o_et, s_et, o_w, s_w, o_wd, s_wd, law, k_p, k_d, m11, m12, a4, b, f, eps_f, u_max):
+    """A tracking stage on observations ``(M, D)``: normalised voltages ``(M, 2)`` float32.
 
-    ``inverse`` False: :func:`pd_ff`; True: :func:`computed_torque` with the coefficients
-    given (the nominal robot's: the policy does not know a randomised robot's).
+    ``law``: :data:`LAW_PD` the PD of eq. (27); :data:`LAW_PD_FF` :func:`pd_ff`;
+    :data:`LAW_COMPUTED_TORQUE` :func:`computed_torque` with the coefficients given (the
+    nominal robot's: the policy does not know a randomised robot's). ``o_*`` are the slice
+    starts of ``e_t``, ``q̇`` and ``q̇_d`` in the layout, ``s_*`` their scales.
     """
     out = np.empty((obs.shape[0], 2), dtype=np.float32)
     for k in range(obs.shape[0]):
@@ -176,10 +163,12 @@ def policy_tracker(obs, o_et, s_et, o_w, s_w, o_wd, s_wd, k_p, k_d, inverse, m11
         w2 = np.float64(obs[k, o_w + 1]) * s_w
         wd1 = np.float64(obs[k, o_wd]) * s_wd
         wd2 = np.float64(obs[k, o_wd + 1]) * s_wd
-        if inverse:
+        if law == LAW_COMPUTED_TORQUE:
             u1, u2 = computed_torque(e1, e2, w1, w2, wd1, wd2, k_p, k_d, m11, m12, a4, b, f, eps_f)
-        else:
+        elif law == LAW_PD_FF:
             u1, u2 = pd_ff(e1, e2, w1, w2, wd1, wd2, k_p, k_d)
+        else:
+            u1, u2 = pd(e1, e2, w1, w2, k_p, k_d)
         out[k, 0] = _clip(u1 / u_max, -1.0, 1.0)
         out[k, 1] = _clip(u2 / u_max, -1.0, 1.0)
     return out
