@@ -91,8 +91,8 @@ class BatchedSwarm:
 
         A policy period is ``periods`` control periods (default: the task's
         ``policy_repeat``, 1 unless ``policy_period`` says otherwise) with the action held;
-        the rewards are summed over them, and the episode ends at the first policy period
-        that reaches ``max_cycles``. Actions must be finite; values outside ``[-1, 1]`` are
+        the rewards are summed over them (``TaskParams`` makes ``max_cycles`` a whole number
+        of policy periods). Actions must be finite; values outside ``[-1, 1]`` are
         clipped and counted once. With ``info=False`` the per-robot infos are not written
         (``out.robot`` is ``None``); the world metrics always are. The per-robot infos are
         those of the last control period.
@@ -108,8 +108,6 @@ class BatchedSwarm:
             reward = self.out.reward if reward is None else reward + self.out.reward
             if k == 0 and n > 1 and action is not None:
                 action = np.clip(action, -1.0, 1.0)  # checked and counted by the first period
-            if not last and (self.state.acc[:, K.A_STEPS] >= self.task.max_cycles).any():
-                break  # pragma: no cover - make_task makes max_cycles a whole number of policy periods
         truncated = self.state.acc[:, K.A_STEPS] >= self.task.max_cycles
         return StepResult(self.out.obs, reward, truncated)
 
