@@ -54,11 +54,13 @@ def tiny_model(tmp_path_factory):
 @pytest.mark.slow
 def test_a_run_killed_with_sigkill_resumes_from_its_last_checkpoint(tmp_path):
     out = tmp_path / "run"
-    proc = run_train(["--timesteps", "4000", *TINY, "--checkpoint-every", "1000", "--seed", "3",
+    # the total is ten times what a kill 0.3 s after the first checkpoint can reach on a
+    # fast machine (about 3,000 robot-steps a second here), so the kill lands mid-run
+    proc = run_train(["--timesteps", "40000", *TINY, "--checkpoint-every", "1000", "--seed", "3",
                       "--out", str(out)])
     try:
         wait_for(out / "checkpoints", "model_*_steps.zip", proc)
-        time.sleep(0.5)  # maybe a second checkpoint; the kill lands anywhere
+        time.sleep(0.3)  # maybe a second checkpoint; the kill lands anywhere
         proc.send_signal(signal.SIGKILL)
         proc.wait(30)
     finally:
@@ -70,15 +72,15 @@ def test_a_run_killed_with_sigkill_resumes_from_its_last_checkpoint(tmp_path):
     last = ckpts[-1]
     data, meta = read_meta(last)  # a complete file: saves are atomic
     done = data["num_timesteps"]
-    assert 1000 <= done < 4000 and meta["timesteps_done"] == done
+    assert 1000 <= done < 40000 and meta["timesteps_done"] == done
     count_before = meta["obs_rms"]["count"]
     # resume the run directory: it takes the newest checkpoint and the run's own total
     res = run_train(["--resume", str(out)])
     _, err = res.communicate(timeout=300)
     assert res.returncode == 0, err
-    assert f"resuming {last} at {done:,} of 4,000" in err
+    assert f"resuming {last} at {done:,} of 40,000" in err
     final, fmeta = load_model(out / "model.zip")
-    assert 4000 <= final.num_timesteps < 4000 + 4 * 2048
+    assert 40000 <= final.num_timesteps < 40000 + 4 * 2048
     # the normalisation statistics continue from the checkpoint's: one observation a step
     added = final.num_timesteps - done
     assert fmeta["obs_rms"]["count"] == pytest.approx(count_before + added, rel=0.05)
