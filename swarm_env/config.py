@@ -28,6 +28,7 @@ import numpy as np
 from .dynamics import check_step, stiffness
 from .params import (
     LENGTH_MAX,
+    MAX_ROBOTS,
     DPDParams,
     MotorParams,
     OptionTypeError,
@@ -51,12 +52,18 @@ __all__ = [
     "SensorNoise",
     "Randomization",
     "RewardParams",
+    "ScenarioParams",
+    "SCENARIO_KINDS",
+    "LEADER_PATHS",
     "TaskParams",
     "make_task",
     "option_names",
 ]
 
 ACTION_LEVELS = ("torque", "velocity")
+#: what a scenario adds to the lattice task (``ScenarioParams.kind``)
+SCENARIO_KINDS = ("lattice", "leader", "obstacles")
+LEADER_PATHS = ("lemniscate", "circle")
 SENSING_METHODS = ("auto", "all_pairs", "grid")
 #: Longest episode in control periods: the step counter is a float64, exact to 2**53.
 MAX_CYCLES = 2**53
@@ -71,6 +78,20 @@ SCENARIOS: dict[str, dict[str, Any]] = {
     "aggregation": dict(
         n_robots=21, delta=0.15, sensing_range=3.0, allow_any_range=True, init_radius=2.0
     ),
+    # The paper's future work (docs/model.md, section 6): a lattice of 21 followers of a
+    # scripted leader (robot 0) on a lemniscate, δ = 1 m, SR = 1.2 δ.
+    "leader": dict(n_robots=21, delta=1.0, sensing_range=None, init_radius=1.5),
+    # 12 robots cross a field of seeded disc obstacles to a goal region 9 m away, δ = 0.5 m.
+    "obstacles": dict(n_robots=12, delta=0.5, sensing_range=None, init_radius=1.0),
+}
+#: the scenario's kind and default episode length [s] (make_task's episode_seconds default)
+SCENARIO_KIND = {"formation": "lattice", "aggregation": "lattice", "leader": "leader",
+                 "obstacles": "obstacles"}
+SCENARIO_EPISODE = {"formation": 30.0, "aggregation": 30.0, "leader": 60.0, "obstacles": 60.0}
+#: the scenario's ScenarioParams fields (besides ``kind``)
+SCENARIO_EXTRAS: dict[str, dict[str, Any]] = {
+    "formation": {}, "aggregation": {}, "leader": {},
+    "obstacles": dict(n_obstacles=6, k_obstacles=3),
 }
 
 
@@ -310,6 +331,121 @@ class RewardParams:
 
 
 @dataclass(frozen=True)
+class ScenarioParams:
+    """What a scenario adds to the lattice: a leader, a goal and obstacles, failures
+    (``docs/model.md`` §6, ``docs/env.md``). The navigational terms follow Olfati-Saber's
+    flocking framework (IEEE TAC 2006): they are added to the distance-error vector of
+    eq. (1) before the DPD of eqs. (5), (14), (16), as the γ-agent (leader, goal) and
+    β-agent (obstacle) feedback.
+
+    Attributes:
+        kind: ``"lattice"`` (the paper's scenarios), ``"leader"`` or ``"obstacles"``.
+        leader_path: the leader's scripted path through the origin, ``"lemniscate"``
+            (Gerono, ``x = a sin θ``, ``y = a sin θ cos θ``) or ``"circle"`` (radius ``a``).
+        leader_path_size: ``a`` [m], in (0, LENGTH_MAX].
+        leader_speed: the leader's peak speed along the path, in (0, v_max) [m/s].
+        leader_gain: weight ``c_L`` of the spring of rest length δ to the sensed leader in
+            the followers' error vector, in [0, 100] [-].
+        leader_gains: Kanayama tracking gains ``(k_x [1/s], k_y [1/m²], k_θ [1/m])`` of the
+            leader's own path tracking, each in [0, 100].
+        goal_distance: the goal's centre lies at ``(goal_distance, 0)`` [m], in (0, LENGTH_MAX].
+        goal_radius: radius of the goal region [m], in (0, LENGTH_MAX].
+        goal_gain: weight ``c_G`` of the goal attraction, in [0, 100] [-].
+        goal_saturation: length ``s`` at which the goal term
+            ``c_G min(max(d_g − h, 0), s) ĝ`` saturates [m], in (0, LENGTH_MAX].
+        goal_hold: the goal term is silent within ``h`` of the goal's centre, where the
+            lattice alone shapes the swarm [m], in [0, goal_radius].
+        n_obstacles: static disc obstacles placed at each reset, 0 to 64.
+        obstacle_radius: ``(lo, hi)`` radii drawn uniformly [m], ``0 < lo ≤ hi``.
+        obstacle_gap: least free gap between two obstacles, and between an obstacle and
+            the start or goal region [m], in [0, LENGTH_MAX].
+        obstacle_field: ``(x0, x1, half_width)``: obstacle centres lie in
+            ``[x0, x1] × [−half_width, half_width]`` [m].
+        obstacle_range: a robot senses the obstacle surfaces (discs and walls) nearer than
+            this to its edge [m], in (0, LENGTH_MAX].
+        obstacle_gain: weight ``c_O`` of the repulsion at contact, in [0, 100] [m].
+        obstacle_swirl: tangential share of the repulsion, turned toward the goal, in [0, 10].
+        k_obstacles: obstacle surfaces reported in each observation, 0 to 16.
+        n_robots_min: with ``n_robots = (lo, hi)``, each reset draws ``N`` uniformly in
+            ``[lo, hi]``; ``None``: always ``n_robots``.
+        failure_rate: robots stopped per minute per world (a Poisson process over the
+            policy periods, never the leader), in [0, 1e4] [1/min].
+    """
+
+    kind: str = "lattice"
+    leader_path: str = "lemniscate"
+    leader_path_size: float = 5.0
+    leader_speed: float = 0.08
+    leader_gain: float = 1.0
+    leader_gains: tuple[float, float, float] = (1.0, 4.0, 2.0)
+    goal_distance: float = 9.0
+    goal_radius: float = 1.5
+    goal_gain: float = 1.0
+    goal_saturation: float = 0.25
+    goal_hold: float = 0.75
+    n_obstacles: int = 0
+    obstacle_radius: tuple[float, float] = (0.25, 0.45)
+    obstacle_gap: float = 0.8
+    obstacle_field: tuple[float, float, float] = (2.5, 6.5, 2.5)
+    obstacle_range: float = 1.0
+    obstacle_gain: float = 0.6
+    obstacle_swirl: float = 1.0
+    k_obstacles: int = 0
+    n_robots_min: int | None = None
+    failure_rate: float = 0.0
+
+    def __post_init__(self) -> None:
+        _choice("ScenarioParams", "kind", self.kind, SCENARIO_KINDS)
+        _choice("ScenarioParams", "leader_path", self.leader_path, LEADER_PATHS)
+        for name in ("leader_path_size", "goal_distance", "goal_radius", "goal_saturation", "obstacle_range"):
+            check_range("ScenarioParams", name, getattr(self, name), 0.0, LENGTH_MAX, lo_open=True)
+        check_range("ScenarioParams", "leader_speed", self.leader_speed, 0.0, 1e3, lo_open=True)
+        for name in ("leader_gain", "goal_gain", "obstacle_gain"):
+            check_range("ScenarioParams", name, getattr(self, name), 0.0, 100.0)
+        check_range("ScenarioParams", "obstacle_swirl", self.obstacle_swirl, 0.0, 10.0)
+        check_range("ScenarioParams", "goal_hold", self.goal_hold, 0.0, self.goal_radius)
+        check_range("ScenarioParams", "obstacle_gap", self.obstacle_gap, 0.0, LENGTH_MAX)
+        for name in ("n_obstacles", "k_obstacles"):
+            check_number("ScenarioParams", name, getattr(self, name), integer=True)
+        check_range("ScenarioParams", "n_obstacles", self.n_obstacles, 0, 64)
+        check_range("ScenarioParams", "k_obstacles", self.k_obstacles, 0, 16)
+        check_range("ScenarioParams", "failure_rate", self.failure_rate, 0.0, 1e4)
+        for name, size in (("leader_gains", 3), ("obstacle_radius", 2), ("obstacle_field", 3)):
+            v = getattr(self, name)
+            if not isinstance(v, (tuple, list)) or len(v) != size:
+                raise ValueError(f"ScenarioParams.{name} = {v!r} must be a sequence of {size} numbers")
+            for x in v:
+                check_range("ScenarioParams", name, x, -LENGTH_MAX, LENGTH_MAX)
+            object.__setattr__(self, name, tuple(float(x) for x in v))
+        for g in self.leader_gains:
+            check_range("ScenarioParams", "leader_gains", g, 0.0, 100.0)
+        lo, hi = self.obstacle_radius
+        check_range("ScenarioParams", "obstacle_radius", lo, 0.0, LENGTH_MAX, lo_open=True)
+        check_range("ScenarioParams", "obstacle_radius", hi, lo, LENGTH_MAX)
+        x0, x1, half = self.obstacle_field
+        check_range("ScenarioParams", "obstacle_field", x1, x0, LENGTH_MAX)
+        check_range("ScenarioParams", "obstacle_field", half, 0.0, LENGTH_MAX)
+        if self.n_robots_min is not None:
+            check_number("ScenarioParams", "n_robots_min", self.n_robots_min, integer=True)
+            check_range("ScenarioParams", "n_robots_min", self.n_robots_min, 1, MAX_ROBOTS)
+
+    @property
+    def has_leader(self) -> bool:
+        return self.kind == "leader"
+
+    @property
+    def has_goal(self) -> bool:
+        return self.kind == "obstacles"
+
+    @property
+    def leader_rate(self) -> float:
+        """The path parameter's rate ``Ω`` [rad/s] at which the peak speed is ``leader_speed``:
+        ``a Ω √2`` on the lemniscate, ``a Ω`` on the circle."""
+        peak = math.sqrt(2.0) if self.leader_path == "lemniscate" else 1.0
+        return self.leader_speed / (self.leader_path_size * peak)
+
+
+@dataclass(frozen=True)
 class TaskParams:
     """Everything that defines the learning task, frozen.
 
@@ -325,6 +461,7 @@ class TaskParams:
         noise: sensor noise and dropout.
         randomization: per-reset randomisation of the robots' dynamics.
         reward: reward weights.
+        scenario: the leader, goal, obstacles and failures (:class:`ScenarioParams`).
     """
 
     config: SwarmConfig = field(default_factory=SwarmConfig)
@@ -335,11 +472,22 @@ class TaskParams:
     noise: SensorNoise = field(default_factory=SensorNoise)
     randomization: Randomization = field(default_factory=Randomization)
     reward: RewardParams = field(default_factory=RewardParams)
+    scenario: ScenarioParams = field(default_factory=ScenarioParams)
 
     def __post_init__(self) -> None:
         for name, cls in [("config", SwarmConfig), ("noise", SensorNoise),
-                          ("randomization", Randomization), ("reward", RewardParams)]:
+                          ("randomization", Randomization), ("reward", RewardParams),
+                          ("scenario", ScenarioParams)]:
             _need("TaskParams", name, getattr(self, name), cls)
+        sc, n = self.scenario, self.config.n
+        if sc.n_robots_min is not None and sc.n_robots_min > n:
+            raise ValueError(f"n_robots = ({sc.n_robots_min}, {n}): allowed lo <= hi")
+        if sc.has_leader and (sc.n_robots_min or n) < 2:
+            raise ValueError(f"n_robots = {sc.n_robots_min or n}: the leader scenario needs at least 2 "
+                             "robots (a leader and a follower); allowed n_robots >= 2")
+        if sc.has_leader and sc.leader_speed >= self.config.dpd.v_max:
+            raise ValueError(f"ScenarioParams.leader_speed = {sc.leader_speed!r} must lie below the robots' "
+                             f"v_max = {self.config.dpd.v_max}; allowed (0, {self.config.dpd.v_max})")
         _choice("TaskParams", "action_level", self.action_level, ACTION_LEVELS)
         for name in ("max_cycles", "k_nearest", "policy_repeat"):
             check_number("TaskParams", name, getattr(self, name), integer=True)
@@ -355,6 +503,12 @@ class TaskParams:
         worst = max(self.randomization.corners(), key=lambda c: stiffness(robot.coefficients(**c)))
         where = "" if all(v == 1.0 for v in worst.values()) else f"the randomisation corner {worst}"
         check_step(robot.coefficients(**worst), self.config.sim.dt, where=where)
+
+    @property
+    def n_min(self) -> int:
+        """The fewest robots a reset draws (``n_robots`` unless a range is given)."""
+        lo = self.scenario.n_robots_min
+        return self.config.n if lo is None else lo
 
     @property
     def episode_seconds(self) -> float:
@@ -382,6 +536,8 @@ _SWARM_FIELDS = tuple(f.name for f in dataclasses.fields(SwarmParams))
 _SIM_FIELDS = tuple(f.name for f in dataclasses.fields(SimParams))
 _NOISE_FIELDS = tuple(f.name for f in dataclasses.fields(SensorNoise))
 _PHYSICS_FIELDS = tuple(f.name for f in dataclasses.fields(PhysicsParams))
+_SCENARIO_FIELDS = tuple(f.name for f in dataclasses.fields(ScenarioParams) if f.name not in ("kind",
+                                                                                              "n_robots_min"))
 
 
 def option_names() -> tuple[str, ...]:
@@ -390,7 +546,8 @@ def option_names() -> tuple[str, ...]:
     Besides the task's own options they are the fields of :class:`SwarmParams`,
     :class:`SimParams`, :class:`SensorNoise` and :class:`PhysicsParams`, by their field names.
     """
-    return tuple(sorted(_TASK_OPTIONS + _SWARM_FIELDS + _SIM_FIELDS + _NOISE_FIELDS + _PHYSICS_FIELDS))
+    return tuple(sorted(_TASK_OPTIONS + _SWARM_FIELDS + _SIM_FIELDS + _NOISE_FIELDS + _PHYSICS_FIELDS
+                        + _SCENARIO_FIELDS))
 
 
 def _params(owner: str, cls: type, value: Any) -> Any:
@@ -404,8 +561,9 @@ def _params(owner: str, cls: type, value: Any) -> Any:
     return from_kwargs(cls, owner=owner, **value)
 
 
-def make_task(*, scenario: str = "formation", action_level: str = "torque", episode_seconds: float = 30.0,
-              max_cycles: int | None = None, k_nearest: int = 6, randomize: Any = None, reward: Any = None,
+def make_task(*, scenario: str = "formation", action_level: str = "torque",
+              episode_seconds: float | None = None, max_cycles: int | None = None, k_nearest: int = 6,
+              randomize: Any = None, reward: Any = None,
               robot: RobotParams | None = None, dpd: Any = None, pd: Any = None,
               sensing_method: str = "auto", policy_period: float | None = None, **fields: Any) -> TaskParams:
     """Build :class:`TaskParams` from the environment's keyword options.
@@ -413,16 +571,34 @@ def make_task(*, scenario: str = "formation", action_level: str = "torque", epis
     ``fields`` are fields of :class:`SwarmParams` (``n_robots``, ``delta``, …, overriding
     the scenario's), :class:`SimParams` (``dt``, ``control_period``) and
     :class:`SensorNoise` (``range_noise``, ``bearing_noise``, ``dropout``) and
-    :class:`PhysicsParams` (``contacts``, ``traction``, ``mu``, ``arena_size`` …). Changing
-    ``delta`` in "formation" keeps ``SR = 1.2 δ`` unless ``sensing_range`` is given. See
+    :class:`PhysicsParams` (``contacts``, ``traction``, ``mu``, ``arena_size`` …) and
+    :class:`ScenarioParams` (``leader_speed``, ``n_obstacles``, ``failure_rate`` …). Changing
+    ``delta`` in "formation" keeps ``SR = 1.2 δ`` unless ``sensing_range`` is given;
+    ``n_robots`` may be a range ``(lo, hi)`` drawn at each reset; ``episode_seconds``
+    defaults to the scenario's (30 s, 60 s for "leader" and "obstacles"). See
     :class:`swarm_env.parallel.SwarmParallelEnv` for every option. Unknown names raise
     ``TypeError``; values are checked as described in the module docstring.
     """
-    unknown = set(fields) - set(_SWARM_FIELDS + _SIM_FIELDS + _NOISE_FIELDS + _PHYSICS_FIELDS)
+    known = _SWARM_FIELDS + _SIM_FIELDS + _NOISE_FIELDS + _PHYSICS_FIELDS + _SCENARIO_FIELDS
+    unknown = set(fields) - set(known)
     if unknown:
         raise TypeError(f"swarm_env: unknown option(s) {sorted(unknown)}; known: {list(option_names())}")
     _choice("swarm_env", "scenario", scenario, tuple(SCENARIOS))
+    if episode_seconds is None:
+        episode_seconds = SCENARIO_EPISODE[scenario]
     swarm_kw = {**SCENARIOS[scenario], **{k: v for k, v in fields.items() if k in _SWARM_FIELDS}}
+    n_min = None
+    if isinstance(swarm_kw.get("n_robots"), (tuple, list)):  # a range drawn at each reset
+        pair = swarm_kw["n_robots"]
+        if len(pair) != 2:
+            raise ValueError(f"swarm_env: n_robots = {pair!r} must be a number or a (lo, hi) pair")
+        for v in pair:
+            check_number("swarm_env", "n_robots", v, integer=True)
+        n_min, swarm_kw["n_robots"] = int(pair[0]), int(pair[1])
+        if n_min > swarm_kw["n_robots"]:
+            raise ValueError(f"swarm_env: n_robots = {tuple(pair)!r}: allowed lo <= hi")
+    scen = ScenarioParams(kind=SCENARIO_KIND[scenario], n_robots_min=n_min, **{
+        **SCENARIO_EXTRAS[scenario], **{k: v for k, v in fields.items() if k in _SCENARIO_FIELDS}})
     if "delta" in fields and "sensing_range" not in fields and scenario == "formation":
         swarm_kw["sensing_range"] = None
     sim = SimParams(**{k: v for k, v in fields.items() if k in _SIM_FIELDS})
@@ -462,4 +638,5 @@ def make_task(*, scenario: str = "formation", action_level: str = "torque", epis
         noise=noise,
         randomization=_params("randomize", Randomization, randomize),
         reward=_params("reward", RewardParams, reward),
+        scenario=scen,
     )

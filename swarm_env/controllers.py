@@ -36,6 +36,8 @@ __all__ = [
     "polar_error", "dpd_command", "shape_command", "advance_desired", "pd_torque",
     "beta_dot_max", "lyapunov_dpd", "lyapunov_pd", "policy_torque", "policy_velocity",
     "pd_ff", "computed_torque", "LAW_PD", "LAW_PD_FF", "LAW_COMPUTED_TORQUE",
+    "leader_term", "goal_term", "obstacle_term", "path_point", "leader_command", "PATH_LEMNISCATE",
+    "PATH_CIRCLE",
 ]
 
 
@@ -139,6 +141,97 @@ def computed_torque(e1, e2, w1, w2, wd1, wd2, k_p, k_d, m11, m12, a4, b, f, eps_
 def lyapunov(e_delta, psi):
     """Eq. (9): ``V = ½ e_δ² + ½ ψ²``."""
     return 0.5 * e_delta * e_delta + 0.5 * psi * psi
+
+
+# ------------------------------------------------- the navigational terms (our extension)
+# Olfati-Saber's flocking framework (IEEE TAC 2006) adds a navigational feedback toward a
+# γ-agent (a leader or a goal) and a repulsion from β-agents (obstacles) to the lattice
+# potential. Our DPD plays that potential's part, so the terms are added to the
+# distance-error vector e_δ⃗ of eq. (1) before eqs. (5), (14), (16) (docs/model.md §6).
+# They are sums of vectors and so hold in any frame: the kernel calls them in the world
+# frame, the reference policy on the observation's robot-frame vectors.
+PATH_LEMNISCATE, PATH_CIRCLE = 0, 1
+
+
+@jit
+def leader_term(dx, dy, delta, gain):
+    """A spring of rest length ``δ`` and weight ``c_L`` to the sensed leader at ``(dx, dy)``
+    from the robot: ``c_L (d − δ) d̂`` [m] (the γ-agent's position feedback)."""
+    d = math.hypot(dx, dy)
+    if d <= 0.0:
+        return 0.0, 0.0
+    k = gain * (d - delta) / d
+    return k * dx, k * dy
+
+
+@jit
+def goal_term(gx, gy, gain, sat, hold):
+    """The attraction to a goal at ``(gx, gy)`` from the robot, saturated and silent within
+    ``hold`` of the goal, where the lattice alone shapes the swarm:
+    ``c_G min(max(d − hold, 0), s) ĝ`` [m]."""
+    d = math.hypot(gx, gy)
+    if d <= hold:
+        return 0.0, 0.0
+    k = gain * min(d - hold, sat) / d
+    return k * gx, k * gy
+
+
+@jit
+def obstacle_term(sx, sy, radius, reach, gain, swirl, gx, gy):
+    """The repulsion from an obstacle surface point at ``(sx, sy)`` from the robot's
+    centre (a β-agent): ``c_O (1 − c / reach)² (−ŝ + swirl · t̂)`` [m] at clearance
+    ``c = |s| − radius`` below ``reach``, else 0; ``t̂ ⊥ ŝ`` is turned toward the goal
+    direction ``(gx, gy)`` (to the left of ``ŝ`` when there is none), so that a robot slides
+    round an obstacle instead of stalling in front of it."""
+    d = math.hypot(sx, sy)
+    if d <= 0.0:
+        return 0.0, 0.0
+    c = d - radius
+    if c >= reach:
+        return 0.0, 0.0
+    z = 1.0 - max(c, 0.0) / reach
+    k = gain * z * z
+    ux, uy = sx / d, sy / d
+    tx, ty = -uy, ux
+    if tx * gx + ty * gy < 0.0:
+        tx, ty = uy, -ux
+    return k * (-ux + swirl * tx), k * (-uy + swirl * ty)
+
+
+@jit
+def path_point(t, kind, a, omega):
+    """The leader's scripted path at time ``t`` [s]: ``(x, y, ẋ, ẏ, ẍ, ÿ)``, through the
+    origin at ``t = 0``. :data:`PATH_LEMNISCATE`: Gerono's lemniscate ``x = a sin θ``,
+    ``y = a sin θ cos θ``; :data:`PATH_CIRCLE`: ``x = a sin θ``, ``y = a (1 − cos θ)``;
+    ``θ = Ω t``."""
+    th = omega * t
+    s1, c1 = math.sin(th), math.cos(th)
+    if kind == PATH_CIRCLE:
+        return (a * s1, a * (1.0 - c1), a * omega * c1, a * omega * s1, -a * omega * omega * s1,
+                a * omega * omega * c1)
+    s2, c2 = math.sin(2.0 * th), math.cos(2.0 * th)
+    return (a * s1, 0.5 * a * s2, a * omega * c1, a * omega * c2, -a * omega * omega * s1,
+            -2.0 * a * omega * omega * s2)
+
+
+@jit
+def leader_command(px, py, beta, t, kind, a, omega, kx, ky, kth):
+    """The leader's stage-1 command ``(u_v [m/s], u_β [rad/s])``: Kanayama's tracking law
+    for a unicycle (Kanayama et al., ICRA 1990) on :func:`path_point`,
+
+        u_v = v_r cos e_θ + k_x e_x,   u_β = ω_r + v_r (k_y e_y + k_θ sin e_θ),
+
+    with the errors ``(e_x, e_y)`` of the path point in the robot frame and ``e_θ`` of the
+    path's heading. It is shaped like every stage-1 command (:func:`shape`)."""
+    xr, yr, dx, dy, ddx, ddy = path_point(t, kind, a, omega)
+    v2 = dx * dx + dy * dy
+    vr = math.sqrt(v2)
+    wr = (dx * ddy - dy * ddx) / v2 if v2 > 0.0 else 0.0
+    c, s = math.cos(beta), math.sin(beta)
+    ex = c * (xr - px) + s * (yr - py)
+    ey = -s * (xr - px) + c * (yr - py)
+    eth = wrap(math.atan2(dy, dx) - beta)
+    return vr * math.cos(eth) + kx * ex, wr + vr * (ky * ey + kth * math.sin(eth))
 
 
 # ----------------------------------------------------------------- the reference policy

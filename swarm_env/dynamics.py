@@ -17,6 +17,9 @@ The state of every robot is one row of ``(..., N, STATE_DIM)`` float64::
                       the yaw rate [rad/s]; while the wheels grip, U and OM follow from
                       the wheel speeds and V = 0 (the kinematics below)
     GRIP              1 while both wheels grip (eq. 26 holds), 0 while one slips
+    ROLE              what the robot is (``ROLE_*``): a member of the swarm, the scripted
+                      leader, stopped (failed: motors off, a body in the world), or
+                      absent (not drawn this episode: neither sensed nor touched)
 
 Wheel 1 is the right wheel, wheel 2 the left one. The wheel-space dynamics with the
 servomotors is eq. (26) of the paper,
@@ -43,8 +46,10 @@ from ._jit import jit
 from .params import Coefficients
 
 # robot state columns
-X, Y, BETA, Q1, Q2, W1, W2, QD1, QD2, WD1, WD2, UV, UB, U, V, OM, GRIP = range(17)
-STATE_DIM = 17
+X, Y, BETA, Q1, Q2, W1, W2, QD1, QD2, WD1, WD2, UV, UB, U, V, OM, GRIP, ROLE = range(18)
+STATE_DIM = 18
+#: the robot's role (column ROLE)
+ROLE_ACTIVE, ROLE_LEADER, ROLE_STOPPED, ROLE_ABSENT = 0.0, 1.0, 2.0, 3.0
 POS = slice(0, 2)
 Q = slice(3, 5)
 QDOT = slice(5, 7)
@@ -60,7 +65,8 @@ COEF_DIM = 13
 RK4_STEP_LIMIT = 2.0  # |h λ| allowed; RK4's real-axis stability limit is 2.785
 
 __all__ = [
-    "STATE_DIM", "COEF_DIM", "POS", "Q", "QDOT", "Q_D", "QDOT_D", "CMD", "PHYS", "BODY",
+    "STATE_DIM", "COEF_DIM", "ROLE", "ROLE_ACTIVE", "ROLE_LEADER", "ROLE_STOPPED", "ROLE_ABSENT",
+    "POS", "Q", "QDOT", "Q_D", "QDOT_D", "CMD", "PHYS", "BODY",
     "RK4_STEP_LIMIT",
     "wrap", "tanh", "cos_sin_shifted", "body_rates", "wheel_speeds", "coriolis", "wheel_acc", "wheel_drive",
     "wheel_acc_of", "rk4_step",

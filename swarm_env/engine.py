@@ -16,6 +16,7 @@ a single world seeded alike.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -24,8 +25,25 @@ import numba
 import numpy as np
 
 from . import kernel as K
+from .config import LEADER_PATHS
 from .contact import CONTACT_TOL, candidate_slots
-from .dynamics import BODY, CMD, GRIP, POS, Q_D, QDOT, QDOT_D, STATE_DIM, Q, check_step, pack_coefficients
+from .controllers import path_point
+from .dynamics import (
+    BODY,
+    CMD,
+    GRIP,
+    POS,
+    Q_D,
+    QDOT,
+    QDOT_D,
+    ROLE,
+    ROLE_ABSENT,
+    ROLE_LEADER,
+    STATE_DIM,
+    Q,
+    check_step,
+    pack_coefficients,
+)
 from .metrics import EDGE_BAND, convergence_tolerance
 from .observation import ObsLayout
 from .sensing import sensing_params, uses_grid
@@ -206,6 +224,14 @@ class Engine:
         P[K.P_W_SPEED], P[K.P_SPEED_SCALE], P[K.P_W_ANGLE] = rw.w_speed, rw.speed_scale, rw.w_angle
         P[K.P_ANGLE_SCALE], P[K.P_W_EFFORT], P[K.P_W_SLIP] = rw.angle_scale, rw.w_effort, rw.w_slip
         P[K.P_FORM_POW] = rw.formation_power
+        sc = task.scenario
+        P[K.P_LEAD_A], P[K.P_LEAD_OM] = sc.leader_path_size, sc.leader_rate
+        P[K.P_LEAD_KX], P[K.P_LEAD_KY], P[K.P_LEAD_KTH] = sc.leader_gains
+        P[K.P_LEAD_GAIN] = sc.leader_gain
+        P[K.P_GOAL_X], P[K.P_GOAL_Y], P[K.P_GOAL_R] = sc.goal_distance, 0.0, sc.goal_radius
+        P[K.P_GOAL_GAIN], P[K.P_GOAL_SAT], P[K.P_GOAL_HOLD] = sc.goal_gain, sc.goal_saturation, sc.goal_hold
+        P[K.P_OBS_RANGE], P[K.P_OBS_GAIN] = sc.obstacle_range, sc.obstacle_gain
+        P[K.P_OBS_SWIRL] = sc.obstacle_swirl
         P[K.P_W_FORM], P[K.P_W_COLL], P[K.P_W_ISO], P[K.P_W_ACT] = (rw.w_formation, rw.w_collision,
                                                                     rw.w_isolated, rw.w_action)
         L = self.layout
@@ -222,6 +248,12 @@ class Engine:
         I[K.I_INFO] = 1
         I[K.I_CONTACTS] = int(ph.contacts)
         I[K.I_ITERS], I[K.I_PITERS] = ph.contact_iterations, ph.position_iterations
+        I[K.I_NAV] = K.NAV_LEADER if sc.has_leader else K.NAV_GOAL if sc.has_goal else K.NAV_LATTICE
+        I[K.I_PATH] = LEADER_PATHS.index(sc.leader_path)
+        I[K.I_KO] = sc.k_obstacles
+        for idx, name in ((K.I_O_LEAD, "leader"), (K.I_O_GOAL, "goal"), (K.I_O_OBS, "obstacles"),
+                          (K.I_O_OMASK, "obstacle_mask")):
+            I[idx] = L.start(name)
         self.P = P
         self._I = {}
         for observe in (False, True):
@@ -281,8 +313,8 @@ def contact_skin(task: Any, v_bound: float) -> float:
 
 
 def static_bodies(cfg: Any, E: int) -> np.ndarray:
-    """The static bodies of ``E`` worlds ``(E, G, 5)`` (``SwarmState.geo``): the arena's four
-    walls if ``arena_size`` is set."""
+    """The arena's static bodies of ``E`` worlds ``(E, G, 5)`` (``SwarmState.geo``): its four
+    walls if ``arena_size`` is set (and contacts are on)."""
     a = cfg.physics.arena_size
     if a is None or not cfg.physics.contacts:
         return np.zeros((E, 0, K.GEO_DIM))
@@ -290,6 +322,45 @@ def static_bodies(cfg: Any, E: int) -> np.ndarray:
     walls = np.array([[K.GEO_WALL, -h, -h, h, -h], [K.GEO_WALL, h, -h, h, h], [K.GEO_WALL, h, h, -h, h],
                       [K.GEO_WALL, -h, h, -h, -h]])
     return np.ascontiguousarray(np.broadcast_to(walls, (E, 4, K.GEO_DIM)))
+
+
+#: tries per obstacle before the placement gives up
+PLACEMENT_TRIES = 2000
+
+
+def place_obstacles(task: Any, rng: np.random.Generator) -> np.ndarray:
+    """Seeded disc obstacles ``(n_obstacles, 5)`` (geo rows ``(0, x, y, radius, 0)``) between
+    the start disc and the goal region (``ScenarioParams``).
+
+    Centres are uniform in ``obstacle_field``, radii uniform in ``obstacle_radius``; a
+    draw is kept when its free gap to every obstacle so far, to the start disc (the
+    initial disc grown by one diameter) and to the goal region is at least
+    ``obstacle_gap``, so the swarm always has a way through. Raises ``ValueError`` when the
+    field is too crowded for that.
+    """
+    sc, cfg = task.scenario, task.config
+    x0, x1, half = sc.obstacle_field
+    r_lo, r_hi = sc.obstacle_radius
+    start_r = cfg.swarm.init_radius + cfg.robot.diameter
+    rows = np.zeros((sc.n_obstacles, K.GEO_DIM))
+    for k in range(sc.n_obstacles):
+        for _ in range(PLACEMENT_TRIES):
+            cx, cy = rng.uniform(x0, x1), rng.uniform(-half, half)
+            rad = rng.uniform(r_lo, r_hi)
+            if math.hypot(cx, cy) - rad - start_r < sc.obstacle_gap:
+                continue
+            if math.hypot(cx - sc.goal_distance, cy) - rad - sc.goal_radius < sc.obstacle_gap:
+                continue
+            gaps = np.hypot(rows[:k, 1] - cx, rows[:k, 2] - cy) - rows[:k, 3] - rad
+            if k and gaps.min() < sc.obstacle_gap:
+                continue
+            rows[k] = (K.GEO_DISC, cx, cy, rad, 0.0)
+            break
+        else:
+            raise ValueError(f"ScenarioParams.n_obstacles = {sc.n_obstacles}: no room for obstacle {k} in "
+                             f"obstacle_field = {sc.obstacle_field} with obstacle_gap = {sc.obstacle_gap}; "
+                             "allowed: fewer or smaller obstacles, a smaller gap or a larger field")
+    return rows
 
 
 def sample_positions(swarm: Any, diameter: float, rng: np.random.Generator) -> np.ndarray:
@@ -352,12 +423,34 @@ def initial_state(task: Any, rngs: list[np.random.Generator], positions: np.ndar
     x = np.zeros((E, N, STATE_DIM))
     keys = np.empty(E, dtype=np.uint64)
     scales: list[dict[str, np.ndarray]] = []
+    sc = task.scenario
+    obstacles = np.zeros((E, sc.n_obstacles, K.GEO_DIM))
     for w, g in enumerate(rngs):  # reset only, not a hot path
+        n_w = N
+        if sc.n_robots_min is not None:  # this episode's swarm size, drawn first
+            n_w = int(g.integers(sc.n_robots_min, N + 1))
+            x[w, n_w:, ROLE] = ROLE_ABSENT
         drawn = positions is None
-        x[w, :, 0:2] = sample_positions(cfg.swarm, cfg.robot.diameter, g) if drawn else positions[w]
+        if drawn:
+            swarm = cfg.swarm if n_w == N else dataclasses.replace(cfg.swarm, n_robots=n_w)
+            p = sample_positions(swarm, cfg.robot.diameter, g)
+            if sc.has_leader:  # the robot nearest the path's start leads
+                lead = int(np.argmin(np.hypot(p[:, 0], p[:, 1])))
+                p[[0, lead]] = p[[lead, 0]]
+            x[w, :n_w, 0:2] = p
+        else:
+            x[w, :, 0:2] = positions[w]
         x[w, :, 2] = g.uniform(-np.pi, np.pi, size=N) if headings is None else headings[w]
+        if sc.has_leader:
+            x[w, 0, ROLE] = ROLE_LEADER
+            if headings is None:  # along its path
+                _, _, dx, dy, _, _ = path_point(0.0, LEADER_PATHS.index(sc.leader_path), sc.leader_path_size,
+                                                sc.leader_rate)
+                x[w, 0, 2] = math.atan2(dy, dx)
         scales.append(task.randomization.sample(g, N))
         keys[w] = g.integers(0, 2**63, dtype=np.uint64)
+        if sc.n_obstacles:
+            obstacles[w] = place_obstacles(task, g)
     if not np.all(np.isfinite(x)):
         raise ValueError("initial positions and headings must be finite")
     if np.abs(x[..., 0:2]).max() > POSITION_LIMIT:
@@ -380,7 +473,9 @@ def initial_state(task: Any, rngs: list[np.random.Generator], positions: np.ndar
     acc = np.zeros((E, K.ACC_DIM))
     acc[:, K.A_MIN_DIST] = np.inf
     acc[:, K.A_CONVERGED] = np.nan
-    geo = static_bodies(cfg, E)
+    acc[:, K.A_ARRIVED] = np.nan
+    acc[:, K.A_CLEARANCE] = np.inf
+    geo = np.ascontiguousarray(np.concatenate([static_bodies(cfg, E), obstacles], axis=1))
     nbr = np.zeros((E, N, 1 + candidate_slots(cfg.robot.diameter, task.engine.skin, geo.shape[1])),
                    dtype=np.int64)
     return SwarmState(x=x, coef=pack_coefficients(coef, (E, N)), acc=acc, keys=keys, nbr=nbr, geo=geo)

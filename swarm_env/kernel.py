@@ -53,7 +53,18 @@ from .contact import (
     wall_row,
     wheel_pair,
 )
-from .controllers import advance, dpd, lyapunov, pd, polar, shape
+from .controllers import (
+    advance,
+    dpd,
+    goal_term,
+    leader_command,
+    leader_term,
+    lyapunov,
+    obstacle_term,
+    pd,
+    polar,
+    shape,
+)
 from .dynamics import (
     BETA,
     C_A4,
@@ -73,6 +84,11 @@ from .dynamics import (
     Q2,
     QD1,
     QD2,
+    ROLE,
+    ROLE_ABSENT,
+    ROLE_ACTIVE,
+    ROLE_LEADER,
+    ROLE_STOPPED,
     STATE_DIM,
     UB,
     UV,
@@ -115,13 +131,18 @@ MODE_TORQUE, MODE_VELOCITY, MODE_REFERENCE = 0, 1, 2
 (P_DT, P_R, P_L, P_EPS_F, P_V_MAX_VOLT, P_PERIOD, P_DELTA, P_SR, P_DIAM, P_REACH, P_RSTD, P_BSTD,
  P_DROP, P_BAND, P_CAND, P_K_DP, P_K_DD, P_LAM, P_V_MAX, P_WS_MAX, P_ACC_MAX, P_EPS_P, P_BD_MAX, P_K_P,
  P_K_D, P_ET_MAX, P_CONV_TOL, P_W_SPEED, P_SPEED_SCALE, P_W_ANGLE, P_ANGLE_SCALE, P_W_EFFORT, P_W_FORM,
- P_W_COLL, P_W_ISO, P_W_ACT, P_EPS_EXIT, P_BACC_MAX, P_RADIUS, P_SLOP, P_W_SLIP, P_FORM_POW) = range(42)
-P_DIM = 42
+ P_W_COLL, P_W_ISO, P_W_ACT, P_EPS_EXIT, P_BACC_MAX, P_RADIUS, P_SLOP, P_W_SLIP, P_FORM_POW,
+ P_LEAD_A, P_LEAD_OM, P_LEAD_KX, P_LEAD_KY, P_LEAD_KTH, P_LEAD_GAIN, P_GOAL_X, P_GOAL_Y, P_GOAL_R,
+ P_GOAL_GAIN, P_GOAL_SAT, P_OBS_RANGE, P_OBS_GAIN, P_OBS_SWIRL, P_GOAL_HOLD) = range(57)
+P_DIM = 57
 P_SENSING = slice(P_DELTA, P_CAND + 1)  # the sensing vector ``sp`` of swarm_env.sensing
 # int parameters I
 (I_SUBSTEPS, I_K, I_GRID, I_NOISY, I_O_ET, I_O_W, I_O_WD, I_O_CMD, I_O_EV, I_O_PSI, I_O_NB,
- I_O_MASK, I_OBS_DIM, I_INFO, I_CONTACTS, I_ITERS, I_PITERS) = range(17)
-I_DIM = 17
+ I_O_MASK, I_OBS_DIM, I_INFO, I_CONTACTS, I_ITERS, I_PITERS, I_NAV, I_PATH, I_KO, I_O_LEAD, I_O_GOAL,
+ I_O_OBS, I_O_OMASK) = range(24)
+I_DIM = 24
+#: what a scenario adds (I_NAV): nothing, a leader (robot 0), a goal with obstacles
+NAV_LATTICE, NAV_LEADER, NAV_GOAL = 0, 1, 2
 
 # per-robot info columns (robot); the infos of the environments lead, up to the reward terms
 ROBOT_COLUMNS = (
@@ -137,10 +158,14 @@ ROBOT_DIM = 23
 # running metrics of a world (acc), part of the state
 ACC_COLUMNS = ("steps", "sq_speed", "sq_angle", "effort", "collisions", "min_distance",
                "clipped_actions", "clipped_voltage", "converged_at", "overlap_max", "contact_time",
-               "contact_force_max", "slip_time", "slip_speed_max", "candidates_dropped")
+               "contact_force_max", "slip_time", "slip_speed_max", "candidates_dropped",
+               "leader_distance_sum", "arrived_at", "obstacle_contacts", "obstacle_clearance_min")
 (A_STEPS, A_SQ_SPEED, A_SQ_ANGLE, A_EFFORT, A_COLLISIONS, A_MIN_DIST, A_CLIP_ACT, A_CLIP_VOLT,
- A_CONVERGED, A_OVERLAP, A_CTIME, A_FORCE, A_SLIP, A_SLIP_SPEED, A_DROPPED) = range(15)
-ACC_DIM = 15
+ A_CONVERGED, A_OVERLAP, A_CTIME, A_FORCE, A_SLIP, A_SLIP_SPEED, A_DROPPED, A_LEAD_SUM, A_ARRIVED,
+ A_OBS_CONTACTS, A_CLEARANCE) = range(19)
+ACC_DIM = 19
+#: the share of robots in the goal region at which the swarm has arrived
+ARRIVED_FRACTION = 0.9
 
 # world info columns (world)
 WORLD_COLUMNS = (
@@ -148,12 +173,14 @@ WORLD_COLUMNS = (
     "e_delta_max", "convergence_time", "min_distance", "collisions", "tracking_rmse_speed",
     "tracking_rmse_angle", "effort", "clipped_actions", "clipped_voltage", "radius_of_gyration",
     "in_contact", "overlap_max", "contact_time", "contact_force_max", "slip_fraction", "slip_speed_max",
-    "pushing", "candidates_dropped",
+    "pushing", "candidates_dropped", "robots_active", "leader_distance", "leader_distance_mean",
+    "robots_lost",     "goal_reached_fraction", "arrival_time", "obstacle_contacts", "obstacle_clearance_min",
 )
 (W_TIME, W_EDGE_ERR, W_EDGE_FRAC, W_NEIGH, W_ISOLATED, W_E_MAX, W_CONV, W_MIN_DIST, W_COLLISIONS,
  W_RMSE_SPEED, W_RMSE_ANGLE, W_EFFORT, W_CLIP_ACT, W_CLIP_VOLT, W_RG, W_IN_CONTACT, W_OVERLAP, W_CTIME,
- W_FORCE, W_SLIP_FRAC, W_SLIP_SPEED, W_PUSHING, W_DROPPED) = range(23)
-WORLD_DIM = 23
+ W_FORCE, W_SLIP_FRAC, W_SLIP_SPEED, W_PUSHING, W_DROPPED, W_ACTIVE, W_LEAD_D, W_LEAD_MEAN, W_LOST,
+ W_GOAL_FRAC, W_ARRIVAL, W_OBS_CONTACTS, W_CLEARANCE) = range(31)
+WORLD_DIM = 31
 
 # the per-robot outputs written every period (core)
 C_REWARD, C_E_DELTA, C_PSI = range(3)
@@ -161,8 +188,8 @@ CORE_DIM = 3
 
 # per-robot scratch of one world (work space, never returned)
 (T_ASQ, T_ACT_CLIP, T_VOLT_CLIP, T_U1, T_U2, T_E_DELTA, T_COUPLED, T_SLIP, T_SLIP_SPEED, T_FORCE,
- T_OVERLAP, T_CTIME, T_SE1, T_SE2, T_AE1, T_AE2) = range(16)
-SCRATCH_DIM = 16
+ T_OVERLAP, T_CTIME, T_SE1, T_SE2, T_AE1, T_AE2, T_CLEAR, T_OBS_ONSET) = range(18)
+SCRATCH_DIM = 18
 
 # the coupled solve's per-robot rows (body) and per-pair rows (pairs), swarm_env.contact
 (B_VX, B_VY, B_OM, B_W1, B_W2, B_VX0, B_VY0, B_OM0, B_W10, B_W20, B_CE, B_SE, B_INVM, B_INVI, B_DC,
@@ -201,21 +228,34 @@ def _act(mode, advance_, w, i, x_in, x, coef, act, P, I, scratch):
             if col != T_COUPLED:
                 scratch[i, col] = 0.0
         return
+    role = x_in[w, i, ROLE]
+    if role == ROLE_ABSENT:  # not in this episode: stays as it is, does nothing
+        for col in range(STATE_DIM):
+            x[w, i, col] = x_in[w, i, col]
+        for col in range(SCRATCH_DIM):
+            if col != T_COUPLED:
+                scratch[i, col] = 0.0
+        return
+    x[w, i, ROLE] = role
+    # the leader and a stopped robot take no action: the leader tracks its own command
+    m = mode if role == ROLE_ACTIVE else MODE_REFERENCE
     px, py, beta, q1, q2, w1, w2 = (x_in[w, i, X], x_in[w, i, Y], x_in[w, i, BETA], x_in[w, i, Q1],
                                     x_in[w, i, Q2], x_in[w, i, W1], x_in[w, i, W2])
     qd1, qd2, wd1, wd2, uv, ub = (x_in[w, i, QD1], x_in[w, i, QD2], x_in[w, i, WD1], x_in[w, i, WD2],
                                   x_in[w, i, UV], x_in[w, i, UB])
     r, l = P[P_R], P[P_L]
     u_max = coef[w, i, C_UPV] * P[P_V_MAX_VOLT]
-    if mode != MODE_REFERENCE:  # (the reference mode passes no action array of full shape)
+    if m != MODE_REFERENCE:  # (the reference mode passes no action array of full shape)
         a1, c1 = _clip1(act[w, i, 0])
         a2, c2 = _clip1(act[w, i, 1])
     else:
         a1, c1, a2, c2 = 0.0, False, 0.0, False
-    if mode == MODE_TORQUE:
+    if role == ROLE_STOPPED:  # motors off: the back-emf brakes the wheels
+        u1, u2 = 0.0, 0.0
+    elif m == MODE_TORQUE:
         u1, u2 = a1 * u_max, a2 * u_max  # V = a V_max, u = K_M / (r_k R) V (26)
     else:
-        if mode == MODE_VELOCITY:
+        if m == MODE_VELOCITY:
             uv, ub = shape(a1 * P[P_V_MAX], a2 * P[P_BD_MAX], uv, ub, P[P_V_MAX], P[P_ACC_MAX],
                            P[P_BACC_MAX], P[P_PERIOD], P[P_WS_MAX], r, l)
             qd1, qd2, wd1, wd2 = advance(qd1, qd2, q1, q2, uv, ub, r, l, P[P_PERIOD], P[P_ET_MAX])
@@ -513,6 +553,8 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
 def _static_candidates(w, i, x, geo, nbr, P, sensed):
     """Static bodies (discs, walls) near robot ``i``: appended to its contact candidates."""
     n = x.shape[1]
+    if x[w, i, ROLE] == ROLE_ABSENT:
+        return
     px, py = x[w, i, X], x[w, i, Y]
     reach = P[P_CAND] - 2.0 * P[P_RADIUS]  # the skin
     cnt = nbr[w, i, 0]
@@ -528,37 +570,132 @@ def _static_candidates(w, i, x, geo, nbr, P, sensed):
 
 
 @jit
+def _surfaces(w, i, x, geo, P, I, obst):
+    """The static bodies (obstacle discs, walls) seen from robot ``i``: its least clearance
+    to any (``inf`` with none), and the ``I_KO`` nearest surface points within
+    ``P_OBS_RANGE`` of its edge in ``obst[i]`` (rows ``(distance, dx, dy)`` from its centre,
+    world frame, nearest first). Returns ``(count, clearance)``."""
+    n = x.shape[1]
+    px, py, radius = x[w, i, X], x[w, i, Y], P[P_RADIUS]
+    k, reach = I[I_KO], P[P_OBS_RANGE]
+    clear = np.inf
+    cnt = 0
+    for g in range(geo.shape[1]):
+        nx, ny, gap = _other(w, n + g, n, x, geo, px, py, radius)
+        clear = min(clear, gap)
+        if k == 0 or gap >= reach:
+            continue
+        d = gap + radius
+        q = min(cnt, k - 1)  # insertion into the sorted rows, the farthest falls off
+        if cnt == k and d >= obst[i, q, 0]:
+            continue
+        while q > 0 and obst[i, q - 1, 0] > d:
+            for col in range(3):
+                obst[i, q, col] = obst[i, q - 1, col]
+            q -= 1
+        obst[i, q, 0], obst[i, q, 1], obst[i, q, 2] = d, nx * d, ny * d
+        cnt = min(cnt + 1, k)
+    return cnt, clear
+
+
+@jit
+def _touching_static(w, i, x, geo, P):
+    """Whether robot ``i`` at the positions ``x`` touches a static body."""
+    n = x.shape[1]
+    touch = 2.0 * P[P_RADIUS] * CONTACT_TOL
+    for g in range(geo.shape[1]):
+        _, _, gap = _other(w, n + g, n, x, geo, x[w, i, X], x[w, i, Y], P[P_RADIUS])
+        if gap < touch:
+            return True
+    return False
+
+
+@jit
 def _encode(obs, w, i, o, value, scale, lo, hi):
     v = value / scale[o]
     obs[w, i, o] = np.float32(min(max(v, lo[o]), hi[o]))
 
 
 @jit
-def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi, obs, core, rinfo, scratch):
+def _control(mode, advance_, w, i, step, x, x_prev, geo, sensed, near, n_near, obst, P, I, scale, lo, hi, obs,
+             core, rinfo, scratch):
     """Phase C for robot ``i`` of world ``w``: the tracking errors of the period, stage 1
-    (DPD) for the next period, the observation, the reward, e_δ and ψ (``core``) and, if
-    asked (``I_INFO``), the robot's infos."""
+    for the next period (the DPD on the error vector plus the scenario's navigational
+    terms, or the leader's path tracking at ``step`` periods), the observation, the reward, e_δ and ψ
+    (``core``) and, if asked (``I_INFO``), the robot's infos. A robot that is not an
+    active member of the swarm (the leader, a stopped or an absent robot) observes zeros
+    and earns no reward."""
+    role = x[w, i, ROLE]
     beta, q1, q2, w1, w2 = x[w, i, BETA], x[w, i, Q1], x[w, i, Q2], x[w, i, W1], x[w, i, W2]
     qd1, qd2, wd1, wd2 = x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2]
     uv, ub = x[w, i, UV], x[w, i, UB]
     # errors against the desired values in force during the period (0 at a reset)
-    se1, se2 = (wd1 - w1, wd2 - w2) if advance_ else (0.0, 0.0)
-    ae1, ae2 = (qd1 - q1, qd2 - q2) if advance_ else (0.0, 0.0)
+    live = role == ROLE_ACTIVE or role == ROLE_LEADER
+    if advance_ and live:
+        se1, se2, ae1, ae2 = wd1 - w1, wd2 - w2, qd1 - q1, qd2 - q2
+    else:
+        se1 = se2 = ae1 = ae2 = 0.0
     scratch[i, T_SE1], scratch[i, T_SE2], scratch[i, T_AE1], scratch[i, T_AE2] = se1, se2, ae1, ae2
     ex, ey = sensed[i, S_EX], sensed[i, S_EY]
     contacts, count = sensed[i, S_CONTACTS], sensed[i, S_COUNT]
     e_delta, psi = polar(ex, ey, beta)  # (5)
     r, l = P[P_R], P[P_L]
-    if mode != MODE_VELOCITY:
+    px, py = x[w, i, X], x[w, i, Y]
+    nav = I[I_NAV]
+    # the scenario's navigational terms (swarm_env.controllers), world frame
+    nvx = nvy = 0.0
+    lead = False
+    ldx = ldy = 0.0
+    if nav == NAV_LEADER and i != 0:
+        ldx, ldy = x[w, 0, X] - px, x[w, 0, Y] - py
+        lead = math.hypot(ldx, ldy) < P[P_SR]
+        if lead:
+            nvx, nvy = leader_term(ldx, ldy, P[P_DELTA], P[P_LEAD_GAIN])
+    gdx = gdy = 0.0
+    if nav == NAV_GOAL:
+        gdx, gdy = P[P_GOAL_X] - px, P[P_GOAL_Y] - py
+        tx, ty = goal_term(gdx, gdy, P[P_GOAL_GAIN], P[P_GOAL_SAT], P[P_GOAL_HOLD])
+        nvx += tx
+        nvy += ty
+    n_obs = 0
+    scratch[i, T_CLEAR] = np.inf
+    scratch[i, T_OBS_ONSET] = 0.0
+    if geo.shape[1] > 0 and role != ROLE_ABSENT:
+        n_obs, clear = _surfaces(w, i, x, geo, P, I, obst)
+        scratch[i, T_CLEAR] = clear
+        touching = clear < 2.0 * P[P_RADIUS] * CONTACT_TOL
+        if advance_ and touching and not _touching_static(w, i, x_prev, geo, P):
+            scratch[i, T_OBS_ONSET] = 1.0
+        for q in range(n_obs):
+            tx, ty = obstacle_term(obst[i, q, 1], obst[i, q, 2], P[P_RADIUS], P[P_OBS_RANGE], P[P_OBS_GAIN],
+                                   P[P_OBS_SWIRL], gdx, gdy)
+            nvx += tx
+            nvy += ty
+    # stage 1 for the next period
+    set_cmd = False
+    if role == ROLE_LEADER:
+        raw_v, raw_b = leader_command(px, py, beta, step * P[P_PERIOD], I[I_PATH], P[P_LEAD_A], P[P_LEAD_OM],
+                                      P[P_LEAD_KX], P[P_LEAD_KY], P[P_LEAD_KTH])
+        set_cmd = True
+    elif role == ROLE_ACTIVE and mode != MODE_VELOCITY:
         stopped = uv == 0.0 and ub == 0.0  # the zone's memory: the command in force is a standstill
-        raw_v, raw_b, _ = dpd(e_delta, psi, P[P_K_DP], P[P_K_DD], P[P_LAM], P[P_EPS_P], P[P_EPS_EXIT],
-                                 stopped)  # (14), (16)
+        e_nav, psi_nav = polar(ex + nvx, ey + nvy, beta) if nav != NAV_LATTICE else (e_delta, psi)
+        raw_v, raw_b, _ = dpd(e_nav, psi_nav, P[P_K_DP], P[P_K_DD], P[P_LAM], P[P_EPS_P], P[P_EPS_EXIT],
+                              stopped)  # (14), (16)
+        set_cmd = True
+    if set_cmd:
         uv, ub = shape(raw_v, raw_b, uv, ub, P[P_V_MAX], P[P_ACC_MAX], P[P_BACC_MAX], P[P_PERIOD],
                        P[P_WS_MAX], r, l)
         qd1, qd2, wd1, wd2 = advance(qd1, qd2, q1, q2, uv, ub, r, l, P[P_PERIOD], P[P_ET_MAX])
         x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2], x[w, i, UV], x[w, i, UB] = (
             qd1, qd2, wd1, wd2, uv, ub)
-    if I[I_OBS_DIM] > 0:  # the observation, robot frame (swarm_env.observation.ObsLayout)
+    elif role == ROLE_STOPPED:  # no command: q_d = q, nothing desired
+        x[w, i, QD1], x[w, i, QD2], x[w, i, WD1], x[w, i, WD2], x[w, i, UV], x[w, i, UB] = (
+            q1, q2, 0.0, 0.0, 0.0, 0.0)
+    if I[I_OBS_DIM] > 0 and role != ROLE_ACTIVE:  # black death: a non-member observes zeros
+        for o in range(I[I_OBS_DIM]):
+            obs[w, i, o] = np.float32(0.0)
+    elif I[I_OBS_DIM] > 0:  # the observation, robot frame (swarm_env.observation.ObsLayout)
         c, s = math.cos(beta), math.sin(beta)
         o = I[I_O_ET]
         _encode(obs, w, i, o, qd1 - q1, scale, lo, hi)
@@ -588,8 +725,36 @@ def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi,
                 obs[w, i, o + 2 * q] = np.float32(0.0)
                 obs[w, i, o + 2 * q + 1] = np.float32(0.0)
                 obs[w, i, m + q] = np.float32(0.0)
-    # rewards (swarm_env.rewards), zero at a reset
-    if not advance_:
+        o = I[I_O_LEAD]
+        if o >= 0:
+            if lead:
+                _encode(obs, w, i, o, c * ldx + s * ldy, scale, lo, hi)
+                _encode(obs, w, i, o + 1, -s * ldx + c * ldy, scale, lo, hi)
+                obs[w, i, o + 2] = np.float32(1.0)
+            else:
+                obs[w, i, o] = obs[w, i, o + 1] = obs[w, i, o + 2] = np.float32(0.0)
+        o = I[I_O_GOAL]
+        if o >= 0:
+            dg = math.hypot(gdx, gdy)
+            cg, sg = (gdx / dg, gdy / dg) if dg > 0.0 else (1.0, 0.0)
+            _encode(obs, w, i, o, c * cg + s * sg, scale, lo, hi)
+            _encode(obs, w, i, o + 1, -s * cg + c * sg, scale, lo, hi)
+            _encode(obs, w, i, o + 2, dg, scale, lo, hi)
+        o = I[I_O_OBS]
+        if o >= 0:
+            m = I[I_O_OMASK]
+            for q in range(I[I_KO]):
+                if q < n_obs:
+                    dx, dy = obst[i, q, 1], obst[i, q, 2]
+                    _encode(obs, w, i, o + 2 * q, c * dx + s * dy, scale, lo, hi)
+                    _encode(obs, w, i, o + 2 * q + 1, -s * dx + c * dy, scale, lo, hi)
+                    obs[w, i, m + q] = np.float32(1.0)
+                else:
+                    obs[w, i, o + 2 * q] = np.float32(0.0)
+                    obs[w, i, o + 2 * q + 1] = np.float32(0.0)
+                    obs[w, i, m + q] = np.float32(0.0)
+    # rewards (swarm_env.rewards), zero at a reset and for a robot that is not a member
+    if not advance_ or role != ROLE_ACTIVE:
         t0 = t1 = t2 = t3 = 0.0
     elif mode == MODE_VELOCITY:
         t0, t1, t2, t3 = velocity_terms(e_delta, contacts, count, scratch[i, T_ASQ], P[P_SR], P[P_W_FORM],
@@ -632,8 +797,40 @@ def _control(mode, advance_, w, i, x, sensed, near, n_near, P, I, scale, lo, hi,
 
 
 @jit
-def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P):
-    """Phase D for world ``w``: the running metrics (``acc``) and the world infos."""
+def _lost(w, x, sr):
+    """Live followers not connected to the leader (robot 0) through sensing (centre
+    distances below ``sr`` between live robots): a search over all pairs, ``O(N²)``."""
+    n = x.shape[1]
+    seen = np.zeros(n, dtype=np.bool_)
+    stack = np.empty(n, dtype=np.int64)
+    seen[0] = True
+    stack[0] = 0
+    top = 1
+    sr2 = sr * sr
+    while top > 0:
+        top -= 1
+        i = stack[top]
+        for j in range(n):
+            if seen[j] or x[w, j, ROLE] != ROLE_ACTIVE:
+                continue
+            dx, dy = x[w, j, X] - x[w, i, X], x[w, j, Y] - x[w, i, Y]
+            if dx * dx + dy * dy < sr2:
+                seen[j] = True
+                stack[top] = j
+                top += 1
+    lost = 0.0
+    for j in range(1, n):
+        if x[w, j, ROLE] == ROLE_ACTIVE and not seen[j]:
+            lost += 1.0
+    return lost
+
+
+@jit
+def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P, I):
+    """Phase D for world ``w``: the running metrics (``acc``) and the world infos.
+
+    The swarm's metrics are over its live robots (members and the leader); the physical
+    ones (contacts, overlap, slip, forces) over every robot present, stopped ones too."""
     n = x.shape[1]
     for col in range(acc.shape[1]):
         acc[w, col] = acc_in[w, col]
@@ -645,7 +842,16 @@ def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P):
     n_edges = edge_err = edge_ok = isolated = 0.0
     cx = cy = 0.0
     in_contact = over = ctime = force = slip = v_slip = pushing = dropped = 0.0
+    n_live = n_present = n_follow = 0.0
+    fx = fy = 0.0
+    in_goal = obs_onsets = 0.0
+    clear = np.inf
+    goal_r2 = P[P_GOAL_R] * P[P_GOAL_R]
     for i in range(n):
+        role = x[w, i, ROLE]
+        if role == ROLE_ABSENT:
+            continue
+        n_present += 1.0
         in_contact += sensed[i, S_CONTACTS]
         dropped += sensed[i, S_OVERFLOW]
         over = max(over, scratch[i, T_OVERLAP])
@@ -655,13 +861,18 @@ def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P):
         v_slip = max(v_slip, scratch[i, T_SLIP_SPEED])
         if scratch[i, T_FORCE] > 0.0:
             pushing += 1.0
+        onsets += sensed[i, S_ONSETS]
+        d_min = min(d_min, sensed[i, S_MIN_DIST])
+        if role == ROLE_STOPPED:
+            continue
+        n_live += 1.0
+        clear = min(clear, scratch[i, T_CLEAR])
+        obs_onsets += scratch[i, T_OBS_ONSET]
         se += scratch[i, T_SE1] * scratch[i, T_SE1] + scratch[i, T_SE2] * scratch[i, T_SE2]
         ae += scratch[i, T_AE1] * scratch[i, T_AE1] + scratch[i, T_AE2] * scratch[i, T_AE2]
         eff += scratch[i, T_U1] * scratch[i, T_U1] + scratch[i, T_U2] * scratch[i, T_U2]
         clip_a += scratch[i, T_ACT_CLIP]
         clip_v += scratch[i, T_VOLT_CLIP]
-        onsets += sensed[i, S_ONSETS]
-        d_min = min(d_min, sensed[i, S_MIN_DIST])
         e_max = max(e_max, scratch[i, T_E_DELTA])
         n_edges += sensed[i, S_TRUE]
         edge_err += sensed[i, S_EDGE_ERR]
@@ -670,39 +881,63 @@ def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P):
             isolated += 1.0
         cx += x[w, i, X]
         cy += x[w, i, Y]
+        if role == ROLE_ACTIVE:
+            n_follow += 1.0
+            fx += x[w, i, X]
+            fy += x[w, i, Y]
+        gx, gy = x[w, i, X] - P[P_GOAL_X], x[w, i, Y] - P[P_GOAL_Y]
+        if gx * gx + gy * gy <= goal_r2:
+            in_goal += 1.0
+    nl = max(n_live, 1.0)
     if advance_:
         acc[w, A_STEPS] += 1.0
-        acc[w, A_SQ_SPEED] += se / (2.0 * n)
-        acc[w, A_SQ_ANGLE] += ae / (2.0 * n)
-        acc[w, A_EFFORT] += eff / n * P[P_PERIOD]
+        acc[w, A_SQ_SPEED] += se / (2.0 * nl)
+        acc[w, A_SQ_ANGLE] += ae / (2.0 * nl)
+        acc[w, A_EFFORT] += eff / nl * P[P_PERIOD]
         acc[w, A_CLIP_ACT] += clip_a
         acc[w, A_CLIP_VOLT] += clip_v
         acc[w, A_CTIME] += ctime
         acc[w, A_SLIP] += slip * P[P_DT]
+        acc[w, A_OBS_CONTACTS] += obs_onsets
     acc[w, A_OVERLAP] = max(acc[w, A_OVERLAP], over)
     acc[w, A_FORCE] = max(acc[w, A_FORCE], force)
     acc[w, A_SLIP_SPEED] = max(acc[w, A_SLIP_SPEED], v_slip)
     acc[w, A_DROPPED] += dropped
     acc[w, A_COLLISIONS] += onsets
     acc[w, A_MIN_DIST] = min(acc[w, A_MIN_DIST], d_min)
+    acc[w, A_CLEARANCE] = min(acc[w, A_CLEARANCE], clear)
     t = acc[w, A_STEPS] * P[P_PERIOD]
     if e_max < P[P_CONV_TOL]:
         if math.isnan(acc[w, A_CONVERGED]):
             acc[w, A_CONVERGED] = t
     else:
         acc[w, A_CONVERGED] = np.nan
-    cx /= n
-    cy /= n
+    nav = I[I_NAV]
+    goal_frac = in_goal / nl if nav == NAV_GOAL else np.nan
+    if nav == NAV_GOAL and math.isnan(acc[w, A_ARRIVED]) and goal_frac >= ARRIVED_FRACTION:
+        acc[w, A_ARRIVED] = t
+    lead_d = lost = np.nan
+    if nav == NAV_LEADER:
+        lost = _lost(w, x, P[P_SR])
+        lead_d = 0.0
+        if n_follow > 0.0:
+            lead_d = math.hypot(fx / n_follow - x[w, 0, X], fy / n_follow - x[w, 0, Y])
+        if advance_:
+            acc[w, A_LEAD_SUM] += lead_d
+    cx /= nl
+    cy /= nl
     rg = 0.0
     for i in range(n):
-        dx, dy = x[w, i, X] - cx, x[w, i, Y] - cy
-        rg += dx * dx + dy * dy
+        role = x[w, i, ROLE]
+        if role == ROLE_ACTIVE or role == ROLE_LEADER:
+            dx, dy = x[w, i, X] - cx, x[w, i, Y] - cy
+            rg += dx * dx + dy * dy
     steps = max(acc[w, A_STEPS], 1.0)
     delta = P[P_DELTA] if P[P_DELTA] > 0.0 else 1.0
     world[w, W_TIME] = t
     world[w, W_EDGE_ERR] = edge_err / n_edges / delta if n_edges > 0 else np.nan
     world[w, W_EDGE_FRAC] = edge_ok / n_edges if n_edges > 0 else 0.0
-    world[w, W_NEIGH] = n_edges / n
+    world[w, W_NEIGH] = n_edges / nl
     world[w, W_ISOLATED] = isolated
     world[w, W_E_MAX] = e_max
     world[w, W_CONV] = acc[w, A_CONVERGED]
@@ -713,15 +948,26 @@ def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P):
     world[w, W_EFFORT] = acc[w, A_EFFORT]
     world[w, W_CLIP_ACT] = acc[w, A_CLIP_ACT]
     world[w, W_CLIP_VOLT] = acc[w, A_CLIP_VOLT]
-    world[w, W_RG] = math.sqrt(rg / n)
+    world[w, W_RG] = math.sqrt(rg / nl)
     world[w, W_IN_CONTACT] = 0.5 * in_contact
     world[w, W_OVERLAP] = acc[w, A_OVERLAP]
     world[w, W_CTIME] = acc[w, A_CTIME]
     world[w, W_FORCE] = acc[w, A_FORCE]
-    world[w, W_SLIP_FRAC] = acc[w, A_SLIP] / (2.0 * n * t) if t > 0.0 else 0.0
+    world[w, W_SLIP_FRAC] = acc[w, A_SLIP] / (2.0 * max(n_present, 1.0) * t) if t > 0.0 else 0.0
     world[w, W_SLIP_SPEED] = acc[w, A_SLIP_SPEED]
     world[w, W_PUSHING] = pushing
     world[w, W_DROPPED] = acc[w, A_DROPPED]
+    world[w, W_ACTIVE] = n_live - (1.0 if nav == NAV_LEADER else 0.0)
+    world[w, W_LEAD_D] = lead_d
+    if nav == NAV_LEADER and acc[w, A_STEPS] > 0:
+        world[w, W_LEAD_MEAN] = acc[w, A_LEAD_SUM] / acc[w, A_STEPS]
+    else:
+        world[w, W_LEAD_MEAN] = lead_d
+    world[w, W_LOST] = lost
+    world[w, W_GOAL_FRAC] = goal_frac
+    world[w, W_ARRIVAL] = acc[w, A_ARRIVED]
+    world[w, W_OBS_CONTACTS] = acc[w, A_OBS_CONTACTS]
+    world[w, W_CLEARANCE] = max(acc[w, A_CLEARANCE], 0.0)
 
 
 @jit
@@ -739,7 +985,7 @@ def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, 
            x_out, acc_out, obs, core, rinfo, world, nbr_out, ws):
     """Phases A-D for world ``w``, serially; ``ws`` is one world's work space
     (:func:`_workspace`, reused from world to world)."""
-    scratch, sensed, near, dist, cand, body, pairs = ws
+    scratch, sensed, near, dist, cand, body, pairs, obst = ws
     n = x_in.shape[1]
     coupled = _mark(w, advance_, nbr_in, I, scratch)
     for i in range(n):
@@ -756,26 +1002,27 @@ def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, 
                              noisy, keys[w], step, sensed, near, I[I_K], cand, nbr_out)
         if geo.shape[1] > 0:
             _static_candidates(w, i, x_out, geo, nbr_out, P, sensed)
-        _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, core, rinfo,
-                 scratch)
-    _summarise(advance_, w, x_out, sensed, scratch, acc_in, acc_out, world, P)
+        _control(mode, advance_, w, i, step, x_out, x_in, geo, sensed, near, n_near, obst, P, I, scale, lo,
+                 hi, obs, core, rinfo, scratch)
+    _summarise(advance_, w, x_out, sensed, scratch, acc_in, acc_out, world, P, I)
 
 
 @jit
-def _workspace(n, k, use_grid, slots):
+def _workspace(n, k, use_grid, slots, k_obs):
     """One world's work space: scratch, sensed rows, K nearest, all-pairs distances, the
-    candidates of one robot, and the coupled solve's body and pair rows (``slots``
-    contact candidates per robot)."""
+    candidates of one robot, the coupled solve's body and pair rows (``slots`` contact
+    candidates per robot), and the ``k_obs`` nearest obstacle surfaces of each robot."""
     m = 1 if use_grid else n
     return (np.zeros((n, SCRATCH_DIM)), np.empty((n, SENSED_DIM)), np.empty((n, max(k, 1), 4)),
-            np.empty((m, m)), np.empty((n, 4)), np.empty((n, BODY_DIM)), np.empty((n * slots, PAIR_DIM)))
+            np.empty((m, m)), np.empty((n, 4)), np.empty((n, BODY_DIM)), np.empty((n * slots, PAIR_DIM)),
+            np.zeros((n, max(k_obs, 1), 3)))
 
 
 @jit
 def run_serial(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
                x_out, acc_out, obs, core, rinfo, world, nbr_out):
     """Every world, one after another, on the calling thread."""
-    ws = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0, nbr_in.shape[2] - 1)
+    ws = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0, nbr_in.shape[2] - 1, I[I_KO])
     for w in range(x_in.shape[0]):
         _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
                x_out, acc_out, obs, core, rinfo, world, nbr_out, ws)
@@ -788,7 +1035,7 @@ def run_worlds(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I,
     worlds, each with its own work space."""
     E = x_in.shape[0]
     for c in prange(n_chunks):
-        ws = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0, nbr_in.shape[2] - 1)
+        ws = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0, nbr_in.shape[2] - 1, I[I_KO])
         for w in range(c * E // n_chunks, (c + 1) * E // n_chunks):
             _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
                    x_out, acc_out, obs, core, rinfo, world, nbr_out, ws)
@@ -804,7 +1051,8 @@ def run_robots(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I,
     use_grid = I[I_GRID] != 0
     noisy = I[I_NOISY] != 0
     sp = P[P_SENSING]
-    scratch, sensed, near, dist, cand0, body, pairs = _workspace(n, I[I_K], use_grid, nbr_in.shape[2] - 1)
+    ws = _workspace(n, I[I_K], use_grid, nbr_in.shape[2] - 1, I[I_KO])
+    scratch, sensed, near, dist, cand0, body, pairs, obst = ws
     cand = np.empty((n_chunks, n, 4))
     for w in range(x_in.shape[0]):
         coupled = _mark(w, advance_, nbr_in, I, scratch)
@@ -821,6 +1069,6 @@ def run_robots(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I,
                                      dist, sp, noisy, key, step, sensed, near, I[I_K], cand[c], nbr_out)
                 if geo.shape[1] > 0:
                     _static_candidates(w, i, x_out, geo, nbr_out, P, sensed)
-                _control(mode, advance_, w, i, x_out, sensed, near, n_near, P, I, scale, lo, hi, obs, core,
-                         rinfo, scratch)
-        _summarise(advance_, w, x_out, sensed, scratch, acc_in, acc_out, world, P)
+                _control(mode, advance_, w, i, step, x_out, x_in, geo, sensed, near, n_near, obst, P, I,
+                         scale, lo, hi, obs, core, rinfo, scratch)
+        _summarise(advance_, w, x_out, sensed, scratch, acc_in, acc_out, world, P, I)

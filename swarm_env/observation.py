@@ -29,15 +29,28 @@ class ObsLayout:
     ``psi``                   1     heading error ``ψ / π`` of eq. (5)
     ``neighbours``            2K    K nearest sensed neighbours, robot frame / ``SR``
     ``neighbour_mask``        K     1 where a neighbour slot is filled
+    ``leader``                3     "leader" only: the leader's position, robot frame / SR
+                                    (its range and bearing), then 1 if it is sensed
+                                    (within SR), else all three 0
+    ``goal``                  3     "obstacles" only: the goal's bearing ``(cos γ_g,
+                                    sin γ_g)`` in the robot frame, then its distance /
+                                    ``2 goal_distance`` (at most 1)
+    ``obstacles``             2K_o  K_o nearest obstacle surface points (discs, walls)
+                                    within ``obstacle_range`` of the robot's edge, robot
+                                    frame / (``obstacle_range`` + radius)
+    ``obstacle_mask``         K_o   1 where an obstacle slot is filled
     ========================  ====  ==================================================
 
-    Every entry lies in ``[low, high]`` (finite; values beyond are clipped).
+    The last four slices exist only in the scenarios that use them, so the paper's
+    scenarios keep their layout. Every entry lies in ``[low, high]`` (finite; values
+    beyond are clipped).
 
     Args:
         task: a :class:`~swarm_env.config.TaskParams`.
     """
 
-    NAMES = ("e_t", "q_dot", "q_dot_d", "cmd", "e_vec", "psi", "neighbours", "neighbour_mask")
+    NAMES = ("e_t", "q_dot", "q_dot_d", "cmd", "e_vec", "psi", "neighbours", "neighbour_mask", "leader",
+             "goal", "obstacles", "obstacle_mask")
 
     def __init__(self, task: Any):
         cfg = task.config
@@ -54,13 +67,22 @@ class ObsLayout:
             ("neighbours", 2 * k, cfg.swarm.sr, 1.0),
             ("neighbour_mask", k, 1.0, 1.0),
         ]
+        sc = task.scenario
+        if sc.has_leader:
+            spec.append(("leader", 3, np.array([cfg.swarm.sr, cfg.swarm.sr, 1.0]), 1.0))
+        if sc.has_goal:
+            spec.append(("goal", 3, np.array([1.0, 1.0, 2.0 * sc.goal_distance]), 1.0))
+        if sc.k_obstacles > 0:
+            reach = sc.obstacle_range + 0.5 * cfg.robot.diameter
+            spec.append(("obstacles", 2 * sc.k_obstacles, reach, 1.0))
+            spec.append(("obstacle_mask", sc.k_obstacles, 1.0, 1.0))
         self.slices: dict[str, slice] = {}
         self.scales: dict[str, Any] = {}
         lo, hi, sc, start = [], [], [], 0
         for name, size, scale, bound in spec:
             self.slices[name] = slice(start, start + size)
             self.scales[name] = scale
-            lo.append(np.full(size, 0.0 if name == "neighbour_mask" else -bound))
+            lo.append(np.full(size, 0.0 if name.endswith("_mask") else -bound))
             hi.append(np.full(size, bound))
             sc.append(np.broadcast_to(np.asarray(scale, dtype=float), (size,)) if size else np.zeros(0))
             start += size
@@ -74,8 +96,8 @@ class ObsLayout:
         self.names = tuple(self.slices)
 
     def start(self, name: str) -> int:
-        """The index of the first entry of slice ``name``."""
-        return self.slices[name].start
+        """The index of the first entry of slice ``name``; -1 if the layout has no such slice."""
+        return self.slices[name].start if name in self.slices else -1
 
     def decode(self, obs: np.ndarray, name: str) -> np.ndarray:
         """The physical value of slice ``name`` (float64), e.g. ``e_t`` in rad."""

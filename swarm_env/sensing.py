@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from ._jit import jit
+from .dynamics import ROLE, ROLE_ABSENT
 
 __all__ = [
     "Sensed", "sense", "ALL_PAIRS_MAX_N", "METHODS",
@@ -92,7 +93,9 @@ def build_grid(x, w, reach):
     n = x.shape[1]
     x0 = x1 = x[w, 0, 0]
     y0 = y1 = x[w, 0, 1]
-    for i in range(1, n):
+    for i in range(1, n):  # (robot 0 is never absent: absent robots are the last ones)
+        if x[w, i, ROLE] == ROLE_ABSENT:
+            continue
         x0, x1 = min(x0, x[w, i, 0]), max(x1, x[w, i, 0])
         y0, y1 = min(y0, x[w, i, 1]), max(y1, x[w, i, 1])
     h = max(reach, 1e-9)
@@ -106,6 +109,9 @@ def build_grid(x, w, reach):
     start = np.zeros(nx * ny + 1, dtype=np.int64)
     cell = np.empty(n, dtype=np.int64)
     for i in range(n):
+        if x[w, i, ROLE] == ROLE_ABSENT:  # in no cell: never a candidate
+            cell[i] = -1
+            continue
         c = cell_of(x[w, i, 0], x[w, i, 1], x0, y0, h, nx, ny)
         cell[i] = c
         start[c + 1] += 1
@@ -115,6 +121,8 @@ def build_grid(x, w, reach):
     items = np.empty(n, dtype=np.int64)
     cpos = np.empty((n, 2))
     for i in range(n):
+        if cell[i] < 0:
+            continue
         slot = fill[cell[i]]
         items[slot] = i
         cpos[slot, 0] = x[w, i, 0]
@@ -146,15 +154,24 @@ def pair_distances(x, w, dist):
     n = x.shape[1]
     px = np.empty(n)
     py = np.empty(n)
+    absent = False
     for j in range(n):
         px[j] = x[w, j, 0]
         py[j] = x[w, j, 1]
+        absent |= x[w, j, ROLE] == ROLE_ABSENT
     for i in range(n):
         xi, yi = px[i], py[i]
         for j in range(n):
             dx = px[j] - xi
             dy = py[j] - yi
             dist[i, j] = math.sqrt(dx * dx + dy * dy)
+    if absent:  # an absent robot is beyond every reach (the diagonal stays 0)
+        for j in range(n):
+            if x[w, j, ROLE] == ROLE_ABSENT:
+                for i in range(n):
+                    if i != j:
+                        dist[i, j] = np.inf
+                        dist[j, i] = np.inf
 
 
 @jit
@@ -185,6 +202,12 @@ def sense_robot(w, i, x, x_prev, fresh, use_grid, geom, start, items, cpos, dist
     (``(K, 4)``: measured distance, dx, dy in the world frame, index; nearest first, ties by
     index), and returns the number of filled nearest slots.
     """
+    if x[w, i, ROLE] == ROLE_ABSENT:  # senses nothing, is sensed by none
+        for col in range(SENSED_DIM):
+            sensed[i, col] = 0.0
+        sensed[i, S_MIN_DIST] = np.inf
+        nbr[w, i, 0] = 0
+        return 0
     n = x.shape[1]
     delta, sr, diam, reach = sp[SP_DELTA], sp[SP_SR], sp[SP_DIAM], sp[SP_REACH]
     band = sp[SP_BAND] * delta
@@ -427,8 +450,15 @@ def sense(
     rows = np.empty((E, n, SENSED_DIM))
     near = np.zeros((E, n, max(k, 1), 4))
     n_near = np.zeros((E, n), dtype=np.int64)
-    flat = np.ascontiguousarray(flat)
-    prev = flat if prev_pos is None else np.ascontiguousarray(np.asarray(prev_pos, float).reshape(flat.shape))
+    # rows as the kernel's state holds them: x, y, then ROLE (every robot present)
+    rows_of = np.zeros((E, n, ROLE + 1))
+    rows_of[..., 0:2] = flat
+    flat = rows_of
+    if prev_pos is None:
+        prev = flat
+    else:
+        prev = np.zeros_like(flat)
+        prev[..., 0:2] = np.asarray(prev_pos, float).reshape(E, n, 2)
     _sense_worlds(flat, prev, prev_pos is None, sp, noisy, np.ascontiguousarray(key_arr), int(step), int(k),
                   use_grid, rows, near, n_near)
     mask = np.arange(k)[None, None, :] < n_near[..., None]

@@ -139,7 +139,7 @@ BAD = {
     "init_radius": [*_NUMBER_BAD, 0.0, 1e9],
     "init_min_separation": [*_NUMBER_BAD[:2], *NOT_FINITE, -1.0, 1e9, 100.0],  # 100 m: no disc holds it
     "action_level": ["force", None, 1],
-    "episode_seconds": [*_NUMBER_BAD, 0.0],
+    "episode_seconds": [*(v for v in _NUMBER_BAD if v is not None), 0.0],  # None: the scenario's
     "max_cycles": [*_NUMBER_BAD[:2], *NOT_FINITE, 0, -1, 2.5],
     "control_period": [*_NUMBER_BAD, 0.0, 2.0, 0.0037],
     "dt": [*_NUMBER_BAD, 0.0, 1.0, 1e-5],
