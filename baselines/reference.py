@@ -48,6 +48,8 @@ class ReferencePolicy:
         self.u_max = float(cfg.robot.motor.u_max)
         self.cmd_scale = np.array([cfg.dpd.v_max, cfg.beta_dot_max])
         self.coef = cfg.robot.coefficients()  # nominal: not a randomised robot's true ones
+        #: the scenario's navigational terms (leader, goal, obstacles) at the velocity level
+        self.nav_p, self.nav_i = ctl.nav_arrays(task, self.layout)
 
     def _flat(self, obs: np.ndarray) -> np.ndarray:
         """Observations ``(..., D)`` as a contiguous ``(M, D)`` float32 array; a wrong ``D`` raises."""
@@ -72,7 +74,8 @@ class ReferencePolicy:
             eps = d.zone(self.task.config.swarm.delta)
             a = ctl.policy_velocity(flat, L.start("e_vec"), float(L.scales["e_vec"]), L.start("psi"),
                                     float(L.scales["psi"]), L.start("cmd"), d.k_dp, d.k_dd, d.lam, eps,
-                                    d.eps_p_exit * eps, float(self.cmd_scale[0]), float(self.cmd_scale[1]))
+                                    d.eps_p_exit * eps, float(self.cmd_scale[0]), float(self.cmd_scale[1]),
+                                    self.nav_p, self.nav_i)
         return a.reshape(obs.shape[:-1] + (2,))
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -8,6 +8,7 @@ SB3 VecEnv many. Generators are passed in at reset (world ``w`` draws from ``rng
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,7 +16,7 @@ import numpy as np
 from . import engine
 from . import kernel as K
 from .config import TaskParams
-from .dynamics import wrap_angle
+from .dynamics import ROLE, ROLE_ACTIVE, ROLE_STOPPED, wrap_angle
 from .engine import PeriodOutput, SwarmState
 from .params import check_range
 from .rewards import TERMS
@@ -35,11 +36,14 @@ class StepResult:
         obs: observations ``(E, N, D)`` float32.
         reward: rewards ``(E, N)``.
         truncated: ``(E,)``; all robots of a world truncate together.
+        stopped: ``(E, N)`` bool, the robots that failed in this step (``failure_rate``):
+            they are terminated and stay in the world as obstacles.
     """
 
     obs: np.ndarray
     reward: np.ndarray
     truncated: np.ndarray
+    stopped: np.ndarray
 
 
 class BatchedSwarm:
@@ -64,6 +68,10 @@ class BatchedSwarm:
         self.state: SwarmState | None = None
         self.previous: SwarmState | None = None
         self.out: PeriodOutput | None = None
+        self.rngs: list[np.random.Generator] = []
+        sc = task.scenario
+        #: chance that one robot of a world fails in one policy period (Poisson, ``failure_rate``)
+        self.failure_chance = -math.expm1(-sc.failure_rate / 60.0 * task.policy_period)
         self.reward_terms = TERMS[task.action_level]
         #: the per-robot infos: names and their columns in ``out.robot``
         keys = list(K.ROBOT_COLUMNS[:K.R_REWARD + 1])
@@ -84,7 +92,13 @@ class BatchedSwarm:
         state = engine.initial_state(self.task, rngs, positions, headings)
         self.state, self.out = engine.reset(self.task, state)
         self.previous = self.state
+        self.rngs = list(rngs)
         return self.out.obs
+
+    def members(self) -> np.ndarray:
+        """``(E, N)`` bool: the robots that are agents now (not the leader, not stopped, not
+        absent this episode)."""
+        return self.state.x[..., ROLE] == ROLE_ACTIVE
 
     def step(self, action: np.ndarray, info: bool = True, periods: int | None = None) -> StepResult:
         """Advance every world by one policy period under ``action`` ``(E, N, 2)``.
@@ -109,7 +123,23 @@ class BatchedSwarm:
             if k == 0 and n > 1 and action is not None:
                 action = np.clip(action, -1.0, 1.0)  # checked and counted by the first period
         truncated = self.state.acc[:, K.A_STEPS] >= self.task.max_cycles
-        return StepResult(self.out.obs, reward, truncated)
+        stopped = np.zeros(reward.shape, dtype=bool)
+        if self.failure_chance > 0.0:
+            self._fail(stopped)
+        return StepResult(self.out.obs, reward, truncated, stopped)
+
+    def _fail(self, stopped: np.ndarray) -> None:
+        """Stop one active robot per world with chance ``failure_chance``, drawn from the
+        world's own generator (one uniform, then the robot if one fails): its role becomes
+        ``ROLE_STOPPED`` for the rest of the episode (motors off, a body in the world)."""
+        role = self.state.x[..., ROLE]  # the state's own new array: no earlier state shares it
+        for w, g in enumerate(self.rngs):  # per world, only with failures on
+            if g.random() < self.failure_chance:
+                active = np.flatnonzero(role[w] == ROLE_ACTIVE)
+                if active.size:
+                    i = active[g.integers(active.size)]
+                    role[w, i] = ROLE_STOPPED
+                    stopped[w, i] = True
 
     # ------------------------------------------------------------------ readers
     def in_force(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -300,7 +300,9 @@ class RewardParams:
     wheel-substeps that slipped in the period.
 
     ``"velocity"``: ``r = −(w_formation (e_δ / SR)^formation_power + w_collision · contacts
-    + w_isolated · [no neighbour sensed] + w_action |a|²)``.
+    + w_isolated · [no neighbour sensed] + w_action |a|²)`` plus the scenario's navigation
+    term (``w_leader`` in "leader", ``w_goal`` and ``w_obstacle`` in "obstacles";
+    :mod:`swarm_env.rewards`).
 
     Weights lie in ``[0, WEIGHT_MAX]``, scales in ``[SCALE_MIN, SCALE_MAX]`` (1e6 and
     1e-6, 1e6), so that every reward stays finite, in float32 too.
@@ -321,6 +323,9 @@ class RewardParams:
     w_collision: float = 1.0
     w_isolated: float = 1.0
     w_action: float = 0.01
+    w_leader: float = 1.0
+    w_goal: float = 1.0
+    w_obstacle: float = 10.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

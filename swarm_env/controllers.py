@@ -37,7 +37,7 @@ __all__ = [
     "beta_dot_max", "lyapunov_dpd", "lyapunov_pd", "policy_torque", "policy_velocity",
     "pd_ff", "computed_torque", "LAW_PD", "LAW_PD_FF", "LAW_COMPUTED_TORQUE",
     "leader_term", "goal_term", "obstacle_term", "path_point", "leader_command", "PATH_LEMNISCATE",
-    "PATH_CIRCLE",
+    "PATH_CIRCLE", "NAV_P", "NAV_I", "nav_arrays",
 ]
 
 
@@ -267,24 +267,85 @@ def policy_torque(obs, o_et, s_et, o_w, s_w, o_wd, s_wd, law, k_p, k_d, m11, m12
     return out
 
 
+#: the float parameters ``nav_p`` of :func:`policy_velocity`, in this order
+NAV_P = ("delta", "leader_gain", "goal_gain", "goal_saturation", "goal_hold", "obstacle_range",
+         "obstacle_gain", "obstacle_swirl", "radius", "s_leader", "s_goal", "s_obstacles")
+#: its int parameters ``nav_i``: slice starts (-1: the layout has none) and ``k_obstacles``
+NAV_I = ("leader", "goal", "obstacles", "obstacle_mask", "k_obstacles")
+
+
 @jit
-def policy_velocity(obs, o_ev, s_ev, o_psi, s_psi, o_cmd, k_dp, k_dd, lam, eps_p, eps_exit, v_max, b_max):
+def _nav_obs(obs, k, nav_p, nav_i):
+    """The navigational terms of one robot from its observation row ``k``, robot frame [m]
+    (the same :func:`leader_term`, :func:`goal_term`, :func:`obstacle_term` as the kernel's)."""
+    nx = ny = 0.0
+    o = nav_i[0]
+    if o >= 0 and obs[k, o + 2] > 0.5:
+        lx = np.float64(obs[k, o]) * nav_p[9]
+        ly = np.float64(obs[k, o + 1]) * nav_p[9]
+        nx, ny = leader_term(lx, ly, nav_p[0], nav_p[1])
+    gx = gy = 0.0
+    o = nav_i[1]
+    if o >= 0:
+        dg = np.float64(obs[k, o + 2]) * nav_p[10]
+        gx = np.float64(obs[k, o]) * dg
+        gy = np.float64(obs[k, o + 1]) * dg
+        tx, ty = goal_term(gx, gy, nav_p[2], nav_p[3], nav_p[4])
+        nx += tx
+        ny += ty
+    o, m = nav_i[2], nav_i[3]
+    if o >= 0:
+        for q in range(nav_i[4]):
+            if obs[k, m + q] > 0.5:
+                sx = np.float64(obs[k, o + 2 * q]) * nav_p[11]
+                sy = np.float64(obs[k, o + 2 * q + 1]) * nav_p[11]
+                tx, ty = obstacle_term(sx, sy, nav_p[8], nav_p[5], nav_p[6], nav_p[7], gx, gy)
+                nx += tx
+                ny += ty
+    return nx, ny
+
+
+@jit
+def policy_velocity(obs, o_ev, s_ev, o_psi, s_psi, o_cmd, k_dp, k_dd, lam, eps_p, eps_exit, v_max, b_max,
+                    nav_p, nav_i):
     """The DPD of eqs. (5), (14), (16) on observations ``(M, D)``: normalised commands ``(M, 2)``.
 
-    The error vector is observed in the robot frame, where the heading is 0. The zone's
-    hysteresis reads "stopped" from the observed command in force being exactly zero, as
-    the kernel's DPD does.
+    The error vector is observed in the robot frame, where the heading is 0; the
+    scenario's navigational terms (the leader, goal and obstacle slices, :data:`NAV_P`
+    and :data:`NAV_I`) are added to it as the kernel adds them. The zone's hysteresis
+    reads "stopped" from the observed command in force being exactly zero, as the
+    kernel's DPD does.
     """
     out = np.empty((obs.shape[0], 2), dtype=np.float32)
+    nav = nav_i[0] >= 0 or nav_i[1] >= 0 or nav_i[2] >= 0
     for k in range(obs.shape[0]):
         ex = np.float64(obs[k, o_ev]) * s_ev
         ey = np.float64(obs[k, o_ev + 1]) * s_ev
         psi = np.float64(obs[k, o_psi]) * s_psi
+        e = math.hypot(ex, ey)
+        if nav:
+            nx, ny = _nav_obs(obs, k, nav_p, nav_i)
+            e, psi = polar(ex + nx, ey + ny, 0.0)
         stopped = obs[k, o_cmd] == 0.0 and obs[k, o_cmd + 1] == 0.0
-        u_v, u_b, _ = dpd(math.hypot(ex, ey), psi, k_dp, k_dd, lam, eps_p, eps_exit, stopped)
+        u_v, u_b, _ = dpd(e, psi, k_dp, k_dd, lam, eps_p, eps_exit, stopped)
         out[k, 0] = _clip(u_v / v_max, -1.0, 1.0)
         out[k, 1] = _clip(u_b / b_max, -1.0, 1.0)
     return out
+
+
+def nav_arrays(task, layout) -> tuple[np.ndarray, np.ndarray]:
+    """``(nav_p, nav_i)`` of :func:`policy_velocity` for a task and its observation layout."""
+    sc, cfg = task.scenario, task.config
+
+    def scale(name, entry):
+        return float(np.asarray(layout.scales[name]).reshape(-1)[entry]) if name in layout.slices else 1.0
+
+    nav_p = np.array([cfg.swarm.delta, sc.leader_gain, sc.goal_gain, sc.goal_saturation, sc.goal_hold,
+                      sc.obstacle_range, sc.obstacle_gain, sc.obstacle_swirl, 0.5 * cfg.robot.diameter,
+                      scale("leader", 0), scale("goal", 2), scale("obstacles", 0)])
+    nav_i = np.array([layout.start("leader"), layout.start("goal"), layout.start("obstacles"),
+                      layout.start("obstacle_mask"), sc.k_obstacles], dtype=np.int64)
+    return nav_p, nav_i
 
 
 # --------------------------------------------------------- array forms for Python callers

@@ -232,6 +232,7 @@ class Engine:
         P[K.P_GOAL_GAIN], P[K.P_GOAL_SAT], P[K.P_GOAL_HOLD] = sc.goal_gain, sc.goal_saturation, sc.goal_hold
         P[K.P_OBS_RANGE], P[K.P_OBS_GAIN] = sc.obstacle_range, sc.obstacle_gain
         P[K.P_OBS_SWIRL] = sc.obstacle_swirl
+        P[K.P_W_LEADER], P[K.P_W_GOAL], P[K.P_W_OBSTACLE] = rw.w_leader, rw.w_goal, rw.w_obstacle
         P[K.P_W_FORM], P[K.P_W_COLL], P[K.P_W_ISO], P[K.P_W_ACT] = (rw.w_formation, rw.w_collision,
                                                                     rw.w_isolated, rw.w_action)
         L = self.layout
@@ -251,6 +252,7 @@ class Engine:
         I[K.I_NAV] = K.NAV_LEADER if sc.has_leader else K.NAV_GOAL if sc.has_goal else K.NAV_LATTICE
         I[K.I_PATH] = LEADER_PATHS.index(sc.leader_path)
         I[K.I_KO] = sc.k_obstacles
+        I[K.I_N_ALL] = self.n
         for idx, name in ((K.I_O_LEAD, "leader"), (K.I_O_GOAL, "goal"), (K.I_O_OBS, "obstacles"),
                           (K.I_O_OMASK, "obstacle_mask")):
             I[idx] = L.start(name)

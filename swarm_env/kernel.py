@@ -106,7 +106,7 @@ from .dynamics import (
     wheel_acc_of,
     wheel_drive,
 )
-from .rewards import torque_terms, velocity_terms
+from .rewards import goal_reward, leader_reward, torque_terms, velocity_terms
 from .sensing import (
     S_CONTACTS,
     S_COUNT,
@@ -133,14 +133,15 @@ MODE_TORQUE, MODE_VELOCITY, MODE_REFERENCE = 0, 1, 2
  P_K_D, P_ET_MAX, P_CONV_TOL, P_W_SPEED, P_SPEED_SCALE, P_W_ANGLE, P_ANGLE_SCALE, P_W_EFFORT, P_W_FORM,
  P_W_COLL, P_W_ISO, P_W_ACT, P_EPS_EXIT, P_BACC_MAX, P_RADIUS, P_SLOP, P_W_SLIP, P_FORM_POW,
  P_LEAD_A, P_LEAD_OM, P_LEAD_KX, P_LEAD_KY, P_LEAD_KTH, P_LEAD_GAIN, P_GOAL_X, P_GOAL_Y, P_GOAL_R,
- P_GOAL_GAIN, P_GOAL_SAT, P_OBS_RANGE, P_OBS_GAIN, P_OBS_SWIRL, P_GOAL_HOLD) = range(57)
-P_DIM = 57
+ P_GOAL_GAIN, P_GOAL_SAT, P_OBS_RANGE, P_OBS_GAIN, P_OBS_SWIRL, P_GOAL_HOLD, P_W_LEADER, P_W_GOAL,
+ P_W_OBSTACLE) = range(60)
+P_DIM = 60
 P_SENSING = slice(P_DELTA, P_CAND + 1)  # the sensing vector ``sp`` of swarm_env.sensing
 # int parameters I
 (I_SUBSTEPS, I_K, I_GRID, I_NOISY, I_O_ET, I_O_W, I_O_WD, I_O_CMD, I_O_EV, I_O_PSI, I_O_NB,
  I_O_MASK, I_OBS_DIM, I_INFO, I_CONTACTS, I_ITERS, I_PITERS, I_NAV, I_PATH, I_KO, I_O_LEAD, I_O_GOAL,
- I_O_OBS, I_O_OMASK) = range(24)
-I_DIM = 24
+ I_O_OBS, I_O_OMASK, I_N_ALL) = range(25)
+I_DIM = 25
 #: what a scenario adds (I_NAV): nothing, a leader (robot 0), a goal with obstacles
 NAV_LATTICE, NAV_LEADER, NAV_GOAL = 0, 1, 2
 
@@ -148,12 +149,13 @@ NAV_LATTICE, NAV_LEADER, NAV_GOAL = 0, 1, 2
 ROBOT_COLUMNS = (
     "e_delta", "psi", "lyapunov", "n_neighbours", "contacts", "v_a", "beta_dot", "speed_error",
     "action_clipped", "voltage_clipped", "slip", "slip_speed", "contact_force", "overlap",
-    "reward", "reward_0", "reward_1", "reward_2", "reward_3", "sensed", "min_distance", "u_1", "u_2",
+    "reward", "reward_0", "reward_1", "reward_2", "reward_3", "reward_4", "sensed", "min_distance", "u_1",
+    "u_2",
 )
 (R_E_DELTA, R_PSI, R_LYAP, R_N_NEIGH, R_CONTACTS, R_V_A, R_BETA_DOT, R_SPEED_ERR, R_ACT_CLIP,
- R_VOLT_CLIP, R_SLIP, R_SLIP_SPEED, R_FORCE, R_OVERLAP, R_REWARD, R_T0, R_T1, R_T2, R_T3, R_SENSED,
- R_MIN_DIST, R_U1, R_U2) = range(23)
-ROBOT_DIM = 23
+ R_VOLT_CLIP, R_SLIP, R_SLIP_SPEED, R_FORCE, R_OVERLAP, R_REWARD, R_T0, R_T1, R_T2, R_T3, R_T4, R_SENSED,
+ R_MIN_DIST, R_U1, R_U2) = range(24)
+ROBOT_DIM = 24
 
 # running metrics of a world (acc), part of the state
 ACC_COLUMNS = ("steps", "sq_speed", "sq_angle", "effort", "collisions", "min_distance",
@@ -754,16 +756,24 @@ def _control(mode, advance_, w, i, step, x, x_prev, geo, sensed, near, n_near, o
                     obs[w, i, o + 2 * q + 1] = np.float32(0.0)
                     obs[w, i, m + q] = np.float32(0.0)
     # rewards (swarm_env.rewards), zero at a reset and for a robot that is not a member
+    t4 = 0.0
     if not advance_ or role != ROLE_ACTIVE:
         t0 = t1 = t2 = t3 = 0.0
     elif mode == MODE_VELOCITY:
         t0, t1, t2, t3 = velocity_terms(e_delta, contacts, count, scratch[i, T_ASQ], P[P_SR], P[P_W_FORM],
                                         P[P_W_COLL], P[P_W_ISO], P[P_W_ACT], P[P_FORM_POW])
+        if nav == NAV_LEADER:
+            t4 = leader_reward(math.hypot(ldx, ldy), P[P_DELTA], I[I_N_ALL], P[P_W_LEADER])
+        elif nav == NAV_GOAL:
+            d_prev = math.hypot(P[P_GOAL_X] - x_prev[w, i, X], P[P_GOAL_Y] - x_prev[w, i, Y])
+            t4 = goal_reward(d_prev, math.hypot(gdx, gdy), P[P_V_MAX], P[P_PERIOD],
+                             scratch[i, T_CLEAR] < 2.0 * P[P_RADIUS] * CONTACT_TOL, P[P_W_GOAL],
+                             P[P_W_OBSTACLE])
     else:
         t0, t1, t2, t3 = torque_terms(se1, se2, ae1, ae2, scratch[i, T_ASQ],
                                       P[P_W_SPEED], P[P_SPEED_SCALE], P[P_W_ANGLE], P[P_ANGLE_SCALE],
                                       P[P_W_EFFORT], scratch[i, T_SLIP] / (2.0 * I[I_SUBSTEPS]), P[P_W_SLIP])
-    reward = 0.0 + t0 + t1 + t2 + t3
+    reward = 0.0 + t0 + t1 + t2 + t3 + t4
     core[w, i, C_REWARD], core[w, i, C_E_DELTA], core[w, i, C_PSI] = reward, e_delta, psi
     scratch[i, T_E_DELTA] = e_delta
     # the deepest overlap: in the coupled robots' physics steps, and at the period's end
@@ -788,6 +798,7 @@ def _control(mode, advance_, w, i, step, x, x_prev, geo, sensed, near, n_near, o
     rinfo[w, i, R_T1] = t1
     rinfo[w, i, R_T2] = t2
     rinfo[w, i, R_T3] = t3
+    rinfo[w, i, R_T4] = t4
     rinfo[w, i, R_SLIP] = scratch[i, T_SLIP] / (2.0 * I[I_SUBSTEPS])
     rinfo[w, i, R_SLIP_SPEED] = scratch[i, T_SLIP_SPEED]
     rinfo[w, i, R_FORCE] = scratch[i, T_FORCE]

@@ -44,7 +44,11 @@ class SwarmParallelEnv(ParallelEnv):
     """A swarm of differential-drive robots under the paper's DPD + PD controller, where
     a learned policy replaces one stage.
 
-    Agents are ``robot_0 … robot_{N-1}``; all act every control period.
+    Agents are ``robot_0 … robot_{N-1}``, all acting every policy period; in "leader" robot
+    0 is the scripted leader and not an agent. With ``n_robots = (lo, hi)``,
+    ``possible_agents`` holds ``hi`` robots and each reset draws the ``agents``; with
+    ``failure_rate`` a robot that fails is terminated, leaves ``agents`` and stays in the
+    world as an obstacle (PettingZoo's semantics).
 
     Keyword options (units SI; defaults in brackets):
 
@@ -119,10 +123,14 @@ class SwarmParallelEnv(ParallelEnv):
         self._swarm_keys = self.info_keys[len(self.world.info_keys):]
         self.layout = self.world.layout
         n = self.task.config.n
-        self.possible_agents = [f"robot_{i}" for i in range(n)]
+        sc = self.task.scenario
+        #: the robots that can be agents: all but the scripted leader (robot 0 in "leader")
+        self._rows = np.arange(1 if sc.has_leader else 0, n)
+        self.possible_agents = [f"robot_{i}" for i in self._rows]
         self.agents: list[str] = []
-        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._index = {a: i for a, i in zip(self.possible_agents, self._rows, strict=True)}
         self._agent_set = frozenset(self.possible_agents)
+        self._all = False  # whether every possible agent is an agent now (the fast path)
         self._obs_space = spaces.Box(self.layout.low, self.layout.high, dtype=np.float32)
         self._act_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.state_space = spaces.Box(-np.inf, np.inf, shape=(n, len(STATE_COLUMNS)), dtype=np.float32)
@@ -164,7 +172,9 @@ class SwarmParallelEnv(ParallelEnv):
         if "headings" in options:
             headings = np.asarray(options["headings"], dtype=float)[None]
         obs = self.world.reset([self.np_random], positions, headings)
-        self.agents = self.possible_agents[:]
+        members = self.world.members()[0]
+        self.agents = [a for a, i in zip(self.possible_agents, self._rows, strict=True) if members[i]]
+        self._all = len(self.agents) == len(self.possible_agents)
         if self._renderer is not None:
             self._renderer.reset()
         self._record_frame()
@@ -175,20 +185,28 @@ class SwarmParallelEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode; call reset() first")
         if not isinstance(actions, dict):
             raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
-        if actions.keys() != self._agent_set:  # one C-level comparison when all is well
-            missing = [a for a in self.agents if a not in actions]
-            extra = [a for a in actions if a not in self._index]
-            raise ValueError(f"actions: missing agents {missing}, unknown agents {extra}")
-        a = self._action_array([actions[agent] for agent in self.possible_agents])
+        agents = self.agents
+        if actions.keys() != (self._agent_set if self._all else set(agents)):  # one C-level comparison
+            missing = [a for a in agents if a not in actions]
+            extra = [a for a in actions if a not in agents]
+            raise ValueError(f"actions: missing agents {missing}, unknown or finished agents {extra}")
+        a = self._action_array(agents, [actions[agent] for agent in agents])
         res = self.world.step(a[None])
         obs = self._obs_dict(res.obs[0])
-        rewards = dict(zip(self.possible_agents, res.reward[0].tolist(), strict=True))
+        rewards = self._values(res.reward[0])
         trunc = bool(res.truncated[0])
-        terminations = dict.fromkeys(self.possible_agents, False)
-        truncations = dict.fromkeys(self.possible_agents, trunc)
+        stopped = res.stopped[0]
+        terminations = dict.fromkeys(agents, False)
+        for agent in agents if stopped.any() else ():
+            if stopped[self._index[agent]]:
+                terminations[agent] = True
+        truncations = dict.fromkeys(agents, trunc)
         infos = self._info_dict()
         if trunc:
             self.agents = []
+        elif stopped.any():
+            self.agents = [agent for agent in agents if not terminations[agent]]
+            self._all = False
         self._record_frame()
         if self.render_mode == "human":
             self.render()
@@ -222,10 +240,11 @@ class SwarmParallelEnv(ParallelEnv):
             self._renderer = None
 
     # ------------------------------------------------------------------ helpers
-    def _action_array(self, acts: list[Any]) -> np.ndarray:
-        """The actions as one ``(N, 2)`` float64 array; one numpy call when they are well formed."""
+    def _action_array(self, agents: list[str], acts: list[Any]) -> np.ndarray:
+        """The actions as one ``(N, 2)`` float64 array (zeros for the robots that are not
+        agents: the kernel does not read theirs); one numpy call when they are well formed."""
         numeric = _NUMERIC
-        for agent, act in zip(self.possible_agents, acts, strict=True):
+        for agent, act in zip(agents, acts, strict=True):
             if getattr(act, "dtype", None) not in numeric and np.asarray(act).dtype.kind not in "fiu":
                 raise TypeError(f"action of {agent} is not numeric: {act!r}")  # bools, strings: refused
         try:
@@ -233,16 +252,28 @@ class SwarmParallelEnv(ParallelEnv):
         except (TypeError, ValueError):  # ragged
             a = None
         if a is None or a.shape != (len(acts), 2) or a.dtype.kind not in "fiu":  # find the culprit
-            for agent, act in zip(self.possible_agents, acts, strict=True):
+            for agent, act in zip(agents, acts, strict=True):
                 v = np.asarray(act)
                 if v.dtype.kind not in "fiu":  # bools and strings are refused, not converted
                     raise TypeError(f"action of {agent} is not numeric: {act!r} (dtype {v.dtype})")
                 if v.shape != (2,):
                     raise ValueError(f"action of {agent} must have shape (2,), got {v.shape}")
-        return a.astype(np.float64)
+        a = a.astype(np.float64)
+        if self._all and self._rows.size == self.task.config.n:
+            return a
+        full = np.zeros((self.task.config.n, 2))
+        full[[self._index[agent] for agent in agents]] = a
+        return full
 
     def _obs_dict(self, obs: np.ndarray) -> dict[str, np.ndarray]:
-        return dict(zip(self.possible_agents, obs, strict=True))
+        if self._all:
+            return dict(zip(self.possible_agents, obs[self._rows[0]:], strict=True))
+        return {agent: obs[self._index[agent]] for agent in self.agents}
+
+    def _values(self, v: np.ndarray) -> dict[str, float]:
+        if self._all:
+            return dict(zip(self.possible_agents, v[self._rows[0]:].tolist(), strict=True))
+        return {agent: float(v[self._index[agent]]) for agent in self.agents}
 
     def _info_dict(self) -> dict[str, dict[str, float]]:
         # flat and numeric, the same keys at reset and at every step; an undefined metric
@@ -256,8 +287,9 @@ class SwarmParallelEnv(ParallelEnv):
         # one tolist() for all robots and quantities, then one dict display and update per robot
         make = self._robot_info
         infos = {}
-        for a, row in zip(self.possible_agents, w.out.robot[0, :, :w.info_width].tolist(), strict=True):
-            d = make(row)
+        rows = w.out.robot[0, :, :w.info_width].tolist()
+        for a in self.agents:
+            d = make(rows[self._index[a]])
             d.update(swarm)
             infos[a] = d
         return infos
@@ -296,6 +328,8 @@ def env(**options: Any):
 ENV_IDS = {
     "swarm_env/Formation-v0": {"scenario": "formation"},
     "swarm_env/Aggregation-v0": {"scenario": "aggregation"},
+    "swarm_env/Leader-v0": {"scenario": "leader"},
+    "swarm_env/Obstacles-v0": {"scenario": "obstacles"},
 }
 
 

@@ -12,9 +12,16 @@ where ``slip`` is the share of the robot's wheel-substeps in the period whose wh
 ``"velocity"`` (the policy replaces the DPD):
 
     r = −w_formation (e_δ / SR)^p − w_collision · contacts − w_isolated · [no neighbour
-    sensed] − w_action |a|²,
+    sensed] − w_action |a|² + navigation,
 
-with ``p = formation_power`` (2 by default; 1 keeps the pull on ``e_δ`` as it nears zero).
+with ``p = formation_power`` (2 by default; 1 keeps the pull on ``e_δ`` as it nears zero),
+and the scenario's navigation term (0 in the paper's scenarios):
+
+* "leader": ``−w_leader min(d_L / (δ √N), 4)``, the robot's distance to the leader in
+  units of the lattice's radius;
+* "obstacles": ``w_goal · clip((d_g,prev − d_g) / (v_max T), −1, 1) − w_obstacle ·
+  [touching an obstacle]``, the progress toward the goal over the period ``T`` as a share
+  of the fastest possible (a potential-based shaping: its sum is the distance gained).
 
 The kernel calls these functions once per robot; the weights live in
 :class:`swarm_env.config.RewardParams`.
@@ -24,12 +31,12 @@ from __future__ import annotations
 
 from ._jit import jit
 
-__all__ = ["TERMS", "torque_terms", "velocity_terms"]
+__all__ = ["TERMS", "torque_terms", "velocity_terms", "leader_reward", "goal_reward"]
 
 #: Names of the reward terms per action level, in the order of the kernel's columns.
 TERMS = {
     "torque": ("speed", "angle", "effort", "slip"),
-    "velocity": ("formation", "collision", "isolated", "action"),
+    "velocity": ("formation", "collision", "isolated", "action", "navigation"),
 }
 
 
@@ -50,3 +57,18 @@ def velocity_terms(e_delta, contacts, sensed, a_sq, sr, w_formation, w_collision
     form = z * z if power == 2.0 else z**power
     return (-w_formation * form, -w_collision * contacts, -w_isolated * (1.0 if sensed == 0.0 else 0.0),
             -w_action * a_sq)
+
+
+@jit
+def leader_reward(d_leader, delta, n, w_leader):
+    """The "leader" navigation term: ``−w_leader min(d_L / (δ √N), 4)``."""
+    return -w_leader * min(d_leader / (delta * n**0.5), 4.0)
+
+
+@jit
+def goal_reward(d_prev, d_now, v_max, period, touching, w_goal, w_obstacle):
+    """The "obstacles" navigation term: progress toward the goal as a share of the fastest
+    possible, clipped to ``[−1, 1]``, less ``w_obstacle`` while touching an obstacle."""
+    p = (d_prev - d_now) / (v_max * period)
+    p = min(max(p, -1.0), 1.0)
+    return w_goal * p - (w_obstacle if touching else 0.0)

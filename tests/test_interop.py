@@ -37,7 +37,9 @@ def test_torchrl_pettingzoo_wrapper_checks_specs_and_rolls_out_with_state(scenar
     raw = small(scenario, level)
     env = PettingZooWrapper(env=raw, return_state=True, categorical_actions=False, seed=0)
     check_env_specs(env)  # reset and step agree with the specs built from the reset's infos
-    assert list(env.group_map) == ["robot"] and len(env.group_map["robot"]) == 5
+    n_agents = len(raw.possible_agents)  # 5 robots; in "leader" robot 0 leads and is not an agent
+    assert n_agents == (4 if scenario == "leader" else 5)
+    assert list(env.group_map) == ["robot"] and len(env.group_map["robot"]) == n_agents
     td = env.rollout(20, break_when_any_done=False)
     assert td.batch_size == torch.Size([20])
     # the global state is the env's own state() after every step
@@ -46,7 +48,7 @@ def test_torchrl_pettingzoo_wrapper_checks_specs_and_rolls_out_with_state(scenar
     # every info key of the env is there, per robot, numeric and finite
     assert set(info.keys()) == set(raw.info_keys)
     for key in raw.info_keys:
-        assert info[key].shape == (20, 5) and torch.isfinite(info[key]).all(), key
+        assert info[key].shape == (20, n_agents) and torch.isfinite(info[key]).all(), key
     # the rewards TorchRL reports are the env's: the same swarm stepped by hand
     ref = small(scenario, level)
     s0 = td["state"][0].numpy().astype(np.float64)  # x, y, beta of every robot at the reset
@@ -57,7 +59,7 @@ def test_torchrl_pettingzoo_wrapper_checks_specs_and_rolls_out_with_state(scenar
         _, rew, _, _, infos = ref.step({a: acts[k, i] for i, a in enumerate(ref.possible_agents)})
         np.testing.assert_allclose(td["next", "robot", "reward"][k, :, 0].numpy(),
                                    [rew[a] for a in ref.possible_agents], rtol=1e-6, atol=1e-7)
-        assert float(info["swarm_time"][k, 0]) == pytest.approx(infos["robot_0"]["swarm_time"])
+        assert float(info["swarm_time"][k, 0]) == pytest.approx(infos[ref.possible_agents[0]]["swarm_time"])
     # the episode ends by truncation after max_cycles = 15 periods, and TorchRL sees it
     trunc = td["next", "truncated"][:, 0].numpy()
     assert trunc[14] and not trunc[:14].any()
