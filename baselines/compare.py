@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.config import make_task
+from swarm_env.config import SCENARIOS, make_task
 
 from ._cli import UsageError, positive_float, positive_int, report_errors
 from ._progress import Progress
@@ -247,7 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--n-robots", type=positive_int, default=None,
                     help="evaluate on a swarm of another size (the start disc keeps its density)")
     ap.add_argument("--episode-seconds", type=positive_float, default=None, help="episode length [s]")
-    ap.add_argument("--scenario", default=None, choices=["formation", "aggregation"], help="scenario")
+    ap.add_argument("--scenario", default=None, choices=list(SCENARIOS),
+                    help="scenario: formation, aggregation, leader or obstacles")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
     ap.add_argument("--torch-threads", type=positive_int, default=1,
                     help="torch threads for the learned policies' inference (small batches: more "

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env.config import SCENARIOS
 from swarm_env.parallel import UNDEFINED
 
 from ._cli import (
@@ -343,7 +344,8 @@ def build_parser() -> argparse.ArgumentParser:
     ray.add_argument("--num-env-runners", type=non_negative_int, default=None,
                      help="RLlib env runners sampling in parallel (default: 0, sample in the driver)")
     env = ap.add_argument_group("environment options (override the config's env section)")
-    env.add_argument("--scenario", default=None, choices=["formation", "aggregation"], help="scenario")
+    env.add_argument("--scenario", default=None, choices=list(SCENARIOS),
+                     help="scenario: formation, aggregation, leader or obstacles")
     env.add_argument("--episode-seconds", type=positive_float, default=None, help="episode length [s]")
     nonneg = non_negative_float
     env.add_argument("--range-noise", type=nonneg, default=None, help="range noise std [m]")

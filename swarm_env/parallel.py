@@ -187,9 +187,12 @@ class SwarmParallelEnv(ParallelEnv):
             raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
         agents = self.agents
         if actions.keys() != (self._agent_set if self._all else set(agents)):  # one C-level comparison
+            # actions of agents that have finished (a policy keyed on the last observations
+            # holds them) are ignored; a missing agent or an unknown name is an error
             missing = [a for a in agents if a not in actions]
-            extra = [a for a in actions if a not in agents]
-            raise ValueError(f"actions: missing agents {missing}, unknown or finished agents {extra}")
+            extra = [a for a in actions if a not in self._index]
+            if missing or extra:
+                raise ValueError(f"actions: missing agents {missing}, unknown agents {extra}")
         a = self._action_array(agents, [actions[agent] for agent in agents])
         res = self.world.step(a[None])
         obs = self._obs_dict(res.obs[0])
