@@ -54,8 +54,18 @@ class SwarmParallelEnv(ParallelEnv):
 
     - ``scenario`` ["formation"]: preset of section 3, "formation" (N = 21, δ = 1.5 m,
       SR = 1.2 δ, start in a 1.5 m disc) or "aggregation" (δ = 0.15 m, SR = 3 m,
-      start in a 2 m disc).
-    - ``n_robots``, ``delta`` [m], ``sensing_range`` [m], ``allow_any_range``,
+      start in a 2 m disc); or of the paper's future work (``docs/env.md``, Scenarios):
+      "leader" (21 robots, δ = 1 m, robot 0 a scripted leader) or "obstacles" (12 robots,
+      δ = 0.5 m, seeded disc obstacles before a goal region).
+    - the scenario's fields of :class:`~swarm_env.config.ScenarioParams`: ``leader_path``
+      ["lemniscate"], ``leader_path_size`` [5 m], ``leader_speed`` [0.08 m/s],
+      ``leader_gain`` [1], ``leader_gains``; ``goal_distance`` [9 m], ``goal_radius``
+      [1.5 m], ``goal_gain``, ``goal_saturation``, ``goal_hold``; ``n_obstacles`` [6 in
+      "obstacles"], ``obstacle_radius``, ``obstacle_gap``, ``obstacle_field``,
+      ``obstacle_range``, ``obstacle_gain``, ``obstacle_swirl``, ``k_obstacles`` [3 in
+      "obstacles"]; ``failure_rate`` [0 robots/min].
+    - ``n_robots`` (a number, or a range ``(lo, hi)`` drawn at each reset), ``delta`` [m],
+      ``sensing_range`` [m], ``allow_any_range``,
       ``init_radius`` [m], ``init_min_separation`` [m]: override the preset
       (:class:`~swarm_env.params.SwarmParams`). Changing ``delta`` in "formation" keeps
       ``SR = 1.2 δ`` unless ``sensing_range`` is given.
@@ -63,8 +73,9 @@ class SwarmParallelEnv(ParallelEnv):
       voltage ``V/V_max`` of both wheels, in [-1, 1]²; the DPD runs inside and the policy
       replaces the PD) or "velocity" (the action is ``(u_v/v_max, u_β/β̇_max)`` in [-1, 1]²;
       the policy replaces the DPD and the PD runs inside).
-    - ``episode_seconds`` [30.0 s] or ``max_cycles`` [None]: episode length; the episode
-      is truncated (never terminated) after ``max_cycles`` control periods.
+    - ``episode_seconds`` [30 s; 60 s in "leader" and "obstacles"] or ``max_cycles``
+      [None]: episode length; the episode is truncated after ``max_cycles`` control
+      periods (only a failed robot terminates).
     - ``control_period`` [0.01 s], ``dt`` [0.005 s, at least 1e-4 s]: policy period and
       physics step (:class:`~swarm_env.params.SimParams`).
     - ``policy_period`` [None s: the control period]: the policy acts every policy period,
@@ -301,13 +312,17 @@ class SwarmParallelEnv(ParallelEnv):
         if self._renderer is None:
             from .render import SwarmRenderer
 
-            self._renderer = SwarmRenderer(self.task.config, human=self.render_mode == "human")
-            self._renderer.record(self.world.state.pos[0], self.world.state.beta[0])
+            # the task: the goal region and the leader's path; record: roles and static bodies
+            self._renderer = SwarmRenderer(self.task, human=self.render_mode == "human")
+            self._record_frame()
         return self._renderer
 
     def _record_frame(self) -> None:
         if self.render_mode is not None:
-            self._get_renderer().record(self.world.state.pos[0], self.world.state.beta[0])
+            from .dynamics import ROLE
+
+            st = self.world.state
+            self._get_renderer().record(st.pos[0], st.beta[0], roles=st.x[0, :, ROLE], geo=st.geo[0])
 
 
 def parallel_env(**options: Any) -> SwarmParallelEnv:
