@@ -408,7 +408,10 @@ class ScenarioParams:
         for name in ("leader_gain", "goal_gain", "obstacle_gain"):
             check_range("ScenarioParams", name, getattr(self, name), 0.0, 100.0)
         check_range("ScenarioParams", "obstacle_swirl", self.obstacle_swirl, 0.0, 10.0)
-        check_range("ScenarioParams", "goal_hold", self.goal_hold, 0.0, self.goal_radius)
+        if not 0.0 <= self.goal_hold <= self.goal_radius:
+            check_number("ScenarioParams", "goal_hold", self.goal_hold)
+            raise ValueError(f"ScenarioParams.goal_hold = {self.goal_hold!r} must lie in [0, goal_radius = "
+                             f"{self.goal_radius!r}]: allowed goal_hold <= goal_radius")
         check_range("ScenarioParams", "obstacle_gap", self.obstacle_gap, 0.0, LENGTH_MAX)
         for name in ("n_obstacles", "k_obstacles"):
             check_number("ScenarioParams", name, getattr(self, name), integer=True)

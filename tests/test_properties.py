@@ -128,11 +128,23 @@ VALID = {
         "k_p": st.floats(0.5, 5.0), "k_d": st.floats(0.0, 0.5), "e_t_max": st.floats(1.0, 20.0)})),
     "sensing_method": st.sampled_from(["auto", "all_pairs", "grid"]),
     "robot": st.sampled_from([se.RobotParams(), se.RobotParams(m_c=1.5, diameter=0.12)]),
+    # the scenario options (ScenarioParams): accepted, and inert, in the paper's scenarios
+    "failure_rate": st.floats(0.0, 600.0),
+    "leader_path": st.sampled_from(["lemniscate", "circle"]),
+    "leader_speed": st.floats(0.01, 0.25),
+    "leader_gain": st.floats(0.0, 5.0),
+    "leader_gains": st.just((1.0, 4.0, 2.0)),
+    "goal_radius": st.floats(0.8, 3.0),
+    "goal_saturation": st.floats(0.05, 1.0),
+    "obstacle_radius": st.sampled_from([(0.2, 0.3), (0.1, 0.1)]),
+    "obstacle_field": st.just((2.5, 6.5, 2.5)),
+    "obstacle_range": st.floats(0.1, 2.0),
+    "k_obstacles": st.integers(0, 4),
 }
 _NUMBER_BAD = WRONG_TYPES + NOT_FINITE + [-1.0]
 BAD = {
     "scenario": ["flocking", 1, None],
-    "n_robots": [*_NUMBER_BAD, 0, 2.5, 10**9],
+    "n_robots": [*_NUMBER_BAD, 0, 2.5, 10**9, (5, 3), (0, 3), (1, 2, 3), ("1", 2), (2, 2.5)],
     "delta": [*_NUMBER_BAD, 1e9],
     "sensing_range": [*_NUMBER_BAD[:2], *NOT_FINITE, -1.0, 0.0, 1e9],  # None is valid
     "allow_any_range": [1, "yes", None],
@@ -164,6 +176,17 @@ BAD = {
     "pd": ["pd", {"k_p": 0.0}, {"k_d": -0.1}, {"e_t_max": INF}, {"colour": 1.0}],
     "sensing_method": ["kdtree", None, 0],
     "robot": [{"r": 0.1}, "robot", 1],
+    "failure_rate": [*_NUMBER_BAD, 1e5],
+    "leader_path": ["spiral", 1, None],
+    "leader_speed": [*_NUMBER_BAD, 0.0],
+    "leader_gain": [*_NUMBER_BAD, 101.0],
+    "leader_gains": [(1.0, 2.0), (1.0, -1.0, 2.0), (1.0, NAN, 1.0), "fast"],
+    "goal_radius": [*_NUMBER_BAD, 0.0, 0.5],  # 0.5: below goal_hold = 0.75
+    "goal_saturation": [*_NUMBER_BAD, 0.0],
+    "obstacle_radius": [(0.3,), (0.5, 0.2), (0.0, 0.2), "big", (0.2, INF)],
+    "obstacle_field": [(1.0, 0.0, 2.0), (1.0, 2.0), (0.0, 1.0, -1.0)],
+    "obstacle_range": [*_NUMBER_BAD, 0.0],
+    "k_obstacles": [*_NUMBER_BAD, 17, 2.5],
 }
 _NUMBERS = ("n_robots", "delta", "sensing_range", "init_radius", "init_min_separation", "episode_seconds",
             "max_cycles", "control_period", "dt", "k_nearest", "range_noise", "bearing_noise", "dropout",
