@@ -59,24 +59,34 @@ class ReferencePolicy:
         return np.ascontiguousarray(obs.reshape(-1, self.layout.size), dtype=np.float32)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Actions ``(..., 2)`` float32 in ``[-1, 1]`` for observations ``(..., D)``."""
+        """Actions ``(..., 2)`` float32 for observations ``(..., D)``: in ``[-1, 1]``, or in a
+        residual task (``TaskParams.residual``) this law less the stage inside the env
+        (so the reference's residual is exactly zero)."""
         obs = np.asarray(obs)
         flat = self._flat(obs)
+        a = self._law(flat)
+        if self.task.residual:
+            a = a - ReferencePolicy._law(self, flat, ctl.LAW_PD)
+        return a.reshape(obs.shape[:-1] + (2,))
+
+    def _law(self, flat: np.ndarray, law: int | None = None) -> np.ndarray:
+        """This policy's law on observations ``(M, D)`` (at the torque level the tracking law
+        ``law``, default its own): normalised actions ``(M, 2)``."""
         L = self.layout
+        law = self.law if law is None else law
         if self.action_level == "torque":  # eq. (27), or a stronger law of a subclass
             c = self.coef
-            a = ctl.policy_torque(flat, L.start("e_t"), float(L.scales["e_t"]), L.start("q_dot"),
-                                  float(L.scales["q_dot"]), L.start("q_dot_d"), float(L.scales["q_dot_d"]),
-                                  self.law, self.pd.k_p, self.pd.k_d, float(c.m11), float(c.m12),
-                                  float(c.a4), float(c.b), float(c.f), float(c.eps_f), self.u_max)
-        else:  # eqs. (5), (14), (16); the error vector is observed in the robot frame
-            d = self.dpd
-            eps = d.zone(self.task.config.swarm.delta)
-            a = ctl.policy_velocity(flat, L.start("e_vec"), float(L.scales["e_vec"]), L.start("psi"),
-                                    float(L.scales["psi"]), L.start("cmd"), d.k_dp, d.k_dd, d.lam, eps,
-                                    d.eps_p_exit * eps, float(self.cmd_scale[0]), float(self.cmd_scale[1]),
-                                    self.nav_p, self.nav_i)
-        return a.reshape(obs.shape[:-1] + (2,))
+            return ctl.policy_torque(flat, L.start("e_t"), float(L.scales["e_t"]), L.start("q_dot"),
+                                     float(L.scales["q_dot"]), L.start("q_dot_d"), float(L.scales["q_dot_d"]),
+                                     law, self.pd.k_p, self.pd.k_d, float(c.m11), float(c.m12),
+                                     float(c.a4), float(c.b), float(c.f), float(c.eps_f), self.u_max)
+        # eqs. (5), (14), (16); the error vector is observed in the robot frame
+        d = self.dpd
+        eps = d.zone(self.task.config.swarm.delta)
+        return ctl.policy_velocity(flat, L.start("e_vec"), float(L.scales["e_vec"]), L.start("psi"),
+                                   float(L.scales["psi"]), L.start("cmd"), d.k_dp, d.k_dd, d.lam, eps,
+                                   d.eps_p_exit * eps, float(self.cmd_scale[0]), float(self.cmd_scale[1]),
+                                   self.nav_p, self.nav_i)
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """PettingZoo loops: ``actions = policy(observations)``."""
@@ -122,10 +132,8 @@ class ZeroPolicy(ReferencePolicy):
 
     name = "zero"
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        obs = np.asarray(obs)
-        self._flat(obs)  # the same shape check
-        return np.zeros(obs.shape[:-1] + (2,), dtype=np.float32)
+    def _law(self, flat: np.ndarray, law: int | None = None) -> np.ndarray:
+        return np.zeros((flat.shape[0], 2), dtype=np.float32)
 
 
 def analytic_policy(name: str, task: TaskParams) -> ReferencePolicy:

@@ -470,6 +470,11 @@ class TaskParams:
         randomization: per-reset randomisation of the robots' dynamics.
         reward: reward weights.
         scenario: the leader, goal, obstacles and failures (:class:`ScenarioParams`).
+        residual: the action corrects the stage it would replace instead of replacing it
+            (residual policy learning): at the torque level the voltage is the PD's
+            (27) plus ``a · V_max``; at the velocity level the command is the DPD's (with
+            the scenario's terms) plus ``a · (v_max, β̇_max)``, then shaped. A zero action
+            is then the paper's controller.
     """
 
     config: SwarmConfig = field(default_factory=SwarmConfig)
@@ -481,8 +486,11 @@ class TaskParams:
     randomization: Randomization = field(default_factory=Randomization)
     reward: RewardParams = field(default_factory=RewardParams)
     scenario: ScenarioParams = field(default_factory=ScenarioParams)
+    residual: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.residual, bool):
+            raise OptionTypeError(f"TaskParams.residual = {self.residual!r} is not a bool")
         for name, cls in [("config", SwarmConfig), ("noise", SensorNoise),
                           ("randomization", Randomization), ("reward", RewardParams),
                           ("scenario", ScenarioParams)]:
@@ -539,7 +547,7 @@ class TaskParams:
 # ------------------------------------------------------------------------- make_task
 #: Options of make_task that are not fields of a parameter dataclass.
 _TASK_OPTIONS = ("scenario", "action_level", "episode_seconds", "max_cycles", "k_nearest", "randomize",
-                 "reward", "robot", "dpd", "pd", "sensing_method", "policy_period")
+                 "reward", "robot", "dpd", "pd", "sensing_method", "policy_period", "residual")
 _SWARM_FIELDS = tuple(f.name for f in dataclasses.fields(SwarmParams))
 _SIM_FIELDS = tuple(f.name for f in dataclasses.fields(SimParams))
 _NOISE_FIELDS = tuple(f.name for f in dataclasses.fields(SensorNoise))
@@ -573,7 +581,8 @@ def make_task(*, scenario: str = "formation", action_level: str = "torque",
               episode_seconds: float | None = None, max_cycles: int | None = None, k_nearest: int = 6,
               randomize: Any = None, reward: Any = None,
               robot: RobotParams | None = None, dpd: Any = None, pd: Any = None,
-              sensing_method: str = "auto", policy_period: float | None = None, **fields: Any) -> TaskParams:
+              sensing_method: str = "auto", policy_period: float | None = None, residual: bool = False,
+              **fields: Any) -> TaskParams:
     """Build :class:`TaskParams` from the environment's keyword options.
 
     ``fields`` are fields of :class:`SwarmParams` (``n_robots``, ``delta``, …, overriding
@@ -647,4 +656,5 @@ def make_task(*, scenario: str = "formation", action_level: str = "torque",
         randomization=_params("randomize", Randomization, randomize),
         reward=_params("reward", RewardParams, reward),
         scenario=scen,
+        residual=residual,
     )

@@ -20,6 +20,8 @@ The state of every robot is one row of ``(..., N, STATE_DIM)`` float64::
     ROLE              what the robot is (``ROLE_*``): a member of the swarm, the scripted
                       leader, stopped (failed: motors off, a body in the world), or
                       absent (not drawn this episode: neither sensed nor touched)
+    RV, RB            the reference stage-1 command (the DPD's, unshaped) for the coming
+                      period, kept for a residual policy (``TaskParams.residual``)
 
 Wheel 1 is the right wheel, wheel 2 the left one. The wheel-space dynamics with the
 servomotors is eq. (26) of the paper,
@@ -46,8 +48,8 @@ from ._jit import jit
 from .params import Coefficients
 
 # robot state columns
-X, Y, BETA, Q1, Q2, W1, W2, QD1, QD2, WD1, WD2, UV, UB, U, V, OM, GRIP, ROLE = range(18)
-STATE_DIM = 18
+X, Y, BETA, Q1, Q2, W1, W2, QD1, QD2, WD1, WD2, UV, UB, U, V, OM, GRIP, ROLE, RV, RB = range(20)
+STATE_DIM = 20
 #: the robot's role (column ROLE)
 ROLE_ACTIVE, ROLE_LEADER, ROLE_STOPPED, ROLE_ABSENT = 0.0, 1.0, 2.0, 3.0
 POS = slice(0, 2)

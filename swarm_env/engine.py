@@ -253,6 +253,7 @@ class Engine:
         I[K.I_PATH] = LEADER_PATHS.index(sc.leader_path)
         I[K.I_KO] = sc.k_obstacles
         I[K.I_N_ALL] = self.n
+        I[K.I_RESIDUAL] = int(task.residual)
         for idx, name in ((K.I_O_LEAD, "leader"), (K.I_O_GOAL, "goal"), (K.I_O_OBS, "obstacles"),
                           (K.I_O_OMASK, "obstacle_mask")):
             I[idx] = L.start(name)

@@ -84,11 +84,13 @@ from .dynamics import (
     Q2,
     QD1,
     QD2,
+    RB,
     ROLE,
     ROLE_ABSENT,
     ROLE_ACTIVE,
     ROLE_LEADER,
     ROLE_STOPPED,
+    RV,
     STATE_DIM,
     UB,
     UV,
@@ -140,8 +142,8 @@ P_SENSING = slice(P_DELTA, P_CAND + 1)  # the sensing vector ``sp`` of swarm_env
 # int parameters I
 (I_SUBSTEPS, I_K, I_GRID, I_NOISY, I_O_ET, I_O_W, I_O_WD, I_O_CMD, I_O_EV, I_O_PSI, I_O_NB,
  I_O_MASK, I_OBS_DIM, I_INFO, I_CONTACTS, I_ITERS, I_PITERS, I_NAV, I_PATH, I_KO, I_O_LEAD, I_O_GOAL,
- I_O_OBS, I_O_OMASK, I_N_ALL) = range(25)
-I_DIM = 25
+ I_O_OBS, I_O_OMASK, I_N_ALL, I_RESIDUAL) = range(26)
+I_DIM = 26
 #: what a scenario adds (I_NAV): nothing, a leader (robot 0), a goal with obstacles
 NAV_LATTICE, NAV_LEADER, NAV_GOAL = 0, 1, 2
 
@@ -239,6 +241,7 @@ def _act(mode, advance_, w, i, x_in, x, coef, act, P, I, scratch):
                 scratch[i, col] = 0.0
         return
     x[w, i, ROLE] = role
+    x[w, i, RV], x[w, i, RB] = x_in[w, i, RV], x_in[w, i, RB]
     # the leader and a stopped robot take no action: the leader tracks its own command
     m = mode if role == ROLE_ACTIVE else MODE_REFERENCE
     px, py, beta, q1, q2, w1, w2 = (x_in[w, i, X], x_in[w, i, Y], x_in[w, i, BETA], x_in[w, i, Q1],
@@ -252,13 +255,20 @@ def _act(mode, advance_, w, i, x_in, x, coef, act, P, I, scratch):
         a2, c2 = _clip1(act[w, i, 1])
     else:
         a1, c1, a2, c2 = 0.0, False, 0.0, False
+    residual = I[I_RESIDUAL] != 0
     if role == ROLE_STOPPED:  # motors off: the back-emf brakes the wheels
         u1, u2 = 0.0, 0.0
     elif m == MODE_TORQUE:
         u1, u2 = a1 * u_max, a2 * u_max  # V = a V_max, u = K_M / (r_k R) V (26)
+        if residual:  # the PD (27) plus the action
+            p1, p2 = pd(qd1 - q1, qd2 - q2, w1, w2, P[P_K_P], P[P_K_D])
+            u1, u2 = u1 + p1, u2 + p2
     else:
         if m == MODE_VELOCITY:
-            uv, ub = shape(a1 * P[P_V_MAX], a2 * P[P_BD_MAX], uv, ub, P[P_V_MAX], P[P_ACC_MAX],
+            c_v, c_b = a1 * P[P_V_MAX], a2 * P[P_BD_MAX]
+            if residual:  # the DPD's command for this period plus the action
+                c_v, c_b = c_v + x_in[w, i, RV], c_b + x_in[w, i, RB]
+            uv, ub = shape(c_v, c_b, uv, ub, P[P_V_MAX], P[P_ACC_MAX],
                            P[P_BACC_MAX], P[P_PERIOD], P[P_WS_MAX], r, l)
             qd1, qd2, wd1, wd2 = advance(qd1, qd2, q1, q2, uv, ub, r, l, P[P_PERIOD], P[P_ET_MAX])
         u1, u2 = pd(qd1 - q1, qd2 - q2, w1, w2, P[P_K_P], P[P_K_D])
@@ -679,12 +689,15 @@ def _control(mode, advance_, w, i, step, x, x_prev, geo, sensed, near, n_near, o
         raw_v, raw_b = leader_command(px, py, beta, step * P[P_PERIOD], I[I_PATH], P[P_LEAD_A], P[P_LEAD_OM],
                                       P[P_LEAD_KX], P[P_LEAD_KY], P[P_LEAD_KTH])
         set_cmd = True
-    elif role == ROLE_ACTIVE and mode != MODE_VELOCITY:
+    elif role == ROLE_ACTIVE and (mode != MODE_VELOCITY or I[I_RESIDUAL] != 0):
         stopped = uv == 0.0 and ub == 0.0  # the zone's memory: the command in force is a standstill
         e_nav, psi_nav = polar(ex + nvx, ey + nvy, beta) if nav != NAV_LATTICE else (e_delta, psi)
         raw_v, raw_b, _ = dpd(e_nav, psi_nav, P[P_K_DP], P[P_K_DD], P[P_LAM], P[P_EPS_P], P[P_EPS_EXIT],
                               stopped)  # (14), (16)
-        set_cmd = True
+        if mode == MODE_VELOCITY:  # kept for the residual action of the coming period
+            x[w, i, RV], x[w, i, RB] = raw_v, raw_b
+        else:
+            set_cmd = True
     if set_cmd:
         uv, ub = shape(raw_v, raw_b, uv, ub, P[P_V_MAX], P[P_ACC_MAX], P[P_BACC_MAX], P[P_PERIOD],
                        P[P_WS_MAX], r, l)

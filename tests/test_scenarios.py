@@ -359,3 +359,42 @@ def test_vec_env_gives_non_members_zero_observations_and_rewards():
     for _ in range(5):
         obs, rew, _, _ = v.step(np.ones((v.num_envs, 2), dtype=np.float32))
         assert not obs[~members].any() and np.all(rew[~members] == 0.0) and np.all(rew[members] != 0.0)
+
+
+# --------------------------------------------------------------------- residual actions
+@pytest.mark.parametrize("level", ["torque", "velocity"])
+def test_a_zero_residual_is_the_papers_controller_and_the_reference_residual_is_zero(level):
+    e = se.parallel_env(action_level=level, residual=True, episode_seconds=10.0)
+    pol = reference_policy(e)
+    obs, _ = e.reset(seed=2)
+    traj = se.simulate(e.task.config, 10.0, seed=2)
+    k = 0
+    while e.agents:
+        acts = pol(obs)
+        assert not np.any([acts[a] for a in e.agents])  # the reference corrects nothing
+        obs, _, _, _, _ = e.step(acts)
+        k += 1
+        assert np.abs(e.world.state.pos[0] - traj.pos[k]).max() < 1e-9
+
+
+def test_a_residual_action_adds_to_the_dpd_command():
+    """At the velocity level the command before shaping is the DPD's plus a · (v_max, β̇_max):
+    with the ramps off, a constant residual shifts the command in force by exactly that
+    (until saturation)."""
+    kw = dict(action_level="velocity", episode_seconds=10.0,
+              dpd={"accel_max": math.inf, "beta_acc_max": math.inf})
+    plain = se.parallel_env(**kw)
+    resid = se.parallel_env(residual=True, **kw)
+    pol = reference_policy(plain)
+    obs = plain.reset(seed=5)[0]
+    resid.reset(seed=5)
+    for _ in range(700):  # the same swarm under the DPD, until most commands are small
+        obs = plain.step(pol(obs))[0]
+        resid.step({k: np.zeros(2) for k in resid.agents})
+    raw = pol(obs)  # the DPD's normalised command for the next period
+    a = np.array([0.05, -0.02])
+    plain.step({k: v + a for k, v in raw.items()})
+    resid.step({k: a for k in resid.agents})
+    inside = np.all(np.abs(np.stack(list(raw.values())) + a) < 0.9, axis=1)  # no saturation anywhere
+    assert inside.sum() >= 5
+    np.testing.assert_allclose(resid.world.state.cmd[0, inside], plain.world.state.cmd[0, inside], atol=1e-6)
