@@ -32,6 +32,7 @@ setup-train: $(VENV)/.train
 reproduce: setup
 	$(BIN)/python -m baselines.reproduce --out results/paper
 
+# the README's animations and figures: the paper's scenarios, then "leader" and "obstacles"
 figures: setup
 	$(BIN)/python -m baselines.figures --out docs/figures
 

@@ -8,6 +8,7 @@ initial one, and saves to / loads from ``.npz``.
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import json
 import zipfile
@@ -25,7 +26,8 @@ from .config import Randomization, SwarmConfig, TaskParams
 from .dynamics import BODY, PHYS, wheel_to_body
 from .engine import SwarmState
 
-__all__ = ["Trajectory", "simulate", "simulate_batch", "new_record", "trajectories_from_record"]
+__all__ = ["Trajectory", "simulate", "simulate_batch", "new_record", "trajectories_from_record",
+           "ScenarioTrajectory", "simulate_task"]
 
 
 @dataclass
@@ -366,3 +368,164 @@ def simulate(
     one = [None if a is None else np.asarray(a, dtype=float)[None] for a in (positions, headings)]
     return simulate_batch(config, seconds, [seed], initial=initial, positions=one[0], headings=one[1],
                           coef_scale=scale)[0]
+
+
+@dataclass
+class ScenarioTrajectory(Trajectory):
+    """A :class:`Trajectory` of any scenario (:func:`simulate_task`) with its scene.
+
+    Besides the arrays of :class:`Trajectory` (saved under the same names):
+
+    ============  ==============  ====================================================
+    name          shape           meaning [unit]
+    ============  ==============  ====================================================
+    roles         (T, N)          each robot's role (``ROLE_*`` of
+                                  :mod:`swarm_env.dynamics`): member, scripted leader,
+                                  stopped, absent (its x, y mean nothing)
+    geo           (G, 5)          the world's static bodies (``SwarmState.geo``):
+                                  ``(0, x, y, radius, 0)`` discs, ``(1, x1, y1, x2, y2)``
+                                  walls [m]
+    world         (T, W)          the world metrics of each sample, columns
+                                  :data:`swarm_env.kernel.WORLD_COLUMNS` (read them
+                                  with :meth:`world_series`)
+    leader_ref    (T, 2)          the leader's scripted path point at each ``t`` [m]
+                                  (``None`` without a leader)
+    ============  ==============  ====================================================
+
+    ``scenario`` is the task's :class:`~swarm_env.config.ScenarioParams` as a dict (saved
+    as JSON). :meth:`Trajectory.load` reads such a file as a plain trajectory;
+    :meth:`ScenarioTrajectory.load` keeps the scene.
+    """
+
+    roles: np.ndarray | None = None
+    geo: np.ndarray | None = None
+    world: np.ndarray | None = None
+    leader_ref: np.ndarray | None = None
+    scenario: dict[str, Any] | None = None
+
+    def world_series(self, name: str) -> np.ndarray:
+        """One world metric ``(T,)`` by its name in :data:`swarm_env.kernel.WORLD_COLUMNS`."""
+        if name not in K.WORLD_COLUMNS:
+            raise ValueError(f"world_series: unknown metric {name!r}; allowed {list(K.WORLD_COLUMNS)}")
+        return self.world[:, K.WORLD_COLUMNS.index(name)]
+
+    @property
+    def kind(self) -> str:
+        """The scenario's kind: ``"lattice"``, ``"leader"`` or ``"obstacles"``."""
+        return (self.scenario or {}).get("kind", "lattice")
+
+    @property
+    def present(self) -> np.ndarray:
+        """The robots in the episode ``(N,)`` bool (all but ``ROLE_ABSENT``)."""
+        from .dynamics import ROLE_ABSENT
+
+        return self.roles[0] != ROLE_ABSENT
+
+    @property
+    def goal(self) -> tuple[float, float, float] | None:
+        """The goal region ``(x, y, radius)`` [m], or ``None`` without a goal."""
+        if self.kind != "obstacles":
+            return None
+        return (float(self.scenario["goal_distance"]), 0.0, float(self.scenario["goal_radius"]))
+
+    def save(self, path: str | Path) -> Path:
+        """Write a compressed ``.npz``: the arrays, ``config`` and ``scenario`` as JSON."""
+        path = Path(path)
+        arrays = {f.name: getattr(self, f.name) for f in fields(self)
+                  if f.name not in ("config", "scenario") and getattr(self, f.name) is not None}
+        np.savez_compressed(path, config=np.array(json.dumps(self.config)),
+                            scenario=np.array(json.dumps(self.scenario)), **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> ScenarioTrajectory:
+        """Read a file of :meth:`save`, checked as :meth:`Trajectory.load` does, with its scene."""
+        base = Trajectory.load(path)
+        path = Path(path)
+        T, N = base.x.shape
+        want = {"roles": (T, N), "world": (T, K.WORLD_DIM), "leader_ref": (T, 2)}
+        extra: dict[str, Any] = {}
+        with np.load(path, allow_pickle=False) as z:
+            for name in ("roles", "geo", "world", "leader_ref"):
+                if name not in z.files:
+                    continue
+                a = _read_array(path, z, name)
+                geo_ok = a.ndim == 2 and a.shape[1] == K.GEO_DIM
+                shape_ok = a.shape == want[name] if name in want else geo_ok
+                if a.dtype.kind != "f" or not shape_ok:
+                    raise ValueError(f"{path}: array {name!r} has dtype {a.dtype} shape {a.shape}; a float "
+                                     f"array of shape {want.get(name, ('G', K.GEO_DIM))} is needed")
+                extra[name] = a
+            if "scenario" in z.files:
+                raw = _read_array(path, z, "scenario")
+                try:
+                    extra["scenario"] = json.loads(str(raw))
+                except json.JSONDecodeError as exc:
+                    raise ValueError(f"{path}: array 'scenario' is not valid JSON ({exc})") from exc
+        return cls(**{f.name: getattr(base, f.name) for f in fields(Trajectory)}, **extra)
+
+
+def simulate_task(
+    task: TaskParams,
+    seconds: float | None = None,
+    seed: int = 0,
+    *,
+    progress: Callable[[int, int], None] | None = None,
+) -> ScenarioTrajectory:
+    """Run a task's reference controller on one world and record it with its scene.
+
+    The reference of any scenario (the paper's DPD + PD, with the scenario's leader
+    tracking and navigational terms inside the kernel):
+    ``engine.initial_state(task, [default_rng(seed)])``, ``engine.reset(task, state,
+    reference=True)``, then ``engine.control_period(task, state, None)`` period after
+    period, as :func:`simulate_batch` does for a bare :class:`SwarmConfig` (for the
+    lattice scenarios with default options the recorded arrays equal
+    :func:`simulate`'s). Random failures (``failure_rate``) are drawn by the
+    environments (:class:`~swarm_env.batched.BatchedSwarm`), not here: the roles
+    recorded are those of the reset.
+
+    Args:
+        task: a :class:`~swarm_env.config.TaskParams` (``swarm_env.make_task(...)``).
+        seconds: simulated duration [s]; ``None``: the task's episode,
+            ``max_cycles`` control periods.
+        seed: seed of the world's generator (its swarm, its obstacles, its size).
+        progress: optional callback ``progress(k, K)`` after each period.
+    """
+    period = task.config.sim.control_period
+    if seconds is None:
+        n_periods = task.max_cycles
+    else:
+        if not isinstance(seconds, (int, float)) or isinstance(seconds, bool) or not np.isfinite(seconds) \
+                or seconds <= 0:
+            raise ValueError(f"simulate_task: seconds = {seconds!r} must be positive and finite")
+        n_periods = max(int(round(seconds / period)), 1)
+    from .dynamics import ROLE
+
+    N = task.config.n
+    state = engine.initial_state(task, [np.random.default_rng(seed)])
+    state, out = engine.reset(task, state, reference=True, observe=False)
+    T = n_periods + 1
+    rec = new_record(T, 1, N)
+    roles = np.empty((T, N))
+    world = np.empty((T, K.WORLD_DIM))
+    for k in range(T):  # the last period runs for its input u only (computed, not applied)
+        new, after = engine.control_period(task, state, None, observe=False)
+        record_period(rec, k, state, state, out, after)
+        roles[k] = state.x[0, :, ROLE]
+        world[k] = out.world[0]
+        state, out = new, after
+        if progress is not None:
+            progress(k, T)
+    base = trajectories_from_record(rec, period, task.config)[0]
+    sc = task.scenario
+    leader_ref = None
+    if sc.has_leader:
+        from .config import LEADER_PATHS
+        from .controllers import path_point
+
+        kind = LEADER_PATHS.index(sc.leader_path)
+        leader_ref = np.array([path_point(float(t), kind, sc.leader_path_size, sc.leader_rate)[:2]
+                               for t in base.t])
+    scenario = json.loads(json.dumps(dataclasses.asdict(sc)))
+    return ScenarioTrajectory(**{f.name: getattr(base, f.name) for f in fields(Trajectory)}, roles=roles,
+                              geo=state.geo[0].copy(), world=world, leader_ref=leader_ref, scenario=scenario)

@@ -219,10 +219,14 @@ class SwarmVecEnv(VecEnv):
         if self._renderer is None:
             from .render import SwarmRenderer
 
-            self._renderer = SwarmRenderer(self.task.config)
+            # the task: the goal region and the leader's path; _record: roles and static bodies
+            self._renderer = SwarmRenderer(self.task)
             self._record()
         return self._renderer.frame()
 
     def _record(self) -> None:
         if self._renderer is not None and self.world.state is not None:
-            self._renderer.record(self.world.state.pos[0], self.world.state.beta[0])
+            from .dynamics import ROLE
+
+            st = self.world.state
+            self._renderer.record(st.pos[0], st.beta[0], roles=st.x[0, :, ROLE], geo=st.geo[0])
