@@ -337,6 +337,14 @@ def test_pettingzoo_api_and_seed_tests(options):
     parallel_seed_test(lambda: se.parallel_env(episode_seconds=3.0, **options), num_cycles=200)
 
 
+@pytest.mark.parametrize("scenario", ["leader", "obstacles"])
+def test_pettingzoo_render_test(scenario):
+    from pettingzoo.test import render_test
+
+    render_test(lambda render_mode=None: se.env(scenario=scenario, n_robots=5, init_radius=1.0,
+                                                 render_mode=render_mode))
+
+
 def test_registered():
     from pettingzoo.env_registry import registration as reg
 
