@@ -35,10 +35,15 @@ def obs_rms_dict(vec_normalize: Any) -> dict[str, Any]:
 
 
 def check_compatible(meta: dict[str, Any], task: TaskParams, name: str = "model") -> None:
-    """Raise ``ValueError`` unless ``meta``'s layout and action level match ``task``."""
+    """Raise ``ValueError`` unless ``meta``'s layout, action level and residual flag match ``task``."""
     if meta.get("action_level") != task.action_level:
         raise ValueError(f"{name} was trained at action level {meta.get('action_level')!r} but the "
                          f"environment's is {task.action_level!r}")
+    trained = bool((meta.get("env_options") or {}).get("residual", False))
+    if trained != task.residual:  # the same action means a full command or a correction
+        raise ValueError(f"{name} was trained with residual={trained} but the environment has "
+                         f"residual={task.residual}: its actions would mean "
+                         f"{'a correction' if trained else 'the whole command'} there")
     want = layout_of(task)
     have = meta.get("layout")
     if have != want:

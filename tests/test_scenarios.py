@@ -406,3 +406,14 @@ def test_a_residual_action_adds_to_the_dpd_command():
     inside = np.all(np.abs(np.stack(list(raw.values())) + a) < 0.9, axis=1)  # no saturation anywhere
     assert inside.sum() >= 5
     np.testing.assert_allclose(resid.world.state.cmd[0, inside], plain.world.state.cmd[0, inside], atol=1e-6)
+
+
+def test_a_model_is_refused_in_a_task_whose_residual_flag_differs():
+    from baselines.policies import check_compatible, layout_of
+
+    for trained, used in [(True, False), (False, True)]:
+        task = se.make_task(action_level="velocity", residual=used)
+        meta = {"action_level": "velocity", "layout": layout_of(task), "env_options": {"residual": trained}}
+        with pytest.raises(ValueError, match=f"trained with residual={trained}"):
+            check_compatible(meta, task)
+        check_compatible({**meta, "env_options": {"residual": used}}, task)  # the same flag: accepted

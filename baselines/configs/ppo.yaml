@@ -24,15 +24,17 @@ torque:
   max_grad_norm: 0.5
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-1.5)"
 
-velocity:                   # the recipe of models/ppo_velocity: a 10 Hz policy over the 100 Hz PD
-  n_timesteps: !!float 3e6  # policy steps (robot-steps at 10 Hz); about 4.5 min on 2 cores
+velocity:                   # the recipe of models/ppo_velocity: a 10 Hz residual over the 100 Hz DPD and PD
+  n_timesteps: !!float 3e6  # policy steps (robot-steps at 10 Hz); about 7 min on 2 cores
   n_worlds: 32
   env:
     episode_seconds: 20.0
     policy_period: 0.1      # one action per 0.1 s, held over 10 control periods
+    residual: true          # the action corrects the DPD's command: a zero action is the paper's DPD
     reward:
       w_formation: 1.0      # (e_delta / SR)^2, summed over the 10 periods
-      w_action: 0.0005      # the default 0.01 outweighs the formation term near the lattice
+      w_action: 0.01        # keeps the correction small where the DPD does well
+      w_collision: 4.0      # contacts cost four times the default
   normalize: true
   normalize_reward: true    # VecNormalize on returns too: the formation term is small near the end
   policy: MlpPolicy
@@ -44,4 +46,4 @@ velocity:                   # the recipe of models/ppo_velocity: a 10 Hz policy 
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
-  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-1.0)"
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-2.0)"  # small exploration about the DPD
