@@ -11,7 +11,8 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 
-.PHONY: setup setup-train reproduce figures train compare compare-velocity tune test test-fast test-rllib lint bench clean
+.PHONY: setup setup-train reproduce figures train compare compare-velocity train-scenarios \
+	compare-scenarios tune test test-fast test-rllib lint bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -56,8 +57,31 @@ compare-velocity: setup-train
 	for n in 21 40; do \
 		$(BIN)/python -m baselines.compare --policies models/ppo_velocity reference zero --seeds 8 \
 			--episode-seconds 30 --n-robots $$n --out docs/results/compare_velocity_n$$n && \
+		$(BIN)/python -m baselines.compare --policies models/ppo_velocity_direct reference --seeds 8 \
+			--episode-seconds 30 --n-robots $$n --out docs/results/compare_velocity_direct_n$$n && \
 		$(BIN)/python -m baselines.compare --policies reference --action-level velocity --seeds 8 \
 			--episode-seconds 30 --n-robots $$n --out docs/results/compare_velocity_dpd100_n$$n || exit 1; \
+	done
+
+# the new scenarios (docs/training.md, "The new scenarios"): velocity-level PPO on "obstacles"
+# and "leader", each with its shipped config (baselines/configs/ppo_<scenario>.yaml, which
+# train.py --scenario picks), torch on one thread (faster on the shared 2-core machine)
+SCENARIOS_TRAINED := obstacles leader
+train-scenarios: setup-train
+	for s in $(SCENARIOS_TRAINED); do \
+		$(BIN)/python train.py --scenario $$s --action-level velocity --torch-threads 1 \
+			--out models/ppo_$$s || exit 1; \
+	done
+
+# each model against the reference (the DPD with the scenario's terms, at the model's 10 Hz) and
+# the do-nothing floor on 8 held-out seeds (1000-1007) of its own env (60 s episodes), then
+# the reference at its own 100 Hz (a table of its own: one table holds one set of env options)
+compare-scenarios: setup-train
+	for s in $(SCENARIOS_TRAINED); do \
+		$(BIN)/python -m baselines.compare --policies reference models/ppo_$$s zero --seeds 8 \
+			--out docs/results/compare_$$s && \
+		$(BIN)/python -m baselines.compare --policies reference --scenario $$s --action-level velocity \
+			--seeds 8 --out docs/results/compare_$${s}_dpd100 || exit 1; \
 	done
 
 # a fresh study each time (the SQLite storage under OUT is not kept in git)

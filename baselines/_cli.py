@@ -9,7 +9,7 @@ import sys
 from collections.abc import Callable
 
 __all__ = ["UsageError", "positive_int", "non_negative_int", "positive_float", "non_negative_float",
-           "report_errors"]
+           "robot_count", "failure_rate", "report_errors"]
 
 
 class UsageError(Exception):
@@ -48,6 +48,31 @@ def positive_float(text: str) -> float:
 def non_negative_float(text: str) -> float:
     """A finite number ≥ 0."""
     return _number(text, _float_or_int, "a finite number >= 0", lambda v: v >= 0)
+
+
+def robot_count(text: str) -> int | tuple[int, int]:
+    """``N`` (an integer >= 1) or ``LO:HI`` (a range drawn at each reset, 1 <= LO <= HI), as
+    the environments' ``n_robots`` takes it (an ``int`` or a ``(lo, hi)`` pair)."""
+    from swarm_env.params import MAX_ROBOTS
+
+    what = f"N or LO:HI with 1 <= LO <= HI <= {MAX_ROBOTS:,}"
+    parts = text.split(":")
+    if len(parts) > 2:
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}")
+    try:
+        values = [int(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+    if not all(1 <= v <= MAX_ROBOTS for v in values) or values[0] > values[-1]:
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}")
+    return values[0] if len(values) == 1 else (values[0], values[1])
+
+
+def failure_rate(text: str) -> float:
+    """Robots stopped per minute per world: a finite number in [0, 1e4]
+    (:class:`swarm_env.config.ScenarioParams`)."""
+    return _number(text, _float_or_int, "a number of robots per minute in [0, 10000]",
+                   lambda v: 0 <= v <= 1e4)
 
 
 def report_errors(prog: str, fn: Callable[[], int], errors: tuple[type[BaseException], ...] = ()) -> int:

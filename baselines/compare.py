@@ -2,6 +2,8 @@
 
     python -m baselines.compare --policies reference models/ppo_torque/model.zip \\
         --seeds 8 --out results/compare [--randomized] [--n-robots 50]
+    python -m baselines.compare --scenario obstacles --action-level velocity \\
+        --policies reference models/ppo_obstacles --out results/compare_obstacles
 
 Every policy (the keyword ``reference`` for the paper's controller, or a ``model.zip``
 written by ``train.py``) goes through one code path, :func:`baselines.evaluation.evaluate`,
@@ -10,6 +12,12 @@ trained on (its saved options) unless ``--nominal``, ``--randomized`` or explici
 otherwise. Writes ``comparison.json``, ``comparison.md`` (every metric as mean ± 95 % CI
 per policy), ``metrics.png`` (bars), ``tracking_error.png`` (time series overlaid) and
 ``formations.png`` (final formations side by side).
+
+The tables lead with the outcomes of the scenario (:func:`table_rows`): the lattice,
+settling, safety, slip and effort in "formation" and "aggregation"; the leader's distance,
+the robots lost and the lattice in "leader"; the goal, the arrival and the obstacle
+contacts in "obstacles"; with a drawn size (``--n-robots LO:HI``) or failures
+(``--failure-rate``) also the robots left active.
 """
 
 from __future__ import annotations
@@ -26,7 +34,7 @@ import numpy as np
 
 from swarm_env.config import SCENARIOS, make_task
 
-from ._cli import UsageError, positive_float, positive_int, report_errors
+from ._cli import UsageError, failure_rate, positive_float, positive_int, report_errors, robot_count
 from ._progress import Progress
 from .evaluation import EvalResult, evaluate
 from .reference import ANALYTIC, analytic_policy
@@ -61,8 +69,65 @@ DIAGNOSTICS = [
     ("nearest_neighbour_mean", "mean nearest neighbour [m]", 0),
 ]
 TABLE = OUTCOMES + DIAGNOSTICS
+# the scenarios of the paper's future work: their own outcomes first, then the lattice and safety
+LEADER_OUTCOMES = [
+    ("leader_distance_mean", "followers' centroid to the leader, time mean [m]", -1),
+    ("leader_distance", "followers' centroid to the leader at the end [m]", -1),
+    ("robots_lost", "followers lost (not connected to the leader) at the end", -1),
+    ("edge_fraction_within_10pct", "edges within 10 % of δ", 1),
+    ("collisions", "collisions (contact onsets)", -1),
+    ("overlap_max", "deepest overlap [m]", -1),
+    ("slip_fraction", "wheel-time slipping", -1),
+    ("effort", "effort ∫\\|u\\|²dt [N²m²s]", -1),
+]
+OBSTACLE_OUTCOMES = [
+    ("goal_reached_fraction", "robots in the goal at the end", 1),
+    ("arrival_time", "arrival: 90 % in the goal [s]", -1),
+    ("obstacle_contacts", "obstacle contacts (onsets)", -1),
+    ("obstacle_clearance_min", "least obstacle clearance [m]", 1),
+    ("edge_fraction_within_10pct", "edges within 10 % of δ", 1),
+    ("collisions", "collisions (contact onsets)", -1),
+    ("slip_fraction", "wheel-time slipping", -1),
+    ("effort", "effort ∫\\|u\\|²dt [N²m²s]", -1),
+]
+SCENARIO_DIAGNOSTICS = [
+    ("edge_error_mean", "edge error \\|l−δ\\|/δ", -1),
+    ("convergence_time", "time to settle [s]", -1),
+    ("contact_time", "time in contact [pair·s]", -1),
+    ("tracking_rmse_speed", "tracking RMSE q̇ [rad/s]", -1),
+    ("tracking_rmse_angle", "tracking RMSE e_t [rad]", -1),
+    ("clipped_fraction", "voltage-clipped fraction", -1),
+    ("e_delta_final_mean", "final mean e_δ [m]", -1),
+    ("neighbours_mean", "neighbours / robot", 0),
+    ("min_distance", "min distance [m]", 1),
+    ("radius_of_gyration", "radius of gyration [m]", 0),
+    ("episode_return", "return per member (the training reward)", 1),
+]
+#: with drawn sizes or failures: how many robots there were and how many are left
+SIZE_ROWS = [
+    ("n_robots", "robots drawn for the episode (a leader included)", 0),
+    ("robots_active", "members active at the end", 1),
+    ("robots_stopped", "robots stopped (failures)", -1),
+]
 #: metrics that are fractions, drawn on [0, 1]
-FRACTIONS = ("edge_fraction_within_10pct", "slip_fraction", "clipped_fraction")
+FRACTIONS = ("edge_fraction_within_10pct", "slip_fraction", "clipped_fraction", "goal_reached_fraction")
+
+
+def table_rows(task) -> tuple[list[tuple[str, str, int]], list[tuple[str, str, int]]]:
+    """The outcome and diagnostic rows ``(metric, label, direction)`` of ``task``'s tables:
+    :data:`OUTCOMES` and :data:`DIAGNOSTICS` in the paper's scenarios; the scenario's own
+    outcomes in "leader" and "obstacles"; and :data:`SIZE_ROWS` among the outcomes where
+    robots can be missing (a drawn size or failures)."""
+    sc = task.scenario
+    if sc.has_leader:
+        outcomes, diagnostics = list(LEADER_OUTCOMES), list(SCENARIO_DIAGNOSTICS)
+    elif sc.has_goal:
+        outcomes, diagnostics = list(OBSTACLE_OUTCOMES), list(SCENARIO_DIAGNOSTICS)
+    else:
+        outcomes, diagnostics = list(OUTCOMES), list(DIAGNOSTICS)
+    if sc.n_robots_min is not None or sc.failure_rate > 0:
+        outcomes += SIZE_ROWS
+    return outcomes, diagnostics
 
 
 def json_ready(value: Any) -> Any:
@@ -103,15 +168,19 @@ def resolve_options(args: argparse.Namespace, metas: list[dict[str, Any]]) -> di
         opts.update(RANDOMIZED)
     if args.action_level is not None:
         opts["action_level"] = args.action_level
-    if args.n_robots is not None:
-        opts["n_robots"] = args.n_robots
-        # keep the density of the start: the disc grows with sqrt(N)
-        base = make_task(**{k: v for k, v in opts.items() if k != "n_robots"}).config.swarm
-        opts.setdefault("init_radius", base.init_radius * math.sqrt(args.n_robots / base.n_robots))
-    if args.episode_seconds is not None:
-        opts["episode_seconds"] = args.episode_seconds
     if args.scenario is not None:
         opts["scenario"] = args.scenario
+    if args.n_robots is not None:  # N, or a (lo, hi) range drawn at each reset (a list in JSON)
+        pair = isinstance(args.n_robots, tuple)
+        opts["n_robots"] = list(args.n_robots) if pair else args.n_robots
+        hi = args.n_robots[1] if pair else args.n_robots
+        # keep the density of the start: the disc grows with sqrt(N) (of the largest swarm drawn)
+        base = make_task(**{k: v for k, v in opts.items() if k != "n_robots"}).config.swarm
+        opts.setdefault("init_radius", base.init_radius * math.sqrt(hi / base.n_robots))
+    if args.failure_rate is not None:
+        opts["failure_rate"] = args.failure_rate
+    if args.episode_seconds is not None:
+        opts["episode_seconds"] = args.episode_seconds
     return opts
 
 
@@ -137,10 +206,11 @@ def load_policies(specs: list[str], task) -> list[tuple[str, Any]]:
     return [(f"{n} ({i + 1})" if names.count(n) > 1 else n, p) for i, (n, p) in enumerate(out)]
 
 
-def write_table(results: dict[str, EvalResult], path: Path, header: list[str]) -> str:
+def write_table(results: dict[str, EvalResult], path: Path, header: list[str],
+                rows_of: tuple[list, list] = (OUTCOMES, DIAGNOSTICS)) -> str:
     names = list(results)
     lines = list(header)
-    for title, rows in (("Outcomes", OUTCOMES), ("Diagnostics", DIAGNOSTICS)):
+    for title, rows in zip(("Outcomes", "Diagnostics"), rows_of, strict=True):
         lines += ["", f"**{title}**", "", "| metric | " + " | ".join(names) + " |",
                   "|---|" + "---|" * len(names)]
         for key, label, _ in rows:
@@ -159,16 +229,50 @@ def write_table(results: dict[str, EvalResult], path: Path, header: list[str]) -
     return text
 
 
-def figures(results: dict[str, EvalResult], out: Path) -> list[Path]:
+def _scene_trajectory(result: EvalResult, task, k: int = 0):
+    """Seed ``k``'s trajectory with its scene (roles, obstacles, goal, the leader's path) for
+    :func:`swarm_env.plotting.plot_swarm`, where the simulator offers
+    :class:`swarm_env.sim.ScenarioTrajectory`; else the plain trajectory."""
+    import dataclasses
+
+    from swarm_env import sim
+
+    tr = result.trajectories[k]
+    cls = getattr(sim, "ScenarioTrajectory", None)
+    if cls is None or not result.scene or task.scenario.kind == "lattice":
+        return tr
+    sc = task.scenario
+    leader_ref = None
+    if sc.has_leader:
+        from swarm_env.config import LEADER_PATHS
+        from swarm_env.controllers import path_point
+
+        kind = LEADER_PATHS.index(sc.leader_path)
+        leader_ref = np.array([path_point(float(t), kind, sc.leader_path_size, sc.leader_rate)[:2]
+                               for t in tr.t])
+    try:
+        return cls(**{f.name: getattr(tr, f.name) for f in dataclasses.fields(sim.Trajectory)},
+                   roles=result.scene[k]["roles"], geo=result.scene[k]["geo"], leader_ref=leader_ref,
+                   scenario=json.loads(json.dumps(dataclasses.asdict(sc))))
+    except TypeError:  # another ScenarioTrajectory than this code knows: the plain drawing
+        return tr
+
+
+def figures(results: dict[str, EvalResult], out: Path, task=None) -> list[Path]:
     from swarm_env.plotting import plot_swarm, require_matplotlib
 
     plt = require_matplotlib()
     names = list(results)
     paths = []
     # metric bars: the outcomes
-    labels = dict((k, lab.replace("\\", "")) for k, lab, _ in TABLE)
-    fig, axs = plt.subplots(2, 4, figsize=(15, 7))
-    for ax, (key, _, _) in zip(axs.flat, OUTCOMES, strict=True):
+    outcomes, diagnostics = table_rows(task) if task is not None else (OUTCOMES, DIAGNOSTICS)
+    labels = dict((k, lab.replace("\\", "")) for k, lab, _ in outcomes + diagnostics)
+    cols = 4
+    rows = -(-len(outcomes) // cols)
+    fig, axs = plt.subplots(rows, cols, figsize=(15, 3.5 * rows), squeeze=False)
+    for ax in axs.flat[len(outcomes):]:
+        ax.axis("off")
+    for ax, (key, _, _) in zip(axs.flat, outcomes, strict=False):
         stats = [ci95(results[n].metrics.get(key, [])) for n in names]
         ax.set_title(labels[key], fontsize=9)
         ax.set_xticks(range(len(names)), [n[:22] for n in names], rotation=25, ha="right", fontsize=8)
@@ -215,7 +319,8 @@ def figures(results: dict[str, EvalResult], out: Path) -> list[Path]:
     # final formations side by side
     fig, axs = plt.subplots(1, len(names), figsize=(5.2 * len(names), 5.2), squeeze=False)
     for ax, n in zip(axs[0], names, strict=True):
-        plot_swarm(results[n].trajectories[0], ax, title=n)
+        tr = results[n].trajectories[0] if task is None else _scene_trajectory(results[n], task)
+        plot_swarm(tr, ax, title=n)
     fig.tight_layout()
     paths.append(out / "formations.png")
     fig.savefig(paths[-1], dpi=100, bbox_inches="tight")
@@ -244,8 +349,12 @@ def build_parser() -> argparse.ArgumentParser:
                            "range and bearing noise 0.01")
     ap.add_argument("--action-level", default=None, choices=["torque", "velocity"],
                     help="override the action level (default: the first model's, else torque)")
-    ap.add_argument("--n-robots", type=positive_int, default=None,
-                    help="evaluate on a swarm of another size (the start disc keeps its density)")
+    ap.add_argument("--n-robots", type=robot_count, default=None, metavar="N|LO:HI",
+                    help="evaluate on a swarm of another size, or of a size drawn in LO:HI per seed (the "
+                         "start disc keeps the density of the largest)")
+    ap.add_argument("--failure-rate", type=failure_rate, default=None, metavar="R",
+                    help="robots that stop per minute per world, in [0, 10000], drawn from each seed's "
+                         "generator (default: the first model's, else 0)")
     ap.add_argument("--episode-seconds", type=positive_float, default=None, help="episode length [s]")
     ap.add_argument("--scenario", default=None, choices=list(SCENARIOS),
                     help="scenario: formation, aggregation, leader or obstacles")
@@ -306,19 +415,22 @@ def _compare(args: argparse.Namespace, argv: list[str] | None) -> int:
                      for (n, _), s in zip(policies, args.policies, strict=True)},
     }
     (args.out / "comparison.json").write_text(json.dumps(json_ready(summary), indent=1, allow_nan=False))
+    size = f"{task.n_min}–{task.config.n}" if task.n_min != task.config.n else f"{task.config.n}"
     header = [
         f"# Comparison on {len(seeds)} seeded swarms (seeds {seeds[0]}–{seeds[-1]})",
         "",
-        f"Environment options: `{json.dumps(options)}`; {task.config.n} robots, "
-        f"{task.episode_seconds:g} s episodes, action level `{task.action_level}`.",
+        f"Environment options: `{json.dumps(options)}`; scenario `{options.get('scenario', 'formation')}`, "
+        f"{size} robots, {task.episode_seconds:g} s episodes, action level `{task.action_level}`"
+        + (f", {task.scenario.failure_rate:g} failures per minute" if task.scenario.failure_rate > 0 else "")
+        + ".",
         "Every cell is the mean ± the half-width of its 95 % confidence interval over the seeds "
         "(Student t); `n=` marks metrics that are undefined for some seeds (e.g. never converged).",
         f"Command: `python -m baselines.compare {' '.join(argv if argv is not None else sys.argv[1:])}`",
     ]
-    text = write_table(results, args.out / "comparison.md", header)
+    text = write_table(results, args.out / "comparison.md", header, table_rows(task))
     written = [args.out / "comparison.json", args.out / "comparison.md"]
     if not args.no_figures:
-        written += figures(results, args.out)
+        written += figures(results, args.out, task)
     print(text)
     print("wrote " + ", ".join(str(p) for p in written))
     return 0

@@ -28,11 +28,13 @@ from swarm_env.parallel import UNDEFINED
 
 from ._cli import (
     UsageError,
+    failure_rate,
     non_negative_float,
     non_negative_int,
     positive_float,
     positive_int,
     report_errors,
+    robot_count,
 )
 from .checkpoints import atomic_write_text, load_model, read_meta, resolve_model_path, save_model
 
@@ -41,15 +43,32 @@ CONFIG_DIR = Path(__file__).parent / "configs"
 SWARM_KEYS = ("n_timesteps", "n_worlds", "env", "normalize", "normalize_reward", "policy")
 
 
-def load_config(algo: str, action_level: str, path: str | Path | None = None) -> dict[str, Any]:
-    """The hyperparameters for ``algo`` at ``action_level`` from a YAML file (rl-zoo3 style).
+def default_config(algo: str, action_level: str, scenario: str | None = None) -> Path:
+    """The shipped config for ``algo`` at ``action_level``: ``configs/<algo>_<scenario>.yaml``
+    where it exists and has that section (the scenarios' own recipes), else
+    ``configs/<algo>.yaml``."""
+    import yaml
+
+    if scenario is not None:
+        path = CONFIG_DIR / f"{algo}_{scenario}.yaml"
+        if path.is_file():
+            data = yaml.safe_load(path.read_text())
+            if isinstance(data, dict) and action_level in data:
+                return path
+    return CONFIG_DIR / f"{algo}.yaml"
+
+
+def load_config(algo: str, action_level: str, path: str | Path | None = None,
+                scenario: str | None = None) -> dict[str, Any]:
+    """The hyperparameters for ``algo`` at ``action_level`` from a YAML file (rl-zoo3 style;
+    default: :func:`default_config`, which knows the scenarios' own files).
 
     Raises ``FileNotFoundError`` or ``ValueError`` naming the file for a missing file,
     invalid YAML or a missing section.
     """
     import yaml
 
-    path = Path(path) if path is not None else CONFIG_DIR / f"{algo}.yaml"
+    path = Path(path) if path is not None else default_config(algo, action_level, scenario)
     if not path.is_file():
         raise FileNotFoundError(f"--config {path}: no such file")
     try:
@@ -70,11 +89,11 @@ def env_options_from_args(args: argparse.Namespace, base: dict[str, Any]) -> dic
     opts["action_level"] = args.action_level
     if args.scenario is not None:
         opts["scenario"] = args.scenario
-    if args.n_robots is not None:
-        opts["n_robots"] = args.n_robots
+    if args.n_robots is not None:  # N, or a (lo, hi) range drawn at each reset (a list in JSON)
+        opts["n_robots"] = list(args.n_robots) if isinstance(args.n_robots, tuple) else args.n_robots
     if args.episode_seconds is not None:
         opts["episode_seconds"] = args.episode_seconds
-    for name in ("range_noise", "bearing_noise", "dropout"):
+    for name in ("range_noise", "bearing_noise", "dropout", "failure_rate"):
         v = getattr(args, name)
         if v is not None:
             opts[name] = v
@@ -205,55 +224,104 @@ class _Checkpointer:
         return Checkpointer(*args, **kwargs)
 
 
+#: the swarm metrics of the training episodes kept in ``progress.json`` (those a world defines)
+CURVE_METRICS = ("tracking_rmse_speed", "tracking_rmse_angle", "edge_error_mean",
+                 "edge_fraction_within_10pct", "collisions", "effort", "robots_active",
+                 "leader_distance_mean", "robots_lost", "goal_reached_fraction", "arrival_time",
+                 "obstacle_contacts")
+
+
+def headline_metric(options: dict[str, Any]) -> tuple[str, str, bool]:
+    """The metric of the learning curve's second panel and of the progress lines, its label
+    and whether a log scale suits it: the scenario's outcome where it has one, else the
+    tracking error."""
+    scenario = options.get("scenario", "formation")
+    if scenario == "obstacles":
+        return "goal_reached_fraction", "robots in the goal at the episode's end", False
+    if scenario == "leader":
+        return "leader_distance_mean", "followers' centroid to the leader, time mean [m]", False
+    return "tracking_rmse_speed", "tracking RMSE of q̇ [rad/s]", True
+
+
 class _Recorder:
-    """SB3 callback: learning curve (episode return, swarm metrics) and Ctrl-C handling."""
+    """SB3 callback: learning curve (episode return, swarm metrics) and Ctrl-C handling.
+
+    The episode return is the raw one (before ``VecNormalize``), averaged over the swarm's
+    members: a scripted leader and the robots absent from an episode (drawn sizes) earn 0
+    and are left out; robots that failed mid-episode count with what they earned."""
 
     def __new__(cls, *args, **kwargs):
         from stable_baselines3.common.callbacks import BaseCallback
 
         class Recorder(BaseCallback):
             def __init__(self, out: Path, total: int, verbose_lines: bool,
-                         rows: list[dict[str, float]] | None = None):
+                         rows: list[dict[str, float]] | None = None,
+                         headline: tuple[str, str, bool] = ("tracking_rmse_speed", "tracking RMSE q̇", True)):
                 super().__init__()
                 self.out = out
                 self.total = total  # of the whole run, resumed parts included
                 self.verbose_lines = verbose_lines
+                self.headline = headline
                 self.rows: list[dict[str, float]] = list(rows or [])  # a resumed run's rows so far
                 self.returns: np.ndarray | None = None
+                self.members: np.ndarray | None = None
+                self.swarm = None
                 self.t0 = time.time() - (self.rows[-1]["wall_s"] if self.rows else 0.0)
 
             def _on_training_start(self) -> None:
                 self.returns = np.zeros(self.training_env.num_envs)
+                venv = self.training_env
+                while not hasattr(venv, "world") and hasattr(venv, "venv"):  # VecNormalize, ...
+                    venv = venv.venv
+                self.swarm = venv if hasattr(venv, "world") else None
+                self._snapshot_members()
+
+            def _snapshot_members(self) -> None:
+                """The sub-envs that are members this episode (the roles of a leader and of
+                absent robots are fixed per episode; stopped robots were members)."""
+                from swarm_env.dynamics import ROLE, ROLE_ABSENT, ROLE_LEADER
+
+                if self.swarm is None or self.swarm.world.state is None:
+                    self.members = None
+                    return
+                role = self.swarm.world.state.x[..., ROLE].reshape(-1)
+                self.members = (role != ROLE_ABSENT) & (role != ROLE_LEADER)
 
             def _on_step(self) -> bool:
                 rewards = self.locals["rewards"]
                 dones = self.locals["dones"]
                 infos = self.locals["infos"]
+                if hasattr(self.training_env, "get_original_reward"):  # VecNormalize: the raw rewards
+                    rewards = self.training_env.get_original_reward()
                 self.returns += rewards
                 if np.any(dones):
                     ended = [i for i in infos if "swarm_time" in i]
+                    who = dones if self.members is None or not np.any(dones & self.members) \
+                        else dones & self.members
                     row = {
                         "timesteps": float(self.num_timesteps),
                         "wall_s": time.time() - self.t0,
-                        "episode_return": float(self.returns[dones].mean()),
+                        "episode_return": float(self.returns[who].mean()),
                     }
-                    for key in ("tracking_rmse_speed", "tracking_rmse_angle", "edge_error_mean",
-                                "collisions", "effort"):
-                        vals = [i[f"swarm_{key}"] for i in ended if i[f"swarm_{key}"] != UNDEFINED]
+                    for key in CURVE_METRICS:
+                        vals = [i[f"swarm_{key}"] for i in ended
+                                if f"swarm_{key}" in i and i[f"swarm_{key}"] != UNDEFINED]
                         if vals:
                             row[key] = float(np.nanmean(vals))
                     self.rows.append(row)
                     self.returns[dones] = 0.0
+                    self._snapshot_members()  # the worlds have reset: the next episode's
+                    key, label, _ = self.headline
                     if self.verbose_lines:  # progress without the optional progress bar
-                        rmse = row.get("tracking_rmse_speed", float("nan"))
+                        value = row.get(key, float("nan"))
                         sys.stderr.write(
                             f"[train] {self.num_timesteps:>11,d}/{self.total:,d} robot-steps "
                             f"({100 * self.num_timesteps / max(self.total, 1):5.1f} %), "
                             f"{row['wall_s']:6.0f} s, episode return {row['episode_return']:10.2f}, "
-                            f"tracking RMSE q̇ {rmse:.3f} rad/s\n")
+                            f"{label.split(' [')[0].split(',')[0]} {value:.3f}\n")
                     self.logger.record("swarm/episode_return", row["episode_return"])
-                    if "tracking_rmse_speed" in row:
-                        self.logger.record("swarm/tracking_rmse_speed", row["tracking_rmse_speed"])
+                    if key in row:
+                        self.logger.record(f"swarm/{key}", row[key])
                     self.save_curve()
                 return True
 
@@ -263,7 +331,10 @@ class _Recorder:
         return Recorder(*args, **kwargs)
 
 
-def plot_learning_curve(rows: list[dict[str, float]], path: Path, reference: dict[str, float] | None = None):
+def plot_learning_curve(rows: list[dict[str, float]], path: Path, reference: dict[str, float] | None = None,
+                        headline: tuple[str, str, bool] = ("tracking_rmse_speed",
+                                                           "tracking RMSE of q̇ [rad/s]", True),
+                        reference_label: str = "paper's PD, same env"):
     from swarm_env.plotting import require_matplotlib
 
     plt = require_matplotlib()
@@ -271,16 +342,20 @@ def plot_learning_curve(rows: list[dict[str, float]], path: Path, reference: dic
         return None
     t = np.array([r["timesteps"] for r in rows])
     fig, axs = plt.subplots(1, 2, figsize=(10, 3.8))
-    axs[0].plot(t, [r["episode_return"] for r in rows], ".-")
+    axs[0].plot(t, [r["episode_return"] for r in rows], ".-", label="learned policy (training episodes)")
+    if reference and math.isfinite(reference.get("episode_return", math.nan)):
+        axs[0].axhline(reference["episode_return"], color="k", ls="--", label=reference_label)
+        axs[0].legend(fontsize=8)
     axs[0].set_xlabel("timesteps (robot-steps)")
     axs[0].set_ylabel("mean episode return per robot")
-    key = "tracking_rmse_speed"
-    if key in rows[0]:
+    key, label, log = headline
+    if any(key in r for r in rows):
         axs[1].plot(t, [r.get(key, np.nan) for r in rows], ".-", label="learned policy (training episodes)")
-        if reference and key in reference:
-            axs[1].axhline(reference[key], color="k", ls="--", label="paper's PD, same env")
-        axs[1].set_ylabel("tracking RMSE of q̇ [rad/s]")
-        axs[1].set_yscale("log")
+        if reference and key in reference and math.isfinite(reference[key]):
+            axs[1].axhline(reference[key], color="k", ls="--", label=reference_label)
+        axs[1].set_ylabel(label)
+        if log:
+            axs[1].set_yscale("log")
         axs[1].legend(fontsize=8)
     axs[1].set_xlabel("timesteps (robot-steps)")
     for ax in axs:
@@ -322,8 +397,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--n-worlds", type=positive_int, default=None,
                     help="worlds simulated in parallel (default: the config's n_worlds; rllib: worlds "
                          "per env runner)")
-    ap.add_argument("--n-robots", type=positive_int, default=None,
-                    help="robots per world (default: scenario's 21)")
+    ap.add_argument("--n-robots", type=robot_count, default=None, metavar="N|LO:HI",
+                    help="robots per world, or a range LO:HI drawn at each reset (absent robots observe "
+                         "zeros and earn 0) (default: the scenario's: 21, 12 in obstacles)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the algorithm and of world w (seed + w)")
     ap.add_argument("--config", default=None,
                     help="YAML of hyperparameters, rl-zoo3 style (default: baselines/configs/<algo>.yaml)")
@@ -337,6 +413,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--tensorboard", action="store_true", help="log to OUT/tb for TensorBoard")
     ap.add_argument("--checkpoint-every", type=positive_int, default=500_000,
                     help="save a checkpoint every this many robot-steps")
+    ap.add_argument("--torch-threads", type=positive_int, default=None,
+                    help="torch threads (default: torch's, the cores; on a shared 2-core machine 1 thread "
+                         "trained the scenarios' minibatches several times faster than 2)")
     ray = ap.add_argument_group("Ray RLlib (--backend rllib)")
     ray.add_argument("--ray-address", default=None,
                      help="address of a running Ray cluster, e.g. auto or HEAD_IP:6379, with train.py "
@@ -347,6 +426,9 @@ def build_parser() -> argparse.ArgumentParser:
     env.add_argument("--scenario", default=None, choices=list(SCENARIOS),
                      help="scenario: formation, aggregation, leader or obstacles")
     env.add_argument("--episode-seconds", type=positive_float, default=None, help="episode length [s]")
+    env.add_argument("--failure-rate", type=failure_rate, default=None, metavar="R",
+                     help="robots that stop per minute per world, in [0, 10000] (a stopped robot observes "
+                          "zeros and earns 0 until its world resets) (default: the config's, else 0)")
     nonneg = non_negative_float
     env.add_argument("--range-noise", type=nonneg, default=None, help="range noise std [m]")
     env.add_argument("--bearing-noise", type=nonneg, default=None, help="bearing noise std [rad]")
@@ -361,8 +443,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 #: flags a resumed run cannot honour: the checkpoint fixes them
 RESUME_FIXED = ("backend", "action_level", "config", "scenario", "n_robots", "episode_seconds",
-                "range_noise", "bearing_noise", "dropout", "randomize_mass", "randomize_inertia",
-                "randomize_friction", "randomize_motor")
+                "failure_rate", "range_noise", "bearing_noise", "dropout", "randomize_mass",
+                "randomize_inertia", "randomize_friction", "randomize_motor")
 
 
 def explicit_flags(parser: argparse.ArgumentParser, argv: list[str] | None) -> set[str]:
@@ -399,7 +481,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     given = explicit_flags(parser, argv)
     # a flag the chosen backend would ignore is refused, not dropped
-    other = {"sb3": {"ray_address", "num_env_runners"}, "rllib": {"progress_bar"}}[args.backend]
+    other = {"sb3": {"ray_address", "num_env_runners"},
+             "rllib": {"progress_bar", "torch_threads"}}[args.backend]
     ignored = sorted(f"--{d.replace('_', '-')}" for d in given & other)
     if ignored:
         sys.stderr.write(f"train.py: error: {', '.join(ignored)} has no effect with "
@@ -436,6 +519,15 @@ def _resume_plan(args: argparse.Namespace, given: set[str]) -> dict[str, Any]:
     return {"path": path, "meta": meta, "done": done, "total": total, "n_worlds": n_worlds}
 
 
+def _shown(path: Path) -> str:
+    """A shipped config's path from the repository root (``baselines/configs/...``), any other
+    as given."""
+    try:
+        return str(Path(path).resolve().relative_to(CONFIG_DIR.resolve().parents[1]))
+    except ValueError:
+        return str(path)
+
+
 def _previous_rows(out: Path, done: int, run_dir: Path | None = None) -> list[dict[str, float]]:
     """A resumed run's learning-curve rows up to its checkpoint (``progress.json`` in
     ``out``, else in the resumed run's own directory)."""
@@ -456,6 +548,10 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
 
     from baselines.policies import META_KEY, layout_of, obs_rms_dict
 
+    if args.torch_threads is not None:
+        import torch
+
+        torch.set_num_threads(args.torch_threads)
     # everything that can be refused is checked before the output directory exists
     plan = None
     if args.resume is not None:
@@ -467,12 +563,14 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
         seed = args.seed if "seed" in given else int(meta.get("seed", 0))
     else:
         algo = args.algo
-        cfg = load_config(algo, args.action_level, args.config)
+        config_file = Path(args.config) if args.config is not None else \
+            default_config(algo, args.action_level, args.scenario)
+        cfg = load_config(algo, args.action_level, config_file)
         options = env_options_from_args(args, cfg.get("env", {}))
         n_worlds = args.n_worlds if args.n_worlds is not None else int(cfg.get("n_worlds", 16))
         timesteps = int(args.timesteps if args.timesteps is not None else cfg["n_timesteps"])
         out = args.out if args.out is not None else Path("results/train")
-        kw = algo_kwargs(cfg, algo, f"--config {args.config or CONFIG_DIR / f'{algo}.yaml'}")
+        kw = algo_kwargs(cfg, algo, f"--config {config_file}")
         seed = args.seed
     if timesteps < 1:
         raise UsageError(f"--timesteps {args.timesteps}: less than one robot-step")
@@ -522,6 +620,7 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
         "timesteps": timesteps,
         "layout": layout_of(venv.task),
         "action_level": venv.task.action_level,
+        "config_file": plan["meta"].get("config_file") if plan is not None else _shown(config_file),
         "command": command,
         "commands": (plan["meta"].get("commands", [plan["meta"].get("command")]) if plan else []) + [command],
     }
@@ -536,7 +635,8 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
         setattr(model, META_KEY, meta)
 
     rows = _previous_rows(out, plan["done"], run_dir_of(plan["path"])) if plan is not None else []
-    recorder = _Recorder(out, timesteps, not args.progress_bar, rows)
+    headline = headline_metric(options)
+    recorder = _Recorder(out, timesteps, not args.progress_bar, rows, headline)
     checkpointer = _Checkpointer(out, args.checkpoint_every, attach_meta, recorder)
     stopped_by: list[int] = []
 
@@ -575,7 +675,11 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
             ref = reference_scores(options, [10_000, 10_001])
             resolved["reference_scores"] = ref
             atomic_write_text(out / "config.json", json.dumps(resolved, indent=2, default=str))
-            plot_learning_curve(recorder.rows, out / "learning_curve.png", ref)
+            stage = "PD" if venv.task.action_level == "torque" else "DPD"
+            nav = "" if options.get("scenario", "formation") in ("formation", "aggregation") else \
+                " with the scenario's terms"
+            plot_learning_curve(recorder.rows, out / "learning_curve.png", ref, headline,
+                                f"paper's {stage}{nav}, same env")
         except ImportError as exc:  # matplotlib missing: the model is saved anyway
             sys.stderr.write(f"no learning-curve figure: {exc}\n")
     print(f"saved {out / name} after {model.num_timesteps} robot-steps in {wall:.0f} s")

@@ -163,11 +163,12 @@ ROBOT_DIM = 24
 ACC_COLUMNS = ("steps", "sq_speed", "sq_angle", "effort", "collisions", "min_distance",
                "clipped_actions", "clipped_voltage", "converged_at", "overlap_max", "contact_time",
                "contact_force_max", "slip_time", "slip_speed_max", "candidates_dropped",
-               "leader_distance_sum", "arrived_at", "obstacle_contacts", "obstacle_clearance_min")
+               "leader_distance_sum", "arrived_at", "obstacle_contacts", "obstacle_clearance_min",
+               "leader_distance_steps")
 (A_STEPS, A_SQ_SPEED, A_SQ_ANGLE, A_EFFORT, A_COLLISIONS, A_MIN_DIST, A_CLIP_ACT, A_CLIP_VOLT,
  A_CONVERGED, A_OVERLAP, A_CTIME, A_FORCE, A_SLIP, A_SLIP_SPEED, A_DROPPED, A_LEAD_SUM, A_ARRIVED,
- A_OBS_CONTACTS, A_CLEARANCE) = range(19)
-ACC_DIM = 19
+ A_OBS_CONTACTS, A_CLEARANCE, A_LEAD_STEPS) = range(20)
+ACC_DIM = 20
 #: the share of robots in the goal region at which the swarm has arrived
 ARRIVED_FRACTION = 0.9
 
@@ -943,11 +944,11 @@ def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P, I):
     lead_d = lost = np.nan
     if nav == NAV_LEADER:
         lost = _lost(w, x, P[P_SR])
-        lead_d = 0.0
-        if n_follow > 0.0:
+        if n_follow > 0.0:  # (undefined once every follower has failed)
             lead_d = math.hypot(fx / n_follow - x[w, 0, X], fy / n_follow - x[w, 0, Y])
-        if advance_:
-            acc[w, A_LEAD_SUM] += lead_d
+            if advance_:
+                acc[w, A_LEAD_SUM] += lead_d
+                acc[w, A_LEAD_STEPS] += 1.0
     cx /= nl
     cy /= nl
     rg = 0.0
@@ -983,8 +984,8 @@ def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P, I):
     world[w, W_DROPPED] = acc[w, A_DROPPED]
     world[w, W_ACTIVE] = n_live - (1.0 if nav == NAV_LEADER else 0.0)
     world[w, W_LEAD_D] = lead_d
-    if nav == NAV_LEADER and acc[w, A_STEPS] > 0:
-        world[w, W_LEAD_MEAN] = acc[w, A_LEAD_SUM] / acc[w, A_STEPS]
+    if nav == NAV_LEADER and acc[w, A_LEAD_STEPS] > 0:
+        world[w, W_LEAD_MEAN] = acc[w, A_LEAD_SUM] / acc[w, A_LEAD_STEPS]
     else:
         world[w, W_LEAD_MEAN] = lead_d
     world[w, W_LOST] = lost

@@ -110,3 +110,63 @@ def test_policies_of_the_same_name_stay_apart():
 
     names = [n for n, _ in compare.load_policies(["zero", "pd_ff", "zero"], se.make_task())]
     assert names == ["zero (1)", "pd_ff", "zero (3)"]
+
+
+def test_evaluate_scores_drawn_sizes_and_failures_as_the_env_runs_them():
+    """With n_robots = (lo, hi) and failures, each seed's trajectory holds the robots drawn,
+    the failures are those of parallel_env(...).reset(seed) (drawn once per policy period),
+    and the scenario's world metrics come from the kernel."""
+    import math
+
+    import numpy as np
+
+    import swarm_env as se
+    from baselines.evaluation import evaluate
+    from baselines.reference import ReferencePolicy
+    from swarm_env.dynamics import ROLE, ROLE_STOPPED
+
+    opts = dict(scenario="leader", action_level="velocity", policy_period=0.1, n_robots=(3, 7),
+                failure_rate=240.0, episode_seconds=1.0)
+    task = se.make_task(**opts)
+    seeds = [3, 4, 5]
+    res = evaluate(ReferencePolicy(task), task, seeds)
+    env = se.parallel_env(**opts)
+    pol = ReferencePolicy(task)
+    stopped_any, compared = False, 0
+    for k, seed in enumerate(seeds):
+        obs, _ = env.reset(seed=seed)
+        n = len(env.agents) + 1  # the followers drawn and the leader
+        ended = 0
+        while env.agents:
+            obs, _, term, _, _ = env.step(pol(obs))
+            ended += sum(term.values())
+        tr = res.trajectories[k]
+        assert tr.n_robots == n == res.metrics["n_robots"][k]
+        roles = env.world.state.x[0, :, ROLE]
+        assert res.metrics["robots_stopped"][k] == ended == np.sum(roles == ROLE_STOPPED)
+        assert res.metrics["robots_active"][k] == n - 1 - ended
+        if ended < n - 1:  # (with every member stopped the env has no agents left and ends early)
+            np.testing.assert_allclose(np.stack([tr.x[-1], tr.y[-1]], axis=1), env.state()[:n, :2], atol=1e-6)
+            compared += 1
+        assert res.scene[k]["roles"].shape == (tr.t.size, n)
+        stopped_any |= ended > 0
+        assert math.isfinite(res.metrics["robots_lost"][k])
+        # the followers' distance to the leader is undefined once every follower has failed
+        defined = res.metrics["robots_active"][k] > 0
+        assert math.isfinite(res.metrics["leader_distance"][k]) == defined
+        assert math.isfinite(res.metrics["leader_distance_mean"][k])  # defined while one was active
+    assert stopped_any and compared >= 2  # 4 failures a second: the test sees some
+
+
+def test_scenario_tables_lead_with_the_scenarios_outcomes():
+    import swarm_env as se
+
+    assert compare.table_rows(se.make_task()) == (compare.OUTCOMES, compare.DIAGNOSTICS)
+    assert compare.table_rows(se.make_task(scenario="aggregation")) == (compare.OUTCOMES, compare.DIAGNOSTICS)
+    lead, _ = compare.table_rows(se.make_task(scenario="leader"))
+    assert [k for k, *_ in lead[:3]] == ["leader_distance_mean", "leader_distance", "robots_lost"]
+    obs, diag = compare.table_rows(se.make_task(scenario="obstacles", n_robots=(4, 12), failure_rate=1.0))
+    assert [k for k, *_ in obs[:4]] == ["goal_reached_fraction", "arrival_time", "obstacle_contacts",
+                                        "obstacle_clearance_min"]
+    assert [k for k, *_ in obs[-3:]] == ["n_robots", "robots_active", "robots_stopped"]
+    assert "tracking_rmse_speed" in [k for k, *_ in diag]

@@ -332,7 +332,7 @@ def test_ten_thousand_robots_agree_with_the_oracle_without_an_n_by_n_array():
     assert 0 < out.world_info()["slip_fraction"][0] < 0.5
     assert task.engine.I[K.I_GRID] == 1  # the cell grid, not all pairs
     slots = st.nbr.shape[2] - 1
-    sizes = [a.size for a in K._workspace(n, task.k_nearest, True, slots)]
+    sizes = [a.size for a in K._workspace(n, task.k_nearest, True, slots, task.scenario.k_obstacles)]
     assert max(sizes) <= n * max(K.SCRATCH_DIM, K.BODY_DIM, slots * K.PAIR_DIM)
 
 
