@@ -11,7 +11,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 
-.PHONY: setup setup-train reproduce figures train compare compare-velocity train-scenarios \
+.PHONY: setup setup-train reproduce figures train train-models compare compare-velocity train-scenarios \
 	compare-scenarios tune test test-fast test-rllib lint bench clean
 
 $(BIN)/python:
@@ -39,6 +39,17 @@ figures: setup
 
 train: setup-train
 	$(BIN)/python train.py --out results/train
+
+# the shipped formation models and their learning curves (docs/training.md, "The recorded
+# runs"; about 45 min on 2 cores): seed 0, the shipped configs
+train-models: setup-train
+	$(BIN)/python train.py --out models/ppo_torque
+	$(BIN)/python train.py --out models/ppo_torque_randomized --randomize-mass 0.3 \
+		--randomize-friction 0.5 2.0 --randomize-motor 0.2 --range-noise 0.01 --bearing-noise 0.01
+	$(BIN)/python train.py --action-level velocity --out models/ppo_velocity
+	$(BIN)/python train.py --action-level velocity --config baselines/configs/ppo_velocity_direct.yaml \
+		--out models/ppo_velocity_direct
+	rm -rf models/*/checkpoints
 
 # torch inference of small batches: one thread (compare's default); numba: its default of 2
 COMPARE_POLICIES := reference pd_ff computed_torque zero models/ppo_torque/model.zip \
