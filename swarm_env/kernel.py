@@ -629,6 +629,22 @@ def _encode(obs, w, i, o, value, scale, lo, hi):
     obs[w, i, o] = np.float32(min(max(v, lo[o]), hi[o]))
 
 
+@jit(inline="always")
+def _encode_points(obs, w, i, o, m, k, filled, pts, c, s, scale, lo, hi):
+    """``k`` slots of points (``pts[i, q, 1:3]``, world frame; the first ``filled`` hold
+    one) from entry ``o`` in the robot frame, and their mask from entry ``m``."""
+    for q in range(k):
+        if q < filled:
+            dx, dy = pts[i, q, 1], pts[i, q, 2]
+            _encode(obs, w, i, o + 2 * q, c * dx + s * dy, scale, lo, hi)
+            _encode(obs, w, i, o + 2 * q + 1, -s * dx + c * dy, scale, lo, hi)
+            obs[w, i, m + q] = np.float32(1.0)
+        else:
+            obs[w, i, o + 2 * q] = np.float32(0.0)
+            obs[w, i, o + 2 * q + 1] = np.float32(0.0)
+            obs[w, i, m + q] = np.float32(0.0)
+
+
 @jit
 def _control(mode, advance_, w, i, step, x, x_prev, geo, sensed, near, n_near, obst, P, I, scale, lo, hi, obs,
              core, rinfo, scratch):
@@ -729,18 +745,7 @@ def _control(mode, advance_, w, i, step, x, x_prev, geo, sensed, near, n_near, o
         _encode(obs, w, i, o, c * ex + s * ey, scale, lo, hi)
         _encode(obs, w, i, o + 1, -s * ex + c * ey, scale, lo, hi)
         _encode(obs, w, i, I[I_O_PSI], psi, scale, lo, hi)
-        o = I[I_O_NB]
-        m = I[I_O_MASK]
-        for q in range(I[I_K]):
-            if q < n_near:
-                dx, dy = near[i, q, 1], near[i, q, 2]
-                _encode(obs, w, i, o + 2 * q, c * dx + s * dy, scale, lo, hi)
-                _encode(obs, w, i, o + 2 * q + 1, -s * dx + c * dy, scale, lo, hi)
-                obs[w, i, m + q] = np.float32(1.0)
-            else:
-                obs[w, i, o + 2 * q] = np.float32(0.0)
-                obs[w, i, o + 2 * q + 1] = np.float32(0.0)
-                obs[w, i, m + q] = np.float32(0.0)
+        _encode_points(obs, w, i, I[I_O_NB], I[I_O_MASK], I[I_K], n_near, near, c, s, scale, lo, hi)
         o = I[I_O_LEAD]
         if o >= 0:
             if lead:
@@ -756,19 +761,8 @@ def _control(mode, advance_, w, i, step, x, x_prev, geo, sensed, near, n_near, o
             _encode(obs, w, i, o, c * cg + s * sg, scale, lo, hi)
             _encode(obs, w, i, o + 1, -s * cg + c * sg, scale, lo, hi)
             _encode(obs, w, i, o + 2, dg, scale, lo, hi)
-        o = I[I_O_OBS]
-        if o >= 0:
-            m = I[I_O_OMASK]
-            for q in range(I[I_KO]):
-                if q < n_obs:
-                    dx, dy = obst[i, q, 1], obst[i, q, 2]
-                    _encode(obs, w, i, o + 2 * q, c * dx + s * dy, scale, lo, hi)
-                    _encode(obs, w, i, o + 2 * q + 1, -s * dx + c * dy, scale, lo, hi)
-                    obs[w, i, m + q] = np.float32(1.0)
-                else:
-                    obs[w, i, o + 2 * q] = np.float32(0.0)
-                    obs[w, i, o + 2 * q + 1] = np.float32(0.0)
-                    obs[w, i, m + q] = np.float32(0.0)
+        if I[I_O_OBS] >= 0:
+            _encode_points(obs, w, i, I[I_O_OBS], I[I_O_OMASK], I[I_KO], n_obs, obst, c, s, scale, lo, hi)
     # rewards (swarm_env.rewards), zero at a reset and for a robot that is not a member
     t4 = 0.0
     if not advance_ or role != ROLE_ACTIVE:
