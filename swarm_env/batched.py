@@ -25,7 +25,7 @@ __all__ = ["BatchedSwarm", "StepResult", "STATE_COLUMNS"]
 
 #: Columns of the global state (:meth:`BatchedSwarm.global_state`).
 STATE_COLUMNS = ("x", "y", "beta", "alpha1_dot", "alpha2_dot", "e_t1", "e_t2", "alpha1_dot_d",
-                 "alpha2_dot_d", "u_v", "u_beta", "e_delta", "psi")
+                 "alpha2_dot_d", "u_v", "u_beta", "e_delta", "psi", "role")
 
 
 @dataclass(frozen=True)
@@ -140,6 +140,7 @@ class BatchedSwarm:
                     i = active[g.integers(active.size)]
                     role[w, i] = ROLE_STOPPED
                     stopped[w, i] = True
+                    self.out.world[w, K.W_ACTIVE] -= 1.0  # the infos of this step count it out
 
     # ------------------------------------------------------------------ readers
     def in_force(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -169,9 +170,10 @@ class BatchedSwarm:
         """Global state ``(E, N, len(STATE_COLUMNS))`` float32 for centralised critics.
 
         Row of robot i: ``x, y [m], β (wrapped) [rad], α̇1, α̇2 [rad/s], e_t1, e_t2 [rad],
-        α̇1d, α̇2d [rad/s], u_v [m/s], u_β [rad/s], e_δ [m], ψ [rad]``.
+        α̇1d, α̇2d [rad/s], u_v [m/s], u_β [rad/s], e_δ [m], ψ [rad]``, then its role
+        (0 a member, 1 the leader, 2 stopped, 3 absent: :data:`swarm_env.dynamics.ROLE_ACTIVE` …).
         """
         st, out = self.state, self.out
         cols = [st.x[..., 0:2], wrap_angle(st.x[..., 2:3]), st.q_dot, st.e_t, st.q_dot_d, st.cmd,
-                out.e_delta[..., None], out.psi[..., None]]
+                out.e_delta[..., None], out.psi[..., None], st.x[..., ROLE:ROLE + 1]]
         return np.concatenate(cols, axis=-1).astype(np.float32)

@@ -252,7 +252,6 @@ class Engine:
         I[K.I_NAV] = K.NAV_LEADER if sc.has_leader else K.NAV_GOAL if sc.has_goal else K.NAV_LATTICE
         I[K.I_PATH] = LEADER_PATHS.index(sc.leader_path)
         I[K.I_KO] = sc.k_obstacles
-        I[K.I_N_ALL] = self.n
         I[K.I_RESIDUAL] = int(task.residual)
         for idx, name in ((K.I_O_LEAD, "leader"), (K.I_O_GOAL, "goal"), (K.I_O_OBS, "obstacles"),
                           (K.I_O_OMASK, "obstacle_mask")):

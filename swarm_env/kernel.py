@@ -142,8 +142,8 @@ P_SENSING = slice(P_DELTA, P_CAND + 1)  # the sensing vector ``sp`` of swarm_env
 # int parameters I
 (I_SUBSTEPS, I_K, I_GRID, I_NOISY, I_O_ET, I_O_W, I_O_WD, I_O_CMD, I_O_EV, I_O_PSI, I_O_NB,
  I_O_MASK, I_OBS_DIM, I_INFO, I_CONTACTS, I_ITERS, I_PITERS, I_NAV, I_PATH, I_KO, I_O_LEAD, I_O_GOAL,
- I_O_OBS, I_O_OMASK, I_N_ALL, I_RESIDUAL) = range(26)
-I_DIM = 26
+ I_O_OBS, I_O_OMASK, I_RESIDUAL) = range(25)
+I_DIM = 25
 #: what a scenario adds (I_NAV): nothing, a leader (robot 0), a goal with obstacles
 NAV_LATTICE, NAV_LEADER, NAV_GOAL = 0, 1, 2
 
@@ -646,8 +646,8 @@ def _encode_points(obs, w, i, o, m, k, filled, pts, c, s, scale, lo, hi):
 
 
 @jit
-def _control(mode, advance_, w, i, step, x, x_prev, geo, sensed, near, n_near, obst, P, I, scale, lo, hi, obs,
-             core, rinfo, scratch):
+def _control(mode, advance_, w, i, step, n_present, x, x_prev, geo, sensed, near, n_near, obst, P, I, scale,
+             lo, hi, obs, core, rinfo, scratch):
     """Phase C for robot ``i`` of world ``w``: the tracking errors of the period, stage 1
     for the next period (the DPD on the error vector plus the scenario's navigational
     terms, or the leader's path tracking at ``step`` periods), the observation, the reward, e_δ and ψ
@@ -708,7 +708,8 @@ def _control(mode, advance_, w, i, step, x, x_prev, geo, sensed, near, n_near, o
         set_cmd = True
     elif role == ROLE_ACTIVE and (mode != MODE_VELOCITY or I[I_RESIDUAL] != 0):
         stopped = uv == 0.0 and ub == 0.0  # the zone's memory: the command in force is a standstill
-        e_nav, psi_nav = polar(ex + nvx, ey + nvy, beta) if nav != NAV_LATTICE else (e_delta, psi)
+        terms = nav != NAV_LATTICE or n_obs > 0
+        e_nav, psi_nav = polar(ex + nvx, ey + nvy, beta) if terms else (e_delta, psi)
         raw_v, raw_b, _ = dpd(e_nav, psi_nav, P[P_K_DP], P[P_K_DD], P[P_LAM], P[P_EPS_P], P[P_EPS_EXIT],
                               stopped)  # (14), (16)
         if mode == MODE_VELOCITY:  # kept for the residual action of the coming period
@@ -771,7 +772,7 @@ def _control(mode, advance_, w, i, step, x, x_prev, geo, sensed, near, n_near, o
         t0, t1, t2, t3 = velocity_terms(e_delta, contacts, count, scratch[i, T_ASQ], P[P_SR], P[P_W_FORM],
                                         P[P_W_COLL], P[P_W_ISO], P[P_W_ACT], P[P_FORM_POW])
         if nav == NAV_LEADER:
-            t4 = leader_reward(math.hypot(ldx, ldy), P[P_DELTA], I[I_N_ALL], P[P_W_LEADER])
+            t4 = leader_reward(math.hypot(ldx, ldy), P[P_DELTA], n_present, P[P_W_LEADER])
         elif nav == NAV_GOAL:
             d_prev = math.hypot(P[P_GOAL_X] - x_prev[w, i, X], P[P_GOAL_Y] - x_prev[w, i, Y])
             t4 = goal_reward(d_prev, math.hypot(gdx, gdy), P[P_V_MAX], P[P_PERIOD],
@@ -990,6 +991,16 @@ def _summarise(advance_, w, x, sensed, scratch, acc_in, acc, world, P, I):
 
 
 @jit
+def _present(x, w):
+    """How many robots of world ``w`` are in this episode (not absent)."""
+    n = 0
+    for i in range(x.shape[1]):
+        if x[w, i, ROLE] != ROLE_ABSENT:
+            n += 1
+    return n
+
+
+@jit
 def _candidates(x_out, w, use_grid, P, dist):
     """Between phases A and B: the cell grid of world ``w`` or its all-pairs distances."""
     if use_grid:
@@ -1014,6 +1025,7 @@ def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, 
     use_grid = I[I_GRID] != 0
     geom, start, items, cpos = _candidates(x_out, w, use_grid, P, dist)
     step = int(acc_in[w, A_STEPS]) + (1 if advance_ else 0)
+    n_present = _present(x_in, w) if I[I_NAV] == NAV_LEADER else n
     noisy = I[I_NOISY] != 0
     sp = P[P_SENSING]
     for i in range(n):  # (the same calls as in run_robots: a shared helper measured 20 % slower)
@@ -1021,8 +1033,8 @@ def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, 
                              noisy, keys[w], step, sensed, near, I[I_K], cand, nbr_out)
         if geo.shape[1] > 0:
             _static_candidates(w, i, x_out, geo, nbr_out, P, sensed)
-        _control(mode, advance_, w, i, step, x_out, x_in, geo, sensed, near, n_near, obst, P, I, scale, lo,
-                 hi, obs, core, rinfo, scratch)
+        _control(mode, advance_, w, i, step, n_present, x_out, x_in, geo, sensed, near, n_near, obst, P, I,
+                 scale, lo, hi, obs, core, rinfo, scratch)
     _summarise(advance_, w, x_out, sensed, scratch, acc_in, acc_out, world, P, I)
 
 
@@ -1081,6 +1093,7 @@ def run_robots(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I,
             _coupled(w, x_out, coef, nbr_in, geo, P, I, scratch, body, pairs)
         geom, start, items, cpos = _candidates(x_out, w, use_grid, P, dist)
         step = int(acc_in[w, A_STEPS]) + (1 if advance_ else 0)
+        n_present = _present(x_in, w) if I[I_NAV] == NAV_LEADER else n
         key = keys[w]
         for c in prange(n_chunks):
             for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
@@ -1088,6 +1101,6 @@ def run_robots(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I,
                                      dist, sp, noisy, key, step, sensed, near, I[I_K], cand[c], nbr_out)
                 if geo.shape[1] > 0:
                     _static_candidates(w, i, x_out, geo, nbr_out, P, sensed)
-                _control(mode, advance_, w, i, step, x_out, x_in, geo, sensed, near, n_near, obst, P, I,
-                         scale, lo, hi, obs, core, rinfo, scratch)
+                _control(mode, advance_, w, i, step, n_present, x_out, x_in, geo, sensed, near, n_near, obst,
+                         P, I, scale, lo, hi, obs, core, rinfo, scratch)
         _summarise(advance_, w, x_out, sensed, scratch, acc_in, acc_out, world, P, I)

@@ -142,6 +142,7 @@ class SwarmParallelEnv(ParallelEnv):
         self._index = {a: i for a, i in zip(self.possible_agents, self._rows, strict=True)}
         self._agent_set = frozenset(self.possible_agents)
         self._all = False  # whether every possible agent is an agent now (the fast path)
+        self._finished: set[str] = set()
         self._obs_space = spaces.Box(self.layout.low, self.layout.high, dtype=np.float32)
         self._act_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.state_space = spaces.Box(-np.inf, np.inf, shape=(n, len(STATE_COLUMNS)), dtype=np.float32)
@@ -186,6 +187,7 @@ class SwarmParallelEnv(ParallelEnv):
         members = self.world.members()[0]
         self.agents = [a for a, i in zip(self.possible_agents, self._rows, strict=True) if members[i]]
         self._all = len(self.agents) == len(self.possible_agents)
+        self._finished: set[str] = set()  # agents terminated this episode: their actions are ignored
         if self._renderer is not None:
             self._renderer.reset()
         self._record_frame()
@@ -200,10 +202,12 @@ class SwarmParallelEnv(ParallelEnv):
         if actions.keys() != (self._agent_set if self._all else set(agents)):  # one C-level comparison
             # actions of agents that have finished (a policy keyed on the last observations
             # holds them) are ignored; a missing agent or an unknown name is an error
+            live = set(agents)
             missing = [a for a in agents if a not in actions]
-            extra = [a for a in actions if a not in self._index]
+            extra = [a for a in actions if a not in live and a not in self._finished]
             if missing or extra:
-                raise ValueError(f"actions: missing agents {missing}, unknown agents {extra}")
+                raise ValueError(f"actions: missing agents {missing}, unknown agents or agents not in this "
+                                 f"episode {extra}")
         a = self._action_array(agents, [actions[agent] for agent in agents])
         res = self.world.step(a[None])
         obs = self._obs_dict(res.obs[0])
@@ -220,6 +224,7 @@ class SwarmParallelEnv(ParallelEnv):
             self.agents = []
         elif stopped.any():
             self.agents = [agent for agent in agents if not terminations[agent]]
+            self._finished.update(a for a, t in terminations.items() if t)
             self._all = False
         self._record_frame()
         if self.render_mode == "human":
@@ -227,7 +232,8 @@ class SwarmParallelEnv(ParallelEnv):
         return obs, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
-        """Global state ``(N, 13)`` float32; row i begins with ``x, y, β`` of robot i.
+        """Global state ``(N, 14)`` float32; row i begins with ``x, y, β`` of robot i and ends
+        with its role (0 a member, 1 the leader, 2 stopped, 3 absent).
 
         Columns: :data:`swarm_env.batched.STATE_COLUMNS`.
         """

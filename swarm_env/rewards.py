@@ -18,7 +18,7 @@ with ``p = formation_power`` (2 by default; 1 keeps the pull on ``e_δ`` as it n
 and the scenario's navigation term (0 in the paper's scenarios):
 
 * "leader": ``−w_leader min(d_L / (δ √N), 4)``, the robot's distance to the leader in
-  units of the lattice's radius;
+  units of the lattice's radius (N: the robots in this episode);
 * "obstacles": ``w_goal · clip((d_g,prev − d_g) / (v_max T), −1, 1) − w_obstacle ·
   [touching an obstacle]``, the progress toward the goal over the period ``T`` as a share
   of the fastest possible (a potential-based shaping: its sum is the distance gained).

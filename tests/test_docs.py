@@ -22,4 +22,4 @@ def test_snippet_runs(code, capsys):
     out = capsys.readouterr().out
     if "rollout" in code:  # the shapes the page says it prints
         printed = out.replace("torch.Size([", "(").replace("])", ")").split("\n")
-        assert printed[:2] == ["(50, 6)", "(50, 6, 13)"], out
+        assert printed[:2] == ["(50, 6)", "(50, 6, 14)"], out

@@ -200,7 +200,7 @@ def test_state_layout_begins_with_pose():
     e = small()
     e.reset(seed=0)
     st = e.state()
-    assert st.shape == e.state_space.shape == (7, 13)
+    assert st.shape == e.state_space.shape == (7, 14)
     np.testing.assert_allclose(st[:, 0:2], e.world.state.pos[0], atol=1e-6)
 
 

@@ -417,3 +417,46 @@ def test_a_model_is_refused_in_a_task_whose_residual_flag_differs():
         with pytest.raises(ValueError, match=f"trained with residual={trained}"):
             check_compatible(meta, task)
         check_compatible({**meta, "env_options": {"residual": used}}, task)  # the same flag: accepted
+
+
+def test_review_fixes_leader_reward_obstacles_in_a_lattice_active_count_and_undrawn_actions():
+    # the leader reward counts the robots drawn: a world of 10 slots with 6 drawn earns as 6
+    task = se.make_task(scenario="leader", n_robots=(4, 10), action_level="velocity", episode_seconds=1.0)
+    st = engine.initial_state(task, [np.random.default_rng(11)])
+    n = int(np.sum(st.x[0, :, ROLE] != ROLE_ABSENT))
+    small = se.make_task(scenario="leader", n_robots=n, action_level="velocity", episode_seconds=1.0)
+    st2 = engine.initial_state(small, [np.random.default_rng(0)], positions=st.pos[:, :n],
+                               headings=st.beta[:, :n])
+    st, _ = engine.reset(task, st)
+    st2, _ = engine.reset(small, st2)
+    act = np.full((1, 10, 2), 0.3)
+    for _ in range(20):
+        st, out = engine.control_period(task, st, act)
+        st2, out2 = engine.control_period(small, st2, act[:, :n])
+    np.testing.assert_array_equal(out.reward[0, :n], out2.reward[0])
+    # obstacle slots in a lattice scenario: the kernel's DPD (a zero residual) and the
+    # reference DPD on observations both add the repulsion, and drive the same swarm
+    kw = dict(action_level="velocity", arena_size=3.6, k_obstacles=3, episode_seconds=3.0)
+    a, b = se.parallel_env(residual=True, **kw), se.parallel_env(**kw)
+    pol = reference_policy(b)
+    a.reset(seed=1)
+    obs, _ = b.reset(seed=1)
+    while b.agents:
+        a.step({k: np.zeros(2) for k in a.agents})
+        obs = b.step(pol(obs))[0]
+    assert b.world.out.world_info()["obstacle_clearance_min"][0] < 1.0  # the walls were in range
+    np.testing.assert_allclose(a.world.state.pos, b.world.state.pos, atol=1e-4)
+    # robots_active counts a robot out in the step it fails; an undrawn robot's action is refused
+    e = se.parallel_env(n_robots=(3, 8), failure_rate=600.0, init_radius=1.2, episode_seconds=2.0)
+    for seed in range(10):
+        e.reset(seed=seed)
+        undrawn = [a for a in e.possible_agents if a not in e.agents]
+        if undrawn:
+            break
+    with pytest.raises(ValueError, match="not in this episode"):
+        e.step({**{a: np.zeros(2) for a in e.agents}, undrawn[0]: np.zeros(2)})
+    while e.agents:
+        _, _, term, _, infos = e.step({a: np.zeros(2) for a in e.possible_agents if a in e.agents or
+                                       a in e._finished})
+        for info in infos.values():
+            assert info["swarm_robots_active"] == len(e.agents)
