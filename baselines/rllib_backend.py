@@ -182,11 +182,20 @@ def _copy_checkpoint(src: Path, dest: Path) -> Path:
 def make_env(env_config: dict[str, Any]):
     """The RLlib env creator: :func:`swarm_env.parallel_env` of the options in ``env_config``,
     wrapped as an RLlib ``MultiAgentEnv``."""
+    import gymnasium as gym
     from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
     import swarm_env
 
-    return ParallelPettingZooEnv(swarm_env.parallel_env(**dict(env_config)))
+    env = ParallelPettingZooEnv(swarm_env.parallel_env(**dict(env_config)))
+    # RLlib's wrapper takes its agents and spaces from one reset; with drawn sizes
+    # (n_robots=(lo, hi)) the agents differ from reset to reset: declare every possible one
+    par = env.par_env
+    env.possible_agents = list(par.possible_agents)
+    env._agent_ids = set(par.possible_agents)
+    env.observation_space = gym.spaces.Dict({a: par.observation_space(a) for a in par.possible_agents})
+    env.action_space = gym.spaces.Dict({a: par.action_space(a) for a in par.possible_agents})
+    return env
 
 
 def shared_policy(agent_id: str, *args: Any, **kwargs: Any) -> str:

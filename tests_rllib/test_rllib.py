@@ -293,3 +293,20 @@ def test_compare_runs_the_checkpoint_on_the_same_seeded_swarms(run, tmp_path):
     # the two policies are not the same controller
     assert (data["policies"]["run"]["metrics"]["tracking_rmse_speed"]["values"]
             != data["policies"][REFERENCE]["metrics"]["tracking_rmse_speed"]["values"])
+
+
+def test_drawn_sizes_failures_and_a_leader_train_on_rllib(tmp_path):
+    """RLlib's PettingZoo wrapper takes its agents from one reset; ours declares every
+    possible agent, so a size drawn per reset, failures and a leader (not an agent) train."""
+    for flags in (["--n-robots", "3:6", "--failure-rate", "600"],
+                  ["--scenario", "leader", "--n-robots", "4"]):
+        out = tmp_path / flags[1].replace(":", "_")
+        rc = training.main(["--backend", "rllib", "--config", str(_tiny_config(tmp_path)), *flags,
+                            "--episode-seconds", "0.5", "--timesteps", "800", "--num-env-runners", "0",
+                            "--out", str(out)])
+        assert rc == 0, flags
+        meta = rb.read_meta(out / "checkpoint")
+        task = se.make_task(**meta["env_options"])
+        pol = rb.load_rllib_policy(out / "checkpoint")
+        res = evaluate(pol, task, [5, 6])
+        assert all(math.isfinite(v) for v in res.metrics["effort"])
