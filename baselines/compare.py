@@ -242,14 +242,7 @@ def _scene_trajectory(result: EvalResult, task, k: int = 0):
     if cls is None or not result.scene or task.scenario.kind == "lattice":
         return tr
     sc = task.scenario
-    leader_ref = None
-    if sc.has_leader:
-        from swarm_env.config import LEADER_PATHS
-        from swarm_env.controllers import path_point
-
-        kind = LEADER_PATHS.index(sc.leader_path)
-        leader_ref = np.array([path_point(float(t), kind, sc.leader_path_size, sc.leader_rate)[:2]
-                               for t in tr.t])
+    leader_ref = sim.leader_reference(task, tr.t)
     try:
         return cls(**{f.name: getattr(tr, f.name) for f in dataclasses.fields(sim.Trajectory)},
                    roles=result.scene[k]["roles"], geo=result.scene[k]["geo"], leader_ref=leader_ref,

@@ -226,15 +226,9 @@ def _act(mode, advance_, w, i, x_in, x, coef, act, P, I, scratch):
     Straight-line code on locals: the robot's state is read once and written once (every
     array may alias every other for the compiler, and branches that leave variables
     undefined on some paths cost numba more than the arithmetic)."""
-    if not advance_:  # a reset: nothing moves, nothing was applied
-        for col in range(STATE_DIM):
-            x[w, i, col] = x_in[w, i, col]
-        for col in range(SCRATCH_DIM):
-            if col != T_COUPLED:
-                scratch[i, col] = 0.0
-        return
     role = x_in[w, i, ROLE]
-    if role == ROLE_ABSENT:  # not in this episode: stays as it is, does nothing
+    # a reset (nothing moves, nothing was applied), or a robot absent from this episode
+    if not advance_ or role == ROLE_ABSENT:
         for col in range(STATE_DIM):
             x[w, i, col] = x_in[w, i, col]
         for col in range(SCRATCH_DIM):

@@ -465,6 +465,19 @@ class ScenarioTrajectory(Trajectory):
         return cls(**{f.name: getattr(base, f.name) for f in fields(Trajectory)}, **extra)
 
 
+def leader_reference(task: Any, t: np.ndarray) -> np.ndarray | None:
+    """The leader's scripted path point at the times ``t`` ``(T, 2)`` [m]
+    (:func:`swarm_env.controllers.path_point`), or ``None`` without a leader."""
+    sc = task.scenario
+    if not sc.has_leader:
+        return None
+    from .config import LEADER_PATHS
+    from .controllers import path_point
+
+    kind = LEADER_PATHS.index(sc.leader_path)
+    return np.array([path_point(float(u), kind, sc.leader_path_size, sc.leader_rate)[:2] for u in t])
+
+
 def simulate_task(
     task: TaskParams,
     seconds: float | None = None,
@@ -518,14 +531,7 @@ def simulate_task(
             progress(k, T)
     base = trajectories_from_record(rec, period, task.config)[0]
     sc = task.scenario
-    leader_ref = None
-    if sc.has_leader:
-        from .config import LEADER_PATHS
-        from .controllers import path_point
-
-        kind = LEADER_PATHS.index(sc.leader_path)
-        leader_ref = np.array([path_point(float(t), kind, sc.leader_path_size, sc.leader_rate)[:2]
-                               for t in base.t])
+    leader_ref = leader_reference(task, base.t)
     scenario = json.loads(json.dumps(dataclasses.asdict(sc)))
     return ScenarioTrajectory(**{f.name: getattr(base, f.name) for f in fields(Trajectory)}, roles=roles,
                               geo=state.geo[0].copy(), world=world, leader_ref=leader_ref, scenario=scenario)
