@@ -16,21 +16,24 @@ favourable way (the split is statically indeterminate).
 
 **Otherwise** the robot is a free rigid body (velocity of C in the world frame, yaw rate)
 plus two wheels, advanced by one semi-implicit step (:func:`slip_free`: the wheel damping
-``B`` implicit, the body force-free), after which impulses are solved by projected
-Gauss-Seidel (sequential impulses, as in Box2D and Chipmunk):
+``B`` implicit, the body force-free), after which impulses are solved:
 
-* per wheel, a 2 × 2 block (rolling and lateral slip of the contact patch) whose impulse
-  is confined to the friction disc of radius ``μ N h`` (:func:`wheel_block`, solved
-  exactly on the disc by :func:`disc_project`): a wheel that needs less sticks, one that
-  needs more slides with the full friction force opposing its slip;
+* per robot, the friction impulses of both wheels at once (:func:`wheels`): the forward
+  impulse of each wheel and the lateral one, each wheel's confined to its friction disc
+  of radius ``μ N h``, that leave the least kinetic energy. :func:`wheel_solve` finds this
+  minimiser exactly, by cases: both wheels stick, one sticks, or both slide with the full
+  friction force opposing their slip (Newton's method on three unknowns). For a robot
+  that touches nothing this is the whole solve;
 * per touching pair (:func:`pair_row`), and per robot and static disc or wall, a normal
   impulse ``λ ≥ 0`` along the line of centres, equal and opposite on the two bodies; it
   passes through A, so it turns a robot only through the offset of C. The target normal
   velocity is ``min(0, v_n − gap / h)``: a pair ends the step at most touching (the
   impulse is applied as if at the start of the step, so positions move by ``h Δv``), and
-  no target asks for separation, so the solve never adds kinetic energy (each block and
-  row step minimises the energy along its own coordinates inside a convex set that
-  contains the current impulse).
+  no target asks for separation. Robots in contact and their rows are swept by projected
+  Gauss-Seidel (sequential impulses, as in Box2D and Chipmunk) with the robots' wheel
+  blocks, so the solve never adds kinetic energy (each block and row step minimises the
+  energy along its own coordinates inside a convex set that contains the current
+  impulse).
 
 A push along the heading reaches the wheels through the rolling constraint, i.e. through
 the Jacobian of eq. (21); a sideways push must overcome the wheels' lateral grip before
@@ -53,9 +56,8 @@ from .dynamics import cos_sin_shifted, tanh
 
 __all__ = [
     "CONTACT_TOL", "CMAX", "SLIP_TOL", "SETTLED", "candidate_slots", "grip_forces", "grip_holds",
-    "grip_split", "disc_project",
-    "wheel_block", "wheel_pair", "slipping", "slip_free", "body_velocity", "finish", "pair_row", "pair_push",
-    "wall_row",
+    "wheel_matrix", "wheel_solve", "robot_slips", "wheels", "slip_speed", "slipping", "slip_free",
+    "body_velocity", "finish", "pair_row", "pair_push", "wall_row",
 ]
 
 #: Pairs whose centres are closer than ``D (1 + CONTACT_TOL)`` are reported in contact.
@@ -114,19 +116,37 @@ def grip_holds(f1, f2, g, grip):
 
 
 @jit
-def grip_split(f1, f2, g, grip):
-    """Shares ``(g1, g2)`` of the lateral force ``g`` in proportion to each wheel's spare grip."""
-    if grip == np.inf:
-        return 0.5 * g, 0.5 * g
-    c1 = math.sqrt(max(grip * grip - f1 * f1, 0.0))
-    c2 = math.sqrt(max(grip * grip - f2 * f2, 0.0))
-    if c1 + c2 <= 0.0:
-        return 0.5 * g, 0.5 * g
-    return g * c1 / (c1 + c2), g * c2 / (c1 + c2)
+def wheel_matrix(invm, invi, iwinv, dc, r, l):
+    """``M = J M⁻¹ Jᵀ`` of both wheels of a robot and its inverse ``Q``.
+
+    Coordinates: the slips ``(σ1, σ2, σt)`` (rolling slip of wheel 1 and 2, the lateral slip
+    of A, which both wheels share) and the impulses ``(a1, a2, b)`` (forward at wheel 1 and
+    2, the total lateral one). ``M = [[m11, m12, m13], [m12, m11, −m13], [m13, −m13, m33]]``
+    and ``Q`` has the same pattern. Returns ``(m11, m12, m13, m33, q11, q12, q13, q33)``.
+    """
+    il2 = l * l * invi
+    m11 = invm + il2 + r * r * iwinv
+    m12 = invm - il2
+    m13 = -l * dc * invi
+    m33 = invm + dc * dc * invi
+    # the sum of the rolling slips decouples: M (z1 + z2) = (m11 + m12) (z1 + z2)
+    # and their difference couples with the lateral slip through a 2 × 2 block
+    hs = 0.5 / (m11 + m12)
+    det = (m11 - m12) * m33 - 2.0 * m13 * m13
+    return m11, m12, m13, m33, hs + 0.5 * m33 / det, hs - 0.5 * m33 / det, -m13 / det, (m11 - m12) / det
 
 
 @jit
-def disc_project(k11, k12, k22, l1, l2, c):
+def _q_form(d1, d2, dt, q11, q12, q13, q33):
+    """``z = Q d`` and ``½ dᵀ Q d`` for the pattern of :func:`wheel_matrix`."""
+    z1 = q11 * d1 + q12 * d2 + q13 * dt
+    z2 = q12 * d1 + q11 * d2 - q13 * dt
+    zt = q13 * (d1 - d2) + q33 * dt
+    return z1, z2, zt, 0.5 * (d1 * z1 + d2 * z2 + dt * zt)
+
+
+@jit
+def _disc_project(k11, k12, k22, l1, l2, c):
     """The point of the disc ``|λ| ≤ c`` nearest to ``λ* = (l1, l2)`` in the metric ``K``.
 
     Minimises ``½ (λ − λ*)ᵀ K (λ − λ*)`` on the disc: ``λ = (K + νI)⁻¹ K λ*`` with the
@@ -163,33 +183,184 @@ def disc_project(k11, k12, k22, l1, l2, c):
 
 
 @jit
-def wheel_block(vx, vy, om, w, ce, se, side, invm, invi, dc, iwinv, r, l, lam_l, lam_t, cone):
-    """One Gauss-Seidel step of wheel ``side`` (−1 right wheel 1, +1 left wheel 2).
-
-    The slip of its contact patch, forward ``σ_l = v_C·ê − side·l·β̇ − r α̇`` and lateral
-    ``σ_t = v_C·n̂ − d_C β̇``, is driven to zero by an impulse ``(λ_l, λ_t)`` whose
-    accumulated value stays in the friction disc of radius ``cone = μ N h``. Velocities:
-    ``v_C`` (world) ``(vx, vy)``, yaw rate ``om``, wheel speed ``w``; heading ``(ce, se)``.
-    Returns ``(vx, vy, om, w, λ_l, λ_t, clamped)``.
-    """
-    sl = vx * ce + vy * se - side * l * om - r * w
-    st = -vx * se + vy * ce - dc * om
-    k11 = invm + l * l * invi + r * r * iwinv
-    k12 = side * l * dc * invi
-    k22 = invm + dc * dc * invi
+def _disc_block(xk, xt, a, b, k11, k12, k22, c):
+    """One projected Gauss-Seidel step of one wheel's impulse ``(a, b)`` given its slips
+    ``(xk, xt)`` after all impulses, with the wheel's block ``K = [[k11, k12], [k12, k22]]``
+    of ``J M⁻¹ Jᵀ``: the unconstrained step, projected onto the disc ``|λ| ≤ c`` in ``K``'s
+    metric. Returns ``(a, b, clamped)``."""
     inv = 1.0 / (k11 * k22 - k12 * k12)
-    nl = lam_l - (k22 * sl - k12 * st) * inv
-    nt = lam_t - (k11 * st - k12 * sl) * inv
-    clamped = False
-    if nl * nl + nt * nt > cone * cone:
-        nl, nt = disc_project(k11, k12, k22, nl, nt, cone)
-        clamped = True
-    dl, dt = nl - lam_l, nt - lam_t
-    vx += (dl * ce - dt * se) * invm
-    vy += (dl * se + dt * ce) * invm
-    om += (-side * l * dl - dc * dt) * invi
-    w += -r * dl * iwinv
-    return vx, vy, om, w, nl, nt, clamped
+    na = a - (k22 * xk - k12 * xt) * inv
+    nb = b - (k11 * xt - k12 * xk) * inv
+    if na * na + nb * nb > c * c:
+        na, nb = _disc_project(k11, k12, k22, na, nb, c)
+        return na, nb, True
+    return na, nb, False
+
+
+@jit
+def _wheels_gauss_seidel(s1, s2, st, m11, m12, m13, m33, c):
+    """The impulses of :func:`wheel_solve` by projected Gauss-Seidel over the two wheels'
+    discs to a relative change of 1e-14 (the fallback where Newton's method does not
+    converge: both wheels barely slide). Returns ``(a1, a2, b1, b2, slides1, slides2)``."""
+    a1 = b1 = a2 = b2 = 0.0
+    x1, x2, xt = s1, s2, st  # the slips after the impulses so far
+    k1 = k2 = False
+    for _ in range(5000):
+        na, nb, k1 = _disc_block(x1, xt, a1, b1, m11, m13, m33, c)
+        da, db = na - a1, nb - b1
+        x1, x2, xt = x1 + m11 * da + m13 * db, x2 + m12 * da - m13 * db, xt + m13 * da + m33 * db
+        a1, b1 = na, nb
+        change = max(abs(da), abs(db))
+        na, nb, k2 = _disc_block(x2, xt, a2, b2, m11, -m13, m33, c)
+        da, db = na - a2, nb - b2
+        x1, x2, xt = x1 + m12 * da + m13 * db, x2 + m11 * da - m13 * db, xt - m13 * da + m33 * db
+        a2, b2 = na, nb
+        change = max(change, abs(da), abs(db))
+        if change <= 1e-14 * c:
+            break
+    return a1, a2, b1, b2, k1, k2
+
+
+@jit
+def _both_slide(s1, s2, st, q11, q12, q13, q33, m_top, c):
+    """The impulses when both wheels slide: ``λ_k = −ρ_k (σ⁺_k, σ⁺_t)`` with the compliances
+    ``ρ_k = 1/μ_k`` (the multipliers of the discs) such that ``|λ_k| = c``, where the post
+    slips solve ``(Q + W) σ⁺ = Q σ``, ``W = diag(ρ1, ρ2, ρ1 + ρ2)``. Newton's method on the
+    secular equations ``1/|λ_k(μ)| − 1/c = 0`` (nearly linear in μ, as in trust-region
+    solvers), from ``μ_k = |σ_k|/c − m_top / 2`` (``m_top`` a bound on ``M``'s eigenvalues).
+    Returns ``(a1, a2, b1, b2, converged)`` [N·s]."""
+    y1, y2, yt, _ = _q_form(s1, s2, st, q11, q12, q13, q33)  # Q σ
+    k1, k2 = math.sqrt(s1 * s1 + st * st) / c, math.sqrt(s2 * s2 + st * st) / c
+    mu1, mu2 = max(k1 - 0.5 * m_top, 1e-3 * k1), max(k2 - 0.5 * m_top, 1e-3 * k2)
+    x1 = x2 = xt = r1 = r2 = 0.0
+    converged = False
+    for _ in range(40):
+        r1, r2 = 1.0 / mu1, 1.0 / mu2
+        h11, h22, h33 = q11 + r1, q11 + r2, q33 + r1 + r2
+        h12, h13, h23 = q12, q13, -q13
+        g11, g22, g33 = h22 * h33 - h23 * h23, h11 * h33 - h13 * h13, h11 * h22 - h12 * h12
+        g12, g13, g23 = h13 * h23 - h12 * h33, h12 * h23 - h13 * h22, h12 * h13 - h11 * h23
+        inv = 1.0 / (h11 * g11 + h12 * g12 + h13 * g13)
+        g11, g22, g33, g12, g13, g23 = g11 * inv, g22 * inv, g33 * inv, g12 * inv, g13 * inv, g23 * inv
+        x1 = g11 * y1 + g12 * y2 + g13 * yt
+        x2 = g12 * y1 + g22 * y2 + g23 * yt
+        xt = g13 * y1 + g23 * y2 + g33 * yt
+        n1, n2 = math.sqrt(x1 * x1 + xt * xt), math.sqrt(x2 * x2 + xt * xt)
+        l1, l2 = r1 * n1, r2 * n2  # |λ_k|
+        f1, f2 = 1.0 / l1 - 1.0 / c, 1.0 / l2 - 1.0 / c
+        if max(abs(f1), abs(f2)) * c <= 1e-13:
+            converged = True
+            break
+        # ∂σ⁺/∂ρ1 = −G (σ1⁺, 0, σt⁺), ∂σ⁺/∂ρ2 = −G (0, σ2⁺, σt⁺), G = (Q + W)⁻¹
+        u1, u2, ut = -(g11 * x1 + g13 * xt), -(g12 * x1 + g23 * xt), -(g13 * x1 + g33 * xt)
+        v1, v2, vt = -(g12 * x2 + g13 * xt), -(g22 * x2 + g23 * xt), -(g23 * x2 + g33 * xt)
+        # ∂|λ_k|/∂ρ_j, then ∂f_k/∂μ_j = ρ_j² ∂|λ_k|/∂ρ_j / |λ_k|²
+        d11 = n1 + r1 * (x1 * u1 + xt * ut) / n1
+        d12 = r1 * (x1 * v1 + xt * vt) / n1
+        d21 = r2 * (x2 * u2 + xt * ut) / n2
+        d22 = n2 + r2 * (x2 * v2 + xt * vt) / n2
+        j11, j12 = r1 * r1 * d11 / (l1 * l1), r2 * r2 * d12 / (l1 * l1)
+        j21, j22 = r1 * r1 * d21 / (l2 * l2), r2 * r2 * d22 / (l2 * l2)
+        det = j11 * j22 - j12 * j21
+        e1, e2 = -(j22 * f1 - j12 * f2) / det, -(j11 * f2 - j21 * f1) / det
+        mu1, mu2 = max(mu1 + e1, 0.1 * mu1), max(mu2 + e2, 0.1 * mu2)  # (kept positive)
+    s1, s2 = c / (r1 * math.sqrt(x1 * x1 + xt * xt)), c / (r2 * math.sqrt(x2 * x2 + xt * xt))
+    return -r1 * x1 * s1, -r2 * x2 * s2, -r1 * xt * s1, -r2 * xt * s2, converged
+
+
+@jit
+def wheel_solve(s1, s2, st, m11, m12, m13, m33, q11, q12, q13, q33, c):
+    """The friction impulses of both wheels of a robot, exactly (docs/model.md §5).
+
+    Minimises the kinetic energy after the impulse, ``½ zᵀ M z + σᵀ z`` over the wheel
+    impulses ``λ_k = (a_k, b_k)`` with ``|λ_k| ≤ c = μ N h`` and ``b = b1 + b2`` (both wheels
+    share the lateral slip ``σt``), given the slips ``σ`` without them and the matrices of
+    :func:`wheel_matrix`. The minimiser is unique and is the one point that meets the
+    conditions of Coulomb's law with maximal dissipation: a wheel inside its disc sticks
+    (its slip ends at zero), a wheel on it slides with its impulse opposing its slip
+    after the impulse, ``λ_k = −c σ⁺_k / |σ⁺_k|``. The cases are tried in turn, each only
+    where the bounds ``|z| ≤ c`` allow it: both stick (one 3 × 3 solve), one sticks and
+    the other slides forward only (a 2 × 2 solve; the shared lateral slip is then zero), both
+    slide (:func:`_both_slide`; where its Newton iteration does not converge, projected
+    Gauss-Seidel over the two discs, :func:`_wheels_gauss_seidel`).
+    Returns ``(a1, a2, b1, b2, slides1, slides2)`` [N·s].
+    """
+    if c <= 0.0:  # a frictionless floor
+        return 0.0, 0.0, 0.0, 0.0, s1 * s1 + st * st > 0.0, s2 * s2 + st * st > 0.0
+    # a wheel can stick only if its slip can be cancelled by impulses within the discs
+    can1 = abs(s1) <= c * (abs(m11) + abs(m12) + 2.0 * abs(m13))
+    can2 = abs(s2) <= c * (abs(m11) + abs(m12) + 2.0 * abs(m13))
+    if abs(st) <= c * (2.0 * abs(m13) + 2.0 * m33) and (can1 or can2):
+        if can1 and can2:  # both stick: σ⁺ = 0
+            a1 = -(q11 * s1 + q12 * s2 + q13 * st)
+            a2 = -(q12 * s1 + q11 * s2 - q13 * st)
+            b = -(q13 * (s1 - s2) + q33 * st)
+            r1, r2 = c * c - a1 * a1, c * c - a2 * a2
+            if r1 >= 0.0 and r2 >= 0.0:
+                r1, r2 = math.sqrt(r1), math.sqrt(r2)
+                if abs(b) <= r1 + r2:  # a split of b fits both discs: in proportion to their room
+                    f = 0.5 if r1 + r2 == 0.0 or r1 == np.inf or r2 == np.inf else r1 / (r1 + r2)
+                    return a1, a2, b * f, b * (1.0 - f), False, False
+        det = m11 * m33 - m13 * m13
+        if can2:  # wheel 2 sticks, wheel 1 slides forward: σ2⁺ = σt⁺ = 0, a1 = −c sgn σ1⁺
+            # (a2, b) = base + a1 dir, σ1⁺ = σ10 + S a1 with S > 0 (a Schur complement of M)
+            p2, pb = (-m33 * s2 - m13 * st) / det, (-m13 * s2 - m11 * st) / det
+            d2, db = (-m33 * m12 - m13 * m13) / det, (-m13 * m12 - m11 * m13) / det
+            s10 = s1 + m12 * p2 + m13 * pb
+            schur = m11 + m12 * d2 + m13 * db
+            if abs(s10) > schur * c:
+                a1 = -c if s10 > 0.0 else c
+                a2, b = p2 + a1 * d2, pb + a1 * db
+                if a2 * a2 + b * b <= c * c:
+                    return a1, a2, 0.0, b, True, False
+        if can1:  # wheel 1 sticks, wheel 2 slides forward
+            p1, pb = (-m33 * s1 + m13 * st) / det, (m13 * s1 - m11 * st) / det
+            d1, db = (-m33 * m12 - m13 * m13) / det, (m13 * m12 + m11 * m13) / det
+            s20 = s2 + m12 * p1 - m13 * pb
+            schur = m11 + m12 * d1 - m13 * db
+            if abs(s20) > schur * c:
+                a2 = -c if s20 > 0.0 else c
+                a1, b = p1 + a2 * d1, pb + a2 * db
+                if a1 * a1 + b * b <= c * c:
+                    return a1, a2, b, 0.0, False, True
+    a1, a2, b1, b2, converged = _both_slide(s1, s2, st, q11, q12, q13, q33,
+                                            m11 + abs(m12) + 2.0 * abs(m13) + m33, c)
+    if converged:
+        return a1, a2, b1, b2, True, True
+    return _wheels_gauss_seidel(s1, s2, st, m11, m12, m13, m33, c)
+
+
+@jit
+def robot_slips(vx, vy, om, w1, w2, ce, se, dc, r, l):
+    """Slips of a robot's wheels ``(σ1, σ2, σt)`` [m/s]: the rolling slip of each contact
+    patch, ``v_C·ê − side·l β̇ − r α̇_k`` (side −1 for the right wheel 1, +1 for the left
+    wheel 2), and the lateral slip of A, ``v_C·n̂ − d_C β̇``, that both share."""
+    fwd = vx * ce + vy * se
+    return fwd + l * om - r * w1, fwd - l * om - r * w2, -vx * se + vy * ce - dc * om
+
+
+@jit
+def wheels(vx, vy, om, w1, w2, ce, se, invm, invi, dc, iwinv, r, l, a1, a2, b, cone):
+    """One block step of both wheels of a robot: their impulse ``(a1, a2, b)`` (forward at
+    each wheel, total lateral [N·s]) solved exactly (:func:`wheel_solve`) given everything
+    else that acts on the robot, with ``cone = μ N h``. Velocities: ``v_C`` (world)
+    ``(vx, vy)``, yaw rate ``om``, wheel speeds; heading ``(ce, se)``.
+    Returns ``(vx, vy, om, α̇1, α̇2, a1, a2, b, slides1, slides2)``."""
+    m11, m12, m13, m33, q11, q12, q13, q33 = wheel_matrix(invm, invi, iwinv, dc, r, l)
+    s1, s2, st = robot_slips(vx, vy, om, w1, w2, ce, se, dc, r, l)
+    # the slips without this block's own impulse
+    s1 -= m11 * a1 + m12 * a2 + m13 * b
+    s2 -= m12 * a1 + m11 * a2 - m13 * b
+    st -= m13 * (a1 - a2) + m33 * b
+    n1, n2, nb1, nb2, k1, k2 = wheel_solve(s1, s2, st, m11, m12, m13, m33, q11, q12, q13, q33, cone)
+    d1, d2, db = n1 - a1, n2 - a2, nb1 + nb2 - b
+    fwd = d1 + d2
+    vx += (fwd * ce - db * se) * invm
+    vy += (fwd * se + db * ce) * invm
+    om += (l * (d1 - d2) - dc * db) * invi
+    w1 -= r * d1 * iwinv
+    w2 -= r * d2 * iwinv
+    return vx, vy, om, w1, w2, n1, n2, nb1 + nb2, k1, k2
 
 
 @jit
@@ -198,17 +369,6 @@ def slip_speed(vx, vy, om, w, ce, se, side, dc, r, l):
     sl = vx * ce + vy * se - side * l * om - r * w
     st = -vx * se + vy * ce - dc * om
     return math.sqrt(sl * sl + st * st)
-
-
-@jit
-def wheel_pair(vx, vy, om, w1, w2, ce, se, invm, invi, dc, iwinv, r, l, l1l, l1t, l2l, l2t, cone):
-    """One Gauss-Seidel sweep over both wheels of a robot (:func:`wheel_block`, right then
-    left). Returns ``(vx, vy, om, α̇1, α̇2, λ1l, λ1t, λ2l, λ2t, clamped1, clamped2)``."""
-    vx, vy, om, w1, l1l, l1t, k1 = wheel_block(vx, vy, om, w1, ce, se, -1.0, invm, invi, dc, iwinv, r, l,
-                                               l1l, l1t, cone)
-    vx, vy, om, w2, l2l, l2t, k2 = wheel_block(vx, vy, om, w2, ce, se, 1.0, invm, invi, dc, iwinv, r, l,
-                                               l2l, l2t, cone)
-    return vx, vy, om, w1, w2, l1l, l1t, l2l, l2t, k1, k2
 
 
 @jit

@@ -45,13 +45,12 @@ from .contact import (
     finish,
     grip_forces,
     grip_holds,
-    grip_split,
     pair_push,
     pair_row,
     slip_free,
     slipping,
     wall_row,
-    wheel_pair,
+    wheels,
 )
 from .controllers import (
     advance,
@@ -198,8 +197,8 @@ SCRATCH_DIM = 18
 
 # the coupled solve's per-robot rows (body) and per-pair rows (pairs), swarm_env.contact
 (B_VX, B_VY, B_OM, B_W1, B_W2, B_VX0, B_VY0, B_OM0, B_W10, B_W20, B_CE, B_SE, B_INVM, B_INVI, B_DC,
- B_IWINV, B_CONE, B_L1L, B_L1T, B_L2L, B_L2T, B_C1, B_C2) = range(23)
-BODY_DIM = 23
+ B_IWINV, B_CONE, B_A1, B_A2, B_LAT, B_C1, B_C2) = range(22)
+BODY_DIM = 22
 (PR_I, PR_J, PR_NX, PR_NY, PR_T, PR_K, PR_LAM) = range(7)
 PAIR_DIM = 7
 #: static bodies (geo rows): a disc (centre, radius) or a wall segment (two end points)
@@ -326,15 +325,8 @@ def _lone(w, i, x_in, x, coef, P, I, scratch, px, py, beta, q1, q2, w1, w2, u1, 
             px, py, beta, ce, se, q1, q2, vx, vy, om, w1, w2 = slip_free(
                 px, py, beta, cb, sb, q1, q2, w1, w2, uu, vv, om, u1, u2, b, f, iw, dc, eps_f, h)
             vx0, vy0, om0, w10, w20 = vx, vy, om, w1, w2
-            l1l = l1t = l2l = l2t = 0.0
-            k1 = k2 = False
-            for _it in range(I[I_ITERS]):
-                p1, p2, p3, p4 = l1l, l1t, l2l, l2t
-                vx, vy, om, w1, w2, l1l, l1t, l2l, l2t, k1, k2 = wheel_pair(
-                    vx, vy, om, w1, w2, ce, se, invm, invi, dc, iwinv, r, l, l1l, l1t, l2l, l2t, cone)
-                change = max(abs(l1l - p1), abs(l1t - p2), abs(l2l - p3), abs(l2t - p4))
-                if change <= SETTLED * max(abs(l1l), abs(l1t), abs(l2l), abs(l2t)):
-                    break
+            vx, vy, om, w1, w2, _a1, _a2, _b, k1, k2 = wheels(
+                vx, vy, om, w1, w2, ce, se, invm, invi, dc, iwinv, r, l, 0.0, 0.0, 0.0, cone)
             s1, s2, stuck = slipping(vx, vy, om, w1, w2, ce, se, dc, r, l, k1, k2)
             n_slip += (1.0 if s1 > SLIP_TOL else 0.0) + (1.0 if s2 > SLIP_TOL else 0.0)
             v_slip = max(v_slip, max(s1, s2))
@@ -382,7 +374,7 @@ def _free(w, i, x, coef, P, body, h, u1, u2):
                                                                                                        C_INV12]
     mass, md, iw, grip_lim = coef[w, i, C_MASS], coef[w, i, C_MD], coef[w, i, C_IW], coef[w, i, C_GRIP]
     dc = md / mass
-    l1l = l1t = l2l = l2t = 0.0
+    a1 = a2 = lat = 0.0
     gripped = False
     if x[w, i, GRIP] != 0.0:
         d1, d2 = wheel_drive(w1, w2, u1, u2, b, f, eps_f)
@@ -393,8 +385,7 @@ def _free(w, i, x, coef, P, body, h, u1, u2):
             cb, sb = math.cos(beta), math.sin(beta)
             px, py, beta, cb, sb, q1, q2, w1, w2 = rk4_step(px, py, beta, cb, sb, q1, q2, w1, w2, a11, a12,
                                                             u1, u2, a4, b, f, i11, i12, r, l, eps_f, h)
-            g1, g2 = grip_split(f1, f2, g, grip_lim)
-            l1l, l1t, l2l, l2t = f1 * h, g1 * h, f2 * h, g2 * h
+            a1, a2, lat = f1 * h, f2 * h, g * h
             om = r / (2.0 * l) * (w1 - w2)
             vx, vy = body_velocity(0.5 * r * (w1 + w2), 0.0, om, cb, sb, dc)
             ce, se = cb, sb
@@ -409,7 +400,7 @@ def _free(w, i, x, coef, P, body, h, u1, u2):
     body[i, B_INVM], body[i, B_INVI], body[i, B_DC] = 1.0 / mass, 1.0 / coef[w, i, C_IC], dc
     body[i, B_IWINV] = 1.0 / (iw + h * b)
     body[i, B_CONE] = grip_lim * h
-    body[i, B_L1L], body[i, B_L1T], body[i, B_L2L], body[i, B_L2T] = l1l, l1t, l2l, l2t
+    body[i, B_A1], body[i, B_A2], body[i, B_LAT] = a1, a2, lat
 
 
 @jit
@@ -433,24 +424,29 @@ def _va_n(body, i, nx, ny):
 
 
 @jit
-def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
+def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs, members):
     """The robots of world ``w`` with contact candidates, substep by substep, serially:
     free steps (:func:`_free`), the impulse solve (wheel blocks and contact rows,
     ``I_ITERS`` sweeps), the pose update, the position pass (``I_PITERS`` sweeps) and the
-    contact metrics of each substep (swarm_env.contact)."""
+    contact metrics of each substep (swarm_env.contact). ``members`` is room for their
+    indices (a large world has few of them)."""
     n = x.shape[1]
     h, r, l, radius, slop = P[P_DT], P[P_R], P[P_L], P[P_RADIUS], P[P_SLOP]
     touch = 2.0 * radius * CONTACT_TOL
     n_pairs = 0
+    n_mem = 0
     for i in range(n):
+        if scratch[i, T_COUPLED] != 0.0:
+            members[n_mem] = i
+            n_mem += 1
         for c in range(nbr[w, i, 0]):
             pairs[n_pairs, PR_I] = i
             pairs[n_pairs, PR_J] = nbr[w, i, 1 + c]
             n_pairs += 1
     for _s in range(I[I_SUBSTEPS]):
-        for i in range(n):
-            if scratch[i, T_COUPLED] != 0.0:
-                _free(w, i, x, coef, P, body, h, scratch[i, T_U1], scratch[i, T_U2])
+        for m in range(n_mem):
+            i = members[m]
+            _free(w, i, x, coef, P, body, h, scratch[i, T_U1], scratch[i, T_U2])
         # contact rows at the positions after the free steps
         for p in range(n_pairs):
             i, j = int(pairs[p, PR_I]), int(pairs[p, PR_J])
@@ -469,20 +465,19 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
         for _it in range(I[I_ITERS]):
             change = 0.0  # the largest impulse change of the sweep, and the largest impulse [N·s]
             largest = 0.0
-            for i in range(n):
-                if scratch[i, T_COUPLED] == 0.0:
-                    continue
-                p1, p2, p3, p4 = body[i, B_L1L], body[i, B_L1T], body[i, B_L2L], body[i, B_L2T]
-                vx, vy, om, w1, w2, l1l, l1t, l2l, l2t, k1, k2 = wheel_pair(
+            for m in range(n_mem):
+                i = members[m]
+                p1, p2, p3 = body[i, B_A1], body[i, B_A2], body[i, B_LAT]
+                vx, vy, om, w1, w2, a1, a2, lat, k1, k2 = wheels(
                     body[i, B_VX], body[i, B_VY], body[i, B_OM], body[i, B_W1], body[i, B_W2], body[i, B_CE],
                     body[i, B_SE], body[i, B_INVM], body[i, B_INVI], body[i, B_DC], body[i, B_IWINV], r, l,
-                    body[i, B_L1L], body[i, B_L1T], body[i, B_L2L], body[i, B_L2T], body[i, B_CONE])
+                    p1, p2, p3, body[i, B_CONE])
                 body[i, B_VX], body[i, B_VY], body[i, B_OM], body[i, B_W1], body[i, B_W2] = vx, vy, om, w1, w2
-                body[i, B_L1L], body[i, B_L1T], body[i, B_L2L], body[i, B_L2T] = l1l, l1t, l2l, l2t
+                body[i, B_A1], body[i, B_A2], body[i, B_LAT] = a1, a2, lat
                 body[i, B_C1] = 1.0 if k1 else 0.0
                 body[i, B_C2] = 1.0 if k2 else 0.0
-                change = max(change, abs(l1l - p1), abs(l1t - p2), abs(l2l - p3), abs(l2t - p4))
-                largest = max(largest, abs(l1l), abs(l1t), abs(l2l), abs(l2t))
+                change = max(change, abs(a1 - p1), abs(a2 - p2), abs(lat - p3))
+                largest = max(largest, abs(a1), abs(a2), abs(lat))
             for p in range(n_pairs):
                 i, j = int(pairs[p, PR_I]), int(pairs[p, PR_J])
                 nx, ny = pairs[p, PR_NX], pairs[p, PR_NY]
@@ -510,9 +505,8 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs):
             if change <= SETTLED * largest:
                 break
         # the pose moves by h Δv; back to the robot-frame state
-        for i in range(n):
-            if scratch[i, T_COUPLED] == 0.0:
-                continue
+        for m in range(n_mem):
+            i = members[m]
             vx, vy, om, w1, w2 = body[i, B_VX], body[i, B_VY], body[i, B_OM], body[i, B_W1], body[i, B_W2]
             ce, se, dc = body[i, B_CE], body[i, B_SE], body[i, B_DC]
             s1, s2, stuck = slipping(vx, vy, om, w1, w2, ce, se, dc, r, l, body[i, B_C1] != 0.0,
@@ -1009,13 +1003,13 @@ def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, 
            x_out, acc_out, obs, core, rinfo, world, nbr_out, ws):
     """Phases A-D for world ``w``, serially; ``ws`` is one world's work space
     (:func:`_workspace`, reused from world to world)."""
-    scratch, sensed, near, dist, cand, body, pairs, obst = ws
+    scratch, sensed, near, dist, cand, body, pairs, obst, members = ws
     n = x_in.shape[1]
     coupled = _mark(w, advance_, nbr_in, I, scratch)
     for i in range(n):
         _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
     if coupled:
-        _coupled(w, x_out, coef, nbr_in, geo, P, I, scratch, body, pairs)
+        _coupled(w, x_out, coef, nbr_in, geo, P, I, scratch, body, pairs, members)
     use_grid = I[I_GRID] != 0
     geom, start, items, cpos = _candidates(x_out, w, use_grid, P, dist)
     step = int(acc_in[w, A_STEPS]) + (1 if advance_ else 0)
@@ -1036,11 +1030,12 @@ def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, 
 def _workspace(n, k, use_grid, slots, k_obs):
     """One world's work space: scratch, sensed rows, K nearest, all-pairs distances, the
     candidates of one robot, the coupled solve's body and pair rows (``slots`` contact
-    candidates per robot), and the ``k_obs`` nearest obstacle surfaces of each robot."""
+    candidates per robot), the ``k_obs`` nearest obstacle surfaces of each robot, and the
+    indices of the coupled robots."""
     m = 1 if use_grid else n
     return (np.zeros((n, SCRATCH_DIM)), np.empty((n, SENSED_DIM)), np.empty((n, max(k, 1), 4)),
             np.empty((m, m)), np.empty((n, 4)), np.empty((n, BODY_DIM)), np.empty((n * slots, PAIR_DIM)),
-            np.zeros((n, max(k_obs, 1), 3)))
+            np.zeros((n, max(k_obs, 1), 3)), np.empty(n, np.int64))
 
 
 @jit
@@ -1077,14 +1072,14 @@ def run_robots(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I,
     noisy = I[I_NOISY] != 0
     sp = P[P_SENSING]
     ws = _workspace(n, I[I_K], use_grid, nbr_in.shape[2] - 1, I[I_KO])
-    scratch, sensed, near, dist, cand0, body, pairs, obst = ws
+    scratch, sensed, near, dist, cand0, body, pairs, obst, members = ws
     cand = np.empty((n_chunks, n, 4))
     for w in range(x_in.shape[0]):
         coupled = _mark(w, advance_, nbr_in, I, scratch)
         for i in prange(n):
             _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
         if coupled:
-            _coupled(w, x_out, coef, nbr_in, geo, P, I, scratch, body, pairs)
+            _coupled(w, x_out, coef, nbr_in, geo, P, I, scratch, body, pairs, members)
         geom, start, items, cpos = _candidates(x_out, w, use_grid, P, dist)
         step = int(acc_in[w, A_STEPS]) + (1 if advance_ else 0)
         n_present = _present(x_in, w) if I[I_NAV] == NAV_LEADER else n

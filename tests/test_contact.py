@@ -7,7 +7,7 @@ import pytest
 import swarm_env as se
 from swarm_env import engine
 from swarm_env import kernel as K
-from swarm_env.contact import disc_project, grip_forces, wheel_block
+from swarm_env.contact import grip_forces, wheel_matrix, wheel_solve, wheels
 from swarm_env.dynamics import (
     BETA,
     C_IC,
@@ -188,39 +188,86 @@ def test_a_robot_that_turns_too_fast_skids():
             assert abs(states[-1].x[0, 0, OM]) > 5.0
 
 
-def test_disc_projection_is_the_nearest_point_of_the_friction_disc():
-    """The sliding wheel's impulse minimises ½ (λ − λ*)ᵀ K (λ − λ*) on the disc: no point of
-    the disc's boundary does better (checked on 720 of them)."""
+def _wheel_problem(h=0.005):
+    """The robot's wheel matrices (:func:`wheel_matrix`) at the default parameters."""
+    coef = se.make_task().config.coefficients()
+    ic = float(coef.I_A - coef.md**2 / coef.mass)
+    iwinv = 1.0 / float(coef.i_wheel + h * coef.b)
+    return wheel_matrix(1.0 / float(coef.mass), 1.0 / ic, iwinv, ROBOT.d_c, ROBOT.r, ROBOT.l)
+
+
+def _random_slips(rng, n):
+    """Slips ``(σ1, σ2, σt)`` from gentle to violent, some with no lateral slip."""
+    sig = rng.normal(size=(n, 3)) * rng.choice([1e-3, 0.01, 0.02, 0.03, 0.05, 0.1, 1.0], size=(n, 1))
+    sig[rng.random(n) < 0.2, 2] = 0.0
+    return sig
+
+
+def test_both_wheels_friction_meets_coulombs_law_with_maximal_dissipation():
+    """The exact solve of a robot's two wheels: every impulse lies in its friction disc; a
+    wheel inside its disc ends with zero slip, one on it with its impulse exactly opposing
+    its slip after the impulse (the KKT conditions, which for this strictly convex problem
+    single out the minimiser); over 6,000 problems all four cases (stick, one slides, both
+    slide) occur."""
+    m = _wheel_problem()
+    mm = np.array([[m[0], m[1], m[2]], [m[1], m[0], -m[2]], [m[2], -m[2], m[3]]])
     rng = np.random.default_rng(0)
-    for _ in range(20):
-        a = rng.normal(size=(2, 2))
-        k = a @ a.T + 0.1 * np.eye(2)
-        star = rng.normal(scale=3.0, size=2)
-        c = 1.0
-        got = np.array(disc_project(k[0, 0], k[0, 1], k[1, 1], star[0], star[1], c))
-        ang = np.linspace(0, 2 * np.pi, 720, endpoint=False)
-        ring = c * np.stack([np.cos(ang), np.sin(ang)], -1)
+    seen = set()
+    for sig in _random_slips(rng, 6000):
+        c = 0.0155 * rng.choice([0.1, 1.0, 10.0])
+        a1, a2, b1, b2, k1, k2 = wheel_solve(*sig, *m, c)
+        post = sig + mm @ np.array([a1, a2, b1 + b2])
+        scale = np.abs(sig).max() + 3 * c
+        for a, b, slip, slides in ((a1, b1, post[0], k1), (a2, b2, post[1], k2)):
+            assert np.hypot(a, b) <= c * (1 + 1e-12)
+            if slides:
+                n = np.hypot(slip, post[2])
+                assert np.hypot(a, b) == pytest.approx(c, rel=1e-12)
+                assert np.hypot(a + c * slip / n, b + c * post[2] / n) <= 1e-9 * c
+            else:
+                assert abs(slip) <= 1e-12 * scale and abs(post[2]) <= 1e-12 * scale
+        seen.add((k1, k2))
+    assert seen == {(False, False), (True, False), (False, True), (True, True)}
 
-        def cost(p, star=star, k=k):
-            d = p - star
-            return 0.5 * np.einsum("...i,ij,...j->...", d, k, d)
 
-        assert np.linalg.norm(got) <= c * (1 + 1e-12)
-        assert cost(got) <= cost(ring).min() + 1e-9
+def test_both_wheels_friction_agrees_with_the_oracles_independent_solve():
+    """The kernel's case analysis and Newton on the multipliers against the oracle's KKT
+    solve in the four impulses (numpy least squares, scipy's fsolve): the same impulses to
+    1e-12 of the disc, the same wheels sliding."""
+    from oracle.contact import _friction
+
+    m11, m12, m13, m33 = _wheel_problem()[:4]
+    a4 = np.array([[m11, m13, m12, m13], [m13, m33, -m13, m33],
+                   [m12, -m13, m11, -m13], [m13, m33, -m13, m33]])
+    rng = np.random.default_rng(1)
+    for sig in _random_slips(rng, 1500):
+        c = 0.0155 * rng.choice([0.1, 1.0, 10.0])
+        a1, a2, b1, b2, k1, k2 = wheel_solve(*sig, *_wheel_problem(), c)
+        lam, slides = _friction(a4, np.array([sig[0], sig[2], sig[1], sig[2]]), c)
+        assert [k1, k2] == slides
+        assert np.abs([a1 - lam[0], a2 - lam[2], b1 + b2 - lam[1] - lam[3]]).max() <= 1e-12 * c
 
 
-def test_a_sticking_wheel_block_zeroes_the_slip_and_a_sliding_one_opposes_it():
-    """One wheel block: within the disc the patch stops slipping; beyond it the friction is
-    the full μ N h and dissipates energy."""
+def test_a_sticking_robot_stops_slipping_and_a_sliding_one_is_braked_by_full_friction():
+    """One block step of both wheels: with unlimited grip the contact patches stop slipping;
+    on a slippery floor both slide, each with the full μ N h, and the kinetic energy drops."""
     m, ic, dc, iw, r, l = ROBOT.m, 0.0032, ROBOT.d_c, 9.4e-4, ROBOT.r, ROBOT.l
-    args = (1.0, 0.0, 1.0 / m, 1.0 / ic, dc, 1.0 / iw, r, l, 0.0, 0.0)
-    vx, vy, om, w, ll, lt, clamped = wheel_block(0.3, 0.05, 0.2, 5.0, *args[:2], -1.0, *args[2:], np.inf)
-    assert not clamped
-    assert vx + l * om - r * w == pytest.approx(0.0, abs=1e-12)  # rolling slip (ce = 1, se = 0)
+    args = (1.0, 0.0, 1.0 / m, 1.0 / ic, dc, 1.0 / iw, r, l, 0.0, 0.0, 0.0)
+
+    def energy(vx, vy, om, w1, w2):
+        return 0.5 * m * (vx**2 + vy**2) + 0.5 * ic * om**2 + 0.5 * iw * (w1**2 + w2**2)
+
+    start = (0.3, 0.05, 0.2, 5.0, -3.0)
+    vx, vy, om, w1, w2, a1, a2, b, k1, k2 = wheels(*start, *args, np.inf)
+    assert not (k1 or k2)
+    assert vx + l * om - r * w1 == pytest.approx(0.0, abs=1e-12)  # rolling slips (ce = 1, se = 0)
+    assert vx - l * om - r * w2 == pytest.approx(0.0, abs=1e-12)
     assert vy - dc * om == pytest.approx(0.0, abs=1e-12)  # lateral slip
     cone = 1e-3
-    vx, vy, om, w, ll, lt, clamped = wheel_block(0.3, 0.05, 0.2, 5.0, *args[:2], -1.0, *args[2:], cone)
-    assert clamped and np.hypot(ll, lt) == pytest.approx(cone, rel=1e-12)
+    vx, vy, om, w1, w2, a1, a2, b, k1, k2 = wheels(*start, *args, cone)
+    assert k1 and k2
+    assert energy(vx, vy, om, w1, w2) < energy(*start)
+    assert abs(a1) <= cone and abs(a2) <= cone and abs(b) <= 2 * cone
 
 
 def test_the_grip_check_balances_the_wheels_of_eq_26():

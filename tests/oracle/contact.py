@@ -3,10 +3,12 @@ of one world at the torque level, in Python and numpy.
 
 It is written from the model, not from the kernel: each robot is a generalised velocity
 ``ν = (v_Cx, v_Cy, β̇, α̇1, α̇2)`` with the diagonal inverse mass
-``diag(1/m, 1/m, 1/I_C, 1/(I_w' + hB), 1/(I_w' + hB))``; each wheel is a 2 × 5 Jacobian block
-and each contact a row, solved with ``K = J M⁻¹ Jᵀ`` by projected Gauss-Seidel in the
-order the model states (wheels of every robot in index order, then the pairs in index
-order), with the friction disc solved by bisection. The grip check and the gripping step
+``diag(1/m, 1/m, 1/I_C, 1/(I_w' + hB), 1/(I_w' + hB))``; the two wheels of a robot are a 4 × 5
+Jacobian whose friction impulses are solved exactly from the KKT conditions of Coulomb's
+law (numpy least squares and scipy's ``fsolve``, not the kernel's case analysis in three
+unknowns and Newton on the multipliers), and each contact is a row, swept with
+``K = J M⁻¹ Jᵀ`` by projected Gauss-Seidel in the order the model states (the wheels of
+every robot in index order, then the pairs in index order). The grip check and the gripping step
 use eq. (26) from :mod:`oracle.dynamics`; candidates come from a k-d tree (no N × N
 array). The kernel must agree with it to rounding.
 """
@@ -16,6 +18,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.optimize import fsolve
 from scipy.spatial import cKDTree
 
 from oracle.dynamics import rk4, wheel_acceleration
@@ -23,31 +26,49 @@ from swarm_env.contact import SETTLED, SLIP_TOL
 from swarm_env.dynamics import BETA, GRIP, OM, Q1, Q2, W1, W2, U, V, X, Y
 
 
-def _disc(K, star, c):
-    """argmin over |λ| ≤ c of ½ (λ − λ*)ᵀ K (λ − λ*): on the boundary, λ = (K + νI)⁻¹ K λ*
-    with ν found by bisection on |λ(ν)| = c in K's eigenbasis."""
-    if c <= 0.0:
-        return np.zeros(2)
-    if np.linalg.norm(star) <= c:
-        return star
-    e, Q = np.linalg.eigh(K)
-    b = Q.T @ (K @ star)
-    b0, b1, e0, e1 = float(b[0]), float(b[1]), float(e[0]), float(e[1])
+def _friction(A, sigma, c):
+    """The wheel impulses ``λ = (a1, b1, a2, b2)`` of one robot: the minimiser of
+    ``½ λᵀ A λ + σᵀ λ`` over both friction discs ``|λ_k| ≤ c``, found as the one point that
+    meets the KKT conditions of Coulomb friction with maximal dissipation (a wheel inside
+    its disc has zero slip after the impulse; a wheel on it has its impulse opposing that
+    slip): tried case by case, with numpy's least squares and scipy's ``fsolve``.
+    ``A = J M⁻¹ Jᵀ`` is singular (both wheels share the lateral slip)."""
+    blocks = (np.array([0, 1]), np.array([2, 3]))
+    tol = 1e-10 * max(np.abs(sigma).max(), 1e-300)
+    lam0 = np.linalg.lstsq(A, -sigma, rcond=None)[0]  # both stick: the slips all vanish
+    if not np.isfinite(c):
+        return lam0, [False, False]
+    # the solutions form a line λ0 + t (0, 1, 0, −1) (the split of the lateral impulse)
+    r1, r2 = c * c - lam0[0] ** 2, c * c - lam0[2] ** 2
+    if r1 >= 0 and r2 >= 0:
+        lo = max(-lam0[1] - math.sqrt(r1), lam0[3] - math.sqrt(r2))
+        hi = min(-lam0[1] + math.sqrt(r1), lam0[3] + math.sqrt(r2))
+        if lo <= hi:
+            t = 0.5 * (lo + hi)
+            return lam0 + t * np.array([0.0, 1.0, 0.0, -1.0]), [False, False]
+    for j, k in ((0, 1), (1, 0)):  # wheel j sticks, wheel k slides (the lateral slip is then 0)
+        bj, bk = blocks[j], blocks[k]
+        for sign in (1.0, -1.0):
+            lam = np.zeros(4)
+            lam[bk] = -c * sign, 0.0
+            lam[bj] = np.linalg.solve(A[np.ix_(bj, bj)], -(sigma[bj] + A[np.ix_(bj, bk)] @ lam[bk]))
+            post = sigma + A @ lam
+            if post[bk[0]] * sign > tol and np.linalg.norm(lam[bj]) <= c * (1 + 1e-12):
+                slides = [False, False]
+                slides[k] = True
+                return lam, slides
 
-    def norm(nu):
-        return math.hypot(b0 / (e0 + nu), b1 / (e1 + nu))
+    def kkt(lam):
+        post = sigma + A @ lam
+        out = np.empty(4)
+        for b in blocks:
+            out[b] = lam[b] + c * post[b] / np.linalg.norm(post[b])
+        return out
 
-    lo, hi = 0.0, 1.0
-    while norm(hi) > c:
-        hi *= 2.0
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if norm(mid) > c:
-            lo = mid
-        else:
-            hi = mid
-    lam = Q @ np.array([b0 / (e0 + hi), b1 / (e1 + hi)])
-    return lam * min(1.0, c / np.linalg.norm(lam))
+    start = np.concatenate([-c * sigma[b] / np.linalg.norm(sigma[b]) for b in blocks])
+    lam = fsolve(kkt, start, xtol=1e-15, full_output=True)[0]
+    assert np.abs(kkt(lam)).max() <= 1e-11 * c, "oracle: no KKT point found"
+    return lam, [True, True]
 
 
 class _Robot:
@@ -193,21 +214,19 @@ def _solve(robots, ids, pairs, st, h, ph, D):
         rows.append([i, j, Ji, Jj, min(0.0, vn - gap / h), k, 0.0])
     for _ in range(ph.contact_iterations):
         change = largest = 0.0
-        for i in ids:
+        for i in ids:  # both wheels of a robot at once, exactly
             rb = robots[i]
             ce, se = head[i]
-            for k in range(2):
-                J = rb.wheel_jacobian(k, ce, se)
-                K = J @ (rb.minv[:, None] * J.T)
-                old = lam[i][2 * k:2 * k + 2].copy()
-                star = old - np.linalg.solve(K, J @ nu[i])
-                cone = rb.grip * h
-                new = _disc(K, star, cone) if star @ star > cone * cone else star
-                clamped[i][k] = bool(star @ star > cone * cone)
-                nu[i] += rb.minv * (J.T @ (new - old))
-                lam[i][2 * k:2 * k + 2] = new
-                change = max(change, np.abs(new - old).max())
-                largest = max(largest, np.abs(new).max())
+            J = np.vstack([rb.wheel_jacobian(0, ce, se), rb.wheel_jacobian(1, ce, se)])
+            A = J @ (rb.minv[:, None] * J.T)
+            old = lam[i].copy()
+            new, clamped[i] = _friction(A, J @ nu[i] - A @ old, rb.grip * h)
+            nu[i] += rb.minv * (J.T @ (new - old))
+            lam[i] = new
+            # (the change is measured on the forward impulses and the total lateral one)
+            z_new, z_old = new[[0, 2]].tolist() + [new[1] + new[3]], old[[0, 2]].tolist() + [old[1] + old[3]]
+            change = max(change, np.abs(np.subtract(z_new, z_old)).max())
+            largest = max(largest, np.abs(z_new).max())
         for row in rows:
             i, j, Ji, Jj, t, k, lm = row
             vn = Ji @ nu[i] + Jj @ nu[j]
