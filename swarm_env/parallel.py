@@ -127,10 +127,16 @@ class SwarmParallelEnv(ParallelEnv):
         #: the keys of every agent's info dict, the same at reset and at every step: the
         #: robot's own quantities, then the swarm's running metrics prefixed ``swarm_``
         self.info_keys: tuple[str, ...] = info_keys(self.world.info_keys)
-        # a robot's own part of its info dict as one dict display (twice as fast as
-        # dict(zip(...)) on this hot path); the swarm's part is added by one update
-        body = ", ".join(f"{k!r}: row[{c}]" for c, k in enumerate(self.world.info_keys))
-        self._robot_info = eval(f"lambda row: {{{body}}}", {})  # noqa: S307
+        # the hot path builds each agent's dict as a copy of one dict that already holds the
+        # swarm's part (a copy of a dict is one C-level clone), then stores the robot's own
+        # values under constant keys: about half the time of a dict display and an update
+        stores = "".join(f"        d[{k!r}] = row[{c}]\n" for c, k in enumerate(self.world.info_keys))
+        code = (f"def fill(base, rows):\n    out = []\n    for row in rows:\n        d = base.copy()\n"
+                f"{stores}        out.append(d)\n    return out\n")
+        namespace: dict[str, Any] = {}
+        exec(compile(code, "<swarm_env infos>", "exec"), namespace)  # noqa: S102
+        self._fill_infos = namespace["fill"]
+        self._robot_keys = tuple(self.world.info_keys)
         self._swarm_keys = self.info_keys[len(self.world.info_keys):]
         self.layout = self.world.layout
         n = self.task.config.n
@@ -303,16 +309,14 @@ class SwarmParallelEnv(ParallelEnv):
         for c, v in enumerate(world):
             if not math.isfinite(v):
                 world[c] = UNDEFINED
-        swarm = dict(zip(self._swarm_keys, world, strict=True))
-        # one tolist() for all robots and quantities, then one dict display and update per robot
-        make = self._robot_info
-        infos = {}
-        rows = w.out.robot[0, :, :w.info_width].tolist()
-        for a in self.agents:
-            d = make(rows[self._index[a]])
-            d.update(swarm)
-            infos[a] = d
-        return infos
+        base = dict.fromkeys(self._robot_keys)  # (the robot's keys first, then the swarm's)
+        base.update(zip(self._swarm_keys, world, strict=True))
+        # one tolist() for all robots and quantities, then one copy and 19 stores per agent
+        robot = w.out.robot[0, :, :w.info_width]
+        if self._all:
+            return dict(zip(self.agents, self._fill_infos(base, robot[self._rows[0]:].tolist()), strict=True))
+        rows = robot[[self._index[a] for a in self.agents]].tolist()
+        return dict(zip(self.agents, self._fill_infos(base, rows), strict=True))
 
     def _get_renderer(self):
         if self._renderer is None:
