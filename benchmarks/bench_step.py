@@ -38,6 +38,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numba
@@ -88,7 +90,49 @@ def radius_for(n_robots: int) -> float:
     return 1.5 if n_robots == 21 else float(np.sqrt(n_robots / np.pi))
 
 
-def bench_core(n_robots: int, n_worlds: int, seconds: float) -> dict:
+@dataclass
+class Case:
+    """One thing to time: ``step(i)`` advances ``n_worlds`` worlds of ``n_robots`` by one
+    period; ``enter()`` (if any) runs before each timed stretch and returns a function
+    that undoes it (torch's thread count for VMAS)."""
+
+    name: str
+    n_robots: int
+    n_worlds: int
+    step: Callable[[], None]
+    enter: Callable[[], Callable[[], None]] | None = None
+    rates: list[float] = field(default_factory=list)  # agent-steps/s of each timed stretch
+
+    def time(self, seconds: float) -> float:
+        undo = self.enter() if self.enter else None
+        try:
+            n, dt = _timed(self.step, seconds)
+        finally:
+            if undo:
+                undo()
+        rate = self.n_robots * self.n_worlds * n / dt
+        self.rates.append(rate)
+        return rate
+
+    def row(self) -> dict:
+        rate = float(np.median(self.rates))
+        return {"name": self.name, "n_robots": self.n_robots, "n_worlds": self.n_worlds,
+                "agent_steps_per_s": rate, "ms_per_step": 1e3 * self.n_robots * self.n_worlds / rate,
+                "rounds": [float(r) for r in self.rates]}
+
+
+def interleaved(cases: list[Case], seconds: float, rounds: int) -> None:
+    """Time ``cases`` in ``rounds`` rounds of ``seconds / rounds`` each, one case after the
+    other within a round, so that the machine's drift (a shared VM: ±25 % over minutes)
+    affects the cases of a round alike; each case's row is the median of its rounds."""
+    for case in cases:
+        case.step()  # warm-up
+    for _ in range(rounds):
+        for case in cases:
+            case.time(seconds / rounds)
+
+
+def core_case(n_robots: int, n_worlds: int) -> Case:
     task = se.make_task(n_robots=n_robots, init_radius=radius_for(n_robots), max_cycles=10**9)
     world = BatchedSwarm(task, n_worlds)
     from gymnasium.utils import seeding
@@ -101,8 +145,7 @@ def bench_core(n_robots: int, n_worlds: int, seconds: float) -> dict:
         a = pol.act(state["obs"])
         state["obs"] = world.step(a, info=False).obs
 
-    n, dt = _timed(step, seconds)
-    return _row("swarm_env core (reference controller)", n_robots, n_worlds, n, dt)
+    return Case("swarm_env core (reference controller)", n_robots, n_worlds, step)
 
 
 #: the three ways the env rows are driven: random voltages (every wheel slips, the worst
@@ -115,7 +158,7 @@ DRIVES = {
 }
 
 
-def bench_parallel_env(seconds: float, n_robots: int = 21, drive: str = "random actions") -> dict:
+def parallel_env_case(drive: str = "random actions", n_robots: int = 21) -> Case:
     options, reference = DRIVES[drive]
     env = se.parallel_env(n_robots=n_robots, max_cycles=10**9, **options)
     obs, _ = env.reset(seed=0)
@@ -129,12 +172,10 @@ def bench_parallel_env(seconds: float, n_robots: int = 21, drive: str = "random 
         k["obs"] = env.step(a)[0]
         k["i"] += 1
 
-    n, dt = _timed(step, seconds)
-    return _row(f"swarm_env ParallelEnv ({drive}, infos)", n_robots, 1, n, dt)
+    return Case(f"swarm_env ParallelEnv ({drive}, infos)", n_robots, 1, step)
 
 
-def bench_vec_env(seconds: float, n_worlds: int = 1024, n_robots: int = 21,
-                  drive: str = "random actions") -> dict | None:
+def vec_env_case(drive: str = "random actions", n_worlds: int = 1024, n_robots: int = 21) -> Case | None:
     try:
         from swarm_env.vec_env import SwarmVecEnv
     except ImportError:
@@ -153,8 +194,36 @@ def bench_vec_env(seconds: float, n_worlds: int = 1024, n_robots: int = 21,
         k["obs"] = venv.step(a)[0]
         k["i"] += 1
 
-    n, dt = _timed(step, seconds)
-    return _row(f"swarm_env SwarmVecEnv ({drive})", n_robots, n_worlds, n, dt)
+    return Case(f"swarm_env SwarmVecEnv ({drive})", n_robots, n_worlds, step)
+
+
+def numpy_reference_case(n_robots: int = 10_000) -> Case:
+    from benchmarks.numpy_reference import NumpyKDTreeSwarm
+
+    sw = NumpyKDTreeSwarm(n_robots, radius_for(n_robots))
+    return Case("numpy + cKDTree.query_pairs unicycles (floor)", n_robots, 1, sw.step)
+
+
+def peer_case(made, label: str = "") -> Case | None:
+    """A peer's stepper (:mod:`benchmarks.peers`) as a case."""
+    if made is None:
+        return None
+    step, hook, meta = made
+    k = {"i": 0}
+
+    def stepped():
+        step(k["i"])
+        k["i"] += 1
+
+    enter = None
+    if "torch_threads" in meta:
+        import torch
+
+        def enter():
+            old = hook()
+            return lambda: torch.set_num_threads(old)
+
+    return Case(f"{meta['name']}{label}", meta["n_agents"], meta["n_envs"], stepped, enter)
 
 
 def bench_sb3_rollout(seconds: float, n_worlds: int = 64, n_robots: int = 21) -> dict | None:
@@ -177,14 +246,6 @@ def bench_sb3_rollout(seconds: float, n_worlds: int = 64, n_robots: int = 21) ->
     n, dt = _timed(step, seconds, min_steps=2)
     return _row("SB3 PPO collect_rollouts via SwarmVecEnv (torch 1 thread)", n_robots, n_worlds,
                 n * model.n_steps, dt)
-
-
-def bench_numpy_reference(seconds: float, n_robots: int = 10_000) -> dict:
-    from benchmarks.numpy_reference import NumpyKDTreeSwarm
-
-    sw = NumpyKDTreeSwarm(n_robots, radius_for(n_robots))
-    n, dt = _timed(sw.step, seconds)
-    return _row("numpy + cKDTree.query_pairs unicycles (floor)", n_robots, 1, n, dt)
 
 
 _PROBE = """
@@ -244,6 +305,8 @@ def memory_probe(n_robots: int = 10_000) -> float:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=3.0, help="timed seconds per row (default 3)")
+    ap.add_argument("--rounds", type=int, default=4,
+                    help="rounds the targets' cases are interleaved in (default 4; --seconds in all)")
     ap.add_argument("--quick", action="store_true", help="skip N = 10000 and E = 1024")
     ap.add_argument("--no-peers", action="store_true", help="do not run mpe2 / VMAS even if installed")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
@@ -265,32 +328,33 @@ def main(argv=None) -> int:
 
     compile_s = bench_compile()
     sys.stderr.write(f"  compile: cold {compile_s['cold']:.1f} s, cached {compile_s['cached']:.2f} s\n")
-    for n in [21, 100, 1000] + ([] if args.quick else [10000]):
-        add(bench_core(n, 1, args.seconds))
-    for e in [64, 256] + ([] if args.quick else [1024]):
-        add(bench_core(21, e, args.seconds))
-    for drive in DRIVES:
-        add(bench_parallel_env(args.seconds, drive=drive))
-    if not args.quick:
-        for drive in DRIVES:
-            add(bench_vec_env(args.seconds, drive=drive))
-        add(bench_numpy_reference(args.seconds))
+    # how cost grows: one stretch each (N = 10,000 is in the last group below)
+    for n, e in [(21, 1), (100, 1), (1000, 1), (21, 64), (21, 256)] + ([] if args.quick else [(21, 1024)]):
+        case = core_case(n, e)
+        case.step()
+        case.time(args.seconds)
+        add(case.row())
     add(bench_sb3_rollout(args.seconds))
-    peers: dict[str, dict | None] = {}
+    # the targets: each group's cases interleaved in rounds, the peers among them
+    pb = None
     if not args.no_peers:
         from benchmarks import peers as pb
-
-        peers["mpe2"] = pb.bench_mpe2(21, seconds=args.seconds)
-        if not args.quick:
-            for scen in ("dispersion", "flocking"):
-                peers[f"vmas_{scen}"] = max(
-                    (pb.bench_vmas(21, num_envs=1024, seconds=args.seconds, torch_threads=t, scenario=scen)
-                     for t in (1, 2)),
-                    key=lambda d: d["agent_steps_per_s"] if d else -1)
-        for p in peers.values():
-            if p:
-                threads = f", {p['torch_threads']} torch threads" if "torch_threads" in p else ""
-                add(_row(f"{p['name']}{threads}", p["n_agents"], p["n_envs"], p["steps"], p["seconds"]))
+    groups = [[parallel_env_case(drive) for drive in DRIVES]
+              + ([peer_case(pb.mpe2_stepper(21))] if pb else [])]
+    if not args.quick:
+        groups.append([vec_env_case(drive) for drive in DRIVES]
+                      + ([peer_case(pb.vmas_stepper(21, 1024, scenario=scen, torch_threads=t),
+                                    f", {t} torch thread{'s' if t > 1 else ''}")
+                          for scen in ("dispersion", "flocking") for t in (1, 2)] if pb else []))
+        groups.append([core_case(10000, 1), numpy_reference_case()])
+    timed: list[Case] = []
+    for cases in groups:
+        cases = [c for c in cases if c is not None]
+        sys.stderr.write(f"  interleaving {len(cases)} cases in {args.rounds} rounds\n")
+        interleaved(cases, args.seconds, args.rounds)
+        for case in cases:
+            add(case.row())
+        timed += cases
     memory = None
     if not args.quick:
         res = subprocess.run([sys.executable, __file__, "--memory-probe"], capture_output=True, text=True,
@@ -303,12 +367,6 @@ def main(argv=None) -> int:
               f"| {r['agent_steps_per_s']:14,.0f} | {r['ms_per_step']:8.3f} |")
     print(f"\ncompile: cold (empty numba cache) {compile_s['cold']:.1f} s; cached first step "
           f"(import, env, reset, step) {compile_s['cached']:.2f} s")
-
-    def find(name, n, e):
-        for r in rows:
-            if r["name"].startswith(name) and r["n_robots"] == n and r["n_worlds"] == e:
-                return r["agent_steps_per_s"]
-        return None
 
     core = [r for r in rows if r["name"].startswith("swarm_env core")]
     fits = {}
@@ -323,24 +381,34 @@ def main(argv=None) -> int:
                   f"(largest two: ^{fits[label][1]:.2f})")
     if memory is not None:
         print(f"peak memory added by one world of 10,000 robots: {memory:.1f} MiB (target < 50 MiB)")
-    print("\ntargets (ratios on this machine, same process run):")
+    print(f"\ntargets (ratios on this machine, cases interleaved in {args.rounds} rounds; median of the "
+          "rounds' ratios, their range in brackets):")
+
+    def rounds_of(prefix, n, e):
+        for c in timed:
+            if c.name.startswith(prefix) and c.n_robots == n and c.n_worlds == e:
+                return np.array(c.rates)
+        return None
+
+    def ratio(ours, peer, what, target):
+        if ours is None or peer is None:
+            return
+        r = ours / peer
+        print(f"  {what}: {np.median(r):.2f}x [{r.min():.2f}-{r.max():.2f}] (target >= {target}x)")
+
+    mpe = rounds_of("mpe2", 21, 1)
     for drive in DRIVES:
-        pe = find(f"swarm_env ParallelEnv ({drive},", 21, 1)
-        if peers.get("mpe2") and pe:
-            print(f"  ParallelEnv N=21 ({drive}) / mpe2 simple_spread N=21: "
-                  f"{pe / peers['mpe2']['agent_steps_per_s']:.0f}x ({pe:,.0f} agent-steps/s; target >= 100x)")
-    for drive in DRIVES:
-        ve = find(f"swarm_env SwarmVecEnv ({drive})", 21, 1024)
-        for scen in ("dispersion", "flocking"):
-            p = peers.get(f"vmas_{scen}")
-            if ve and p:
-                print(f"  SwarmVecEnv E=1024 x N=21 ({drive}) / VMAS {scen} best CPU: "
-                      f"{ve / p['agent_steps_per_s']:.2f}x (target >= 4x)")
-    huge, floor = find("swarm_env core", 10000, 1), find("numpy + cKDTree", 10000, 1)
-    if huge and floor:
-        print(f"  core N=10000 / numpy + cKDTree floor N=10000: {huge / floor:.2f}x "
-              f"({huge:,.0f} agent-steps/s; "
-              "target >= 1.0x)")
+        ratio(rounds_of(f"swarm_env ParallelEnv ({drive},", 21, 1), mpe,
+              f"ParallelEnv N=21 ({drive}) / mpe2 simple_spread N=21", 100)
+    for scen in ("dispersion", "flocking"):
+        threads = [rounds_of(f"vmas {scen}, {t} torch", 21, 1024) for t in (1, 2)]
+        threads = [r for r in threads if r is not None]
+        best = np.max(threads, axis=0) if threads else None  # the better thread count of each round
+        for drive in DRIVES:
+            ratio(rounds_of(f"swarm_env SwarmVecEnv ({drive})", 21, 1024), best,
+                  f"SwarmVecEnv E=1024 x N=21 ({drive}) / VMAS {scen}, best of 1 and 2 torch threads", 4)
+    ratio(rounds_of("swarm_env core", 10000, 1), rounds_of("numpy + cKDTree", 10000, 1),
+          "core N=10000 / numpy + cKDTree floor N=10000", 1.0)
     if args.json:
         args.json.write_text(json.dumps({"machine": m, "rows": rows, "compile_s": compile_s,
                                          "memory_mib_10000": memory,

@@ -70,8 +70,12 @@ def _timed_loop(step: Callable[[int], None], seconds: float) -> tuple[int, float
     return n, elapsed
 
 
-def bench_mpe2(n_agents: int = 21, seconds: float = 5.0, seed: int = 0) -> dict | None:
-    """Agent-steps/s of MPE2 ``simple_spread_v3`` (ParallelEnv, continuous actions) with ``n_agents``."""
+Stepper = tuple[Callable[[int], None], Callable[[], Any], dict]
+
+
+def mpe2_stepper(n_agents: int = 21, seed: int = 0) -> Stepper | None:
+    """MPE2 ``simple_spread_v3`` ready to step: ``(step(i), close(), meta)``, or ``None``
+    (with a warning) when mpe2 is not importable."""
     try:
         from mpe2 import simple_spread_v3
     except ImportError as exc:
@@ -88,29 +92,29 @@ def bench_mpe2(n_agents: int = 21, seconds: float = 5.0, seed: int = 0) -> dict 
         draws = rng.uniform(space.low, space.high, size=(_ACTION_BLOCK, *space.shape))
         per_agent[agent] = draws.astype(space.dtype)
     blocks = [{agent: per_agent[agent][k] for agent in agents} for k in range(_ACTION_BLOCK)]
-    resets = 0
+    meta = {"name": "mpe2 simple_spread_v3", "n_agents": n_agents, "n_envs": 1, "version": _version("mpe2"),
+            "resets": 0}
 
     def step(i: int) -> None:
-        nonlocal resets
         env.step(blocks[i % _ACTION_BLOCK])
         if not env.agents:
             env.reset()
-            resets += 1
+            meta["resets"] += 1
 
+    return step, env.close, meta
+
+
+def bench_mpe2(n_agents: int = 21, seconds: float = 5.0, seed: int = 0) -> dict | None:
+    """Agent-steps/s of MPE2 ``simple_spread_v3`` (ParallelEnv, continuous actions) with ``n_agents``."""
+    made = mpe2_stepper(n_agents, seed)
+    if made is None:
+        return None
+    step, close, meta = made
     try:
         steps, elapsed = _timed_loop(step, seconds)
     finally:
-        env.close()
-    return {
-        "name": "mpe2 simple_spread_v3",
-        "n_agents": n_agents,
-        "n_envs": 1,
-        "agent_steps_per_s": n_agents * steps / elapsed,
-        "steps": steps,
-        "seconds": elapsed,
-        "version": _version("mpe2"),
-        "resets": resets,
-    }
+        close()
+    return {**meta, "agent_steps_per_s": n_agents * steps / elapsed, "steps": steps, "seconds": elapsed}
 
 
 def _make_vmas(vmas: Any, scenario: str | None, n_agents: int, num_envs: int, seed: int) -> tuple[Any, str]:
@@ -132,20 +136,12 @@ def _make_vmas(vmas: Any, scenario: str | None, n_agents: int, num_envs: int, se
     raise RuntimeError(f"no VMAS scenario ran with n_agents={n_agents}: " + "; ".join(errors))
 
 
-def bench_vmas(
-    n_agents: int = 21,
-    num_envs: int = 1,
-    seconds: float = 5.0,
-    seed: int = 0,
-    *,
-    scenario: str | None = None,
-    torch_threads: int | None = None,
-) -> dict | None:
-    """Agent-steps/s of a VMAS scenario on the CPU with ``num_envs`` vectorised copies of ``n_agents``.
-
-    ``scenario=None`` picks the first of ``VMAS_SCENARIOS`` that runs.  ``torch_threads`` sets torch's
-    intra-op thread count for the measurement only (``None``: leave torch's default); it is restored after.
-    """
+def vmas_stepper(n_agents: int = 21, num_envs: int = 1, seed: int = 0, *, scenario: str | None = None,
+                 torch_threads: int | None = None) -> Stepper | None:
+    """A VMAS scenario on the CPU ready to step: ``(step(i), threads(), meta)``, or ``None``
+    (with a warning) when vmas or torch is not importable. ``threads()`` sets torch's
+    intra-op thread count to ``torch_threads`` (``None``: leave it) and returns the old one;
+    call it before timing ``step`` and restore afterwards."""
     try:
         import torch
         import vmas
@@ -153,9 +149,13 @@ def bench_vmas(
         warnings.warn(f"vmas benchmark skipped: cannot import vmas/torch ({exc})", stacklevel=2)
         return None
 
-    old_threads = torch.get_num_threads()
-    if torch_threads is not None:
-        torch.set_num_threads(torch_threads)
+    def threads() -> int:
+        old = torch.get_num_threads()
+        if torch_threads is not None:
+            torch.set_num_threads(torch_threads)
+        return old
+
+    old = threads()
     try:
         torch.manual_seed(seed)
         env, scenario = _make_vmas(vmas, scenario, n_agents, num_envs, seed)
@@ -170,33 +170,49 @@ def bench_vmas(
             u = torch.rand((block, num_envs, *space.shape), generator=gen)
             per_agent.append(low + (high - low) * u)
         blocks = [[a[k] for a in per_agent] for k in range(block)]
-        resets = 0
-
-        def step(i: int) -> None:
-            nonlocal resets
-            _, _, dones, _ = env.step(blocks[i % block])
-            if dones.any():
-                for idx in dones.nonzero().flatten().tolist():
-                    env.reset_at(idx)
-                    resets += 1
-
-        steps, elapsed = _timed_loop(step, seconds)
-        threads = torch.get_num_threads()
+        meta = {"name": f"vmas {scenario}", "scenario": scenario, "n_agents": n_agents, "n_envs": num_envs,
+                "version": _version("vmas"), "torch_version": torch.__version__,
+                "torch_threads": torch.get_num_threads(), "resets": 0}
     finally:
-        torch.set_num_threads(old_threads)
-    return {
-        "name": f"vmas {scenario}",
-        "scenario": scenario,
-        "n_agents": n_agents,
-        "n_envs": num_envs,
-        "agent_steps_per_s": num_envs * n_agents * steps / elapsed,
-        "steps": steps,
-        "seconds": elapsed,
-        "version": _version("vmas"),
-        "torch_version": torch.__version__,
-        "torch_threads": threads,
-        "resets": resets,
-    }
+        torch.set_num_threads(old)
+
+    def step(i: int) -> None:
+        _, _, dones, _ = env.step(blocks[i % block])
+        if dones.any():
+            for idx in dones.nonzero().flatten().tolist():
+                env.reset_at(idx)
+                meta["resets"] += 1
+
+    return step, threads, meta
+
+
+def bench_vmas(
+    n_agents: int = 21,
+    num_envs: int = 1,
+    seconds: float = 5.0,
+    seed: int = 0,
+    *,
+    scenario: str | None = None,
+    torch_threads: int | None = None,
+) -> dict | None:
+    """Agent-steps/s of a VMAS scenario on the CPU with ``num_envs`` vectorised copies of ``n_agents``.
+
+    ``scenario=None`` picks the first of ``VMAS_SCENARIOS`` that runs.  ``torch_threads`` sets torch's
+    intra-op thread count for the measurement only (``None``: leave torch's default); it is restored after.
+    """
+    made = vmas_stepper(n_agents, num_envs, seed, scenario=scenario, torch_threads=torch_threads)
+    if made is None:
+        return None
+    step, threads, meta = made
+    import torch
+
+    old = threads()
+    try:
+        steps, elapsed = _timed_loop(step, seconds)
+    finally:
+        torch.set_num_threads(old)
+    return {**meta, "agent_steps_per_s": num_envs * n_agents * steps / elapsed, "steps": steps,
+            "seconds": elapsed}
 
 
 def main() -> None:

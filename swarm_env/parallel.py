@@ -10,7 +10,6 @@ those of :func:`swarm_env.config.make_task`.
 
 from __future__ import annotations
 
-import math
 import warnings
 from typing import Any
 
@@ -130,14 +129,15 @@ class SwarmParallelEnv(ParallelEnv):
         # the hot path builds each agent's dict as a copy of one dict that already holds the
         # swarm's part (a copy of a dict is one C-level clone), then stores the robot's own
         # values under constant keys: about half the time of a dict display and an update
+        n_own = len(self.world.info_keys)
         stores = "".join(f"        d[{k!r}] = row[{c}]\n" for c, k in enumerate(self.world.info_keys))
-        code = (f"def fill(base, rows):\n    out = []\n    for row in rows:\n        d = base.copy()\n"
-                f"{stores}        out.append(d)\n    return out\n")
+        base = ", ".join([f"{k!r}: None" for k in self.info_keys[:n_own]]
+                         + [f"{k!r}: s[{c}]" for c, k in enumerate(self.info_keys[n_own:])])
+        code = (f"def fill(s, rows):\n    base = {{{base}}}\n    out = []\n    for row in rows:\n"
+                f"        d = base.copy()\n{stores}        out.append(d)\n    return out\n")
         namespace: dict[str, Any] = {}
         exec(compile(code, "<swarm_env infos>", "exec"), namespace)  # noqa: S102
         self._fill_infos = namespace["fill"]
-        self._robot_keys = tuple(self.world.info_keys)
-        self._swarm_keys = self.info_keys[len(self.world.info_keys):]
         self.layout = self.world.layout
         n = self.task.config.n
         sc = self.task.scenario
@@ -220,15 +220,16 @@ class SwarmParallelEnv(ParallelEnv):
         rewards = self._values(res.reward[0])
         trunc = bool(res.truncated[0])
         stopped = res.stopped[0]
+        any_stopped = bool(stopped.any())
         terminations = dict.fromkeys(agents, False)
-        for agent in agents if stopped.any() else ():
+        for agent in agents if any_stopped else ():
             if stopped[self._index[agent]]:
                 terminations[agent] = True
         truncations = dict.fromkeys(agents, trunc)
         infos = self._info_dict()
         if trunc:
             self.agents = []
-        elif stopped.any():
+        elif any_stopped:
             self.agents = [agent for agent in agents if not terminations[agent]]
             self._finished.update(a for a, t in terminations.items() if t)
             self._all = False
@@ -305,18 +306,14 @@ class SwarmParallelEnv(ParallelEnv):
         # flat and numeric, the same keys at reset and at every step; an undefined metric
         # (NaN: not converged yet, no edges; inf: no robot within reach) is UNDEFINED = -1.0
         w = self.world
-        world = w.out.world[0].tolist()
-        for c, v in enumerate(world):
-            if not math.isfinite(v):
-                world[c] = UNDEFINED
-        base = dict.fromkeys(self._robot_keys)  # (the robot's keys first, then the swarm's)
-        base.update(zip(self._swarm_keys, world, strict=True))
-        # one tolist() for all robots and quantities, then one copy and 19 stores per agent
+        world = w.out.world[0]
+        if not np.isfinite(world).all():
+            world = np.where(np.isfinite(world), world, UNDEFINED)
+        # one tolist() for all robots and quantities, then per agent a copy of one dict that
+        # holds the swarm's part and the stores of its own values (the robot's keys first)
         robot = w.out.robot[0, :, :w.info_width]
-        if self._all:
-            return dict(zip(self.agents, self._fill_infos(base, robot[self._rows[0]:].tolist()), strict=True))
-        rows = robot[[self._index[a] for a in self.agents]].tolist()
-        return dict(zip(self.agents, self._fill_infos(base, rows), strict=True))
+        rows = robot[self._rows[0]:] if self._all else robot[[self._index[a] for a in self.agents]]
+        return dict(zip(self.agents, self._fill_infos(world.tolist(), rows.tolist()), strict=True))
 
     def _get_renderer(self):
         if self._renderer is None:
