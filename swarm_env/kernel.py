@@ -197,8 +197,8 @@ SCRATCH_DIM = 18
 
 # the coupled solve's per-robot rows (body) and per-pair rows (pairs), swarm_env.contact
 (B_VX, B_VY, B_OM, B_W1, B_W2, B_VX0, B_VY0, B_OM0, B_W10, B_W20, B_CE, B_SE, B_INVM, B_INVI, B_DC,
- B_IWINV, B_CONE, B_A1, B_A2, B_LAT, B_C1, B_C2) = range(22)
-BODY_DIM = 22
+ B_IWINV, B_CONE, B_A1, B_A2, B_LAT, B_C1, B_C2, B_DIRTY) = range(23)
+BODY_DIM = 23
 (PR_I, PR_J, PR_NX, PR_NY, PR_T, PR_K, PR_LAM) = range(7)
 PAIR_DIM = 7
 #: static bodies (geo rows): a disc (centre, radius) or a wall segment (two end points)
@@ -401,6 +401,10 @@ def _free(w, i, x, coef, P, body, h, u1, u2):
     body[i, B_IWINV] = 1.0 / (iw + h * b)
     body[i, B_CONE] = grip_lim * h
     body[i, B_A1], body[i, B_A2], body[i, B_LAT] = a1, a2, lat
+    # a gripping step's impulses already solve the wheels' block (zero slip, inside the
+    # discs): it needs solving again only once a contact changes the robot's velocity
+    body[i, B_C1] = body[i, B_C2] = 0.0
+    body[i, B_DIRTY] = 0.0 if gripped else 1.0
 
 
 @jit
@@ -468,6 +472,10 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs, members):
             for m in range(n_mem):
                 i = members[m]
                 p1, p2, p3 = body[i, B_A1], body[i, B_A2], body[i, B_LAT]
+                if body[i, B_DIRTY] == 0.0:  # nothing changed its velocity since its last solve
+                    largest = max(largest, abs(p1), abs(p2), abs(p3))
+                    continue
+                body[i, B_DIRTY] = 0.0
                 vx, vy, om, w1, w2, a1, a2, lat, k1, k2 = wheels(
                     body[i, B_VX], body[i, B_VY], body[i, B_OM], body[i, B_W1], body[i, B_W2], body[i, B_CE],
                     body[i, B_SE], body[i, B_INVM], body[i, B_INVI], body[i, B_DC], body[i, B_IWINV], r, l,
@@ -497,11 +505,13 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs, members):
                 body[i, B_VX] -= d * nx * body[i, B_INVM]
                 body[i, B_VY] -= d * ny * body[i, B_INVM]
                 body[i, B_OM] += d * body[i, B_DC] * ni * body[i, B_INVI]
+                body[i, B_DIRTY] = 1.0
                 if j < n:
                     nj = -body[j, B_SE] * nx + body[j, B_CE] * ny
                     body[j, B_VX] += d * nx * body[j, B_INVM]
                     body[j, B_VY] += d * ny * body[j, B_INVM]
                     body[j, B_OM] -= d * body[j, B_DC] * nj * body[j, B_INVI]
+                    body[j, B_DIRTY] = 1.0
             if change <= SETTLED * largest:
                 break
         # the pose moves by h Δv; back to the robot-frame state
