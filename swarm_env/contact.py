@@ -22,7 +22,7 @@ plus two wheels, advanced by one semi-implicit step (:func:`slip_free`: the whee
   impulse of each wheel and the lateral one, each wheel's confined to its friction disc
   of radius ``μ N h``, that leave the least kinetic energy. :func:`wheel_solve` finds this
   minimiser exactly, by cases: both wheels stick, one sticks, or both slide with the full
-  friction force opposing their slip (Newton's method on three unknowns). For a robot
+  friction force opposing their slip (Newton's method on the two discs' multipliers). For a robot
   that touches nothing this is the whole solve;
 * per touching pair (:func:`pair_row`), and per robot and static disc or wall, a normal
   impulse ``λ ≥ 0`` along the line of centres, equal and opposite on the two bodies; it
@@ -76,9 +76,9 @@ def candidate_slots(diameter: float, skin: float, n_static: int) -> int:
     return max(CMAX, int(math.ceil(discs)) + n_static)
 #: Fraction of an overlap beyond the slop that one position sweep removes.
 POSITION_GAIN = 0.8
-#: The impulse solve stops once a sweep changes no impulse by more than this share of the
-#: largest one (velocity errors near 1e-6 m/s): robots that grip and touch nothing settle
-#: at once, sliding wheels in a few sweeps.
+#: The coupled robots' Gauss-Seidel (wheel blocks and contact rows) stops once a sweep
+#: changes no impulse by more than this share of the largest one (velocity errors near
+#: 1e-6 m/s). A robot that touches nothing needs no sweeps: its wheels are solved exactly.
 SETTLED = 1e-4
 #: A wheel whose contact patch moves faster than this over the floor after the solve
 #: slips [m/s]; one at its friction limit that another wheel helps hold does not.
@@ -200,8 +200,9 @@ def _disc_block(xk, xt, a, b, k11, k12, k22, c):
 @jit
 def _wheels_gauss_seidel(s1, s2, st, m11, m12, m13, m33, c):
     """The impulses of :func:`wheel_solve` by projected Gauss-Seidel over the two wheels'
-    discs to a relative change of 1e-14 (the fallback where Newton's method does not
-    converge: both wheels barely slide). Returns ``(a1, a2, b1, b2, slides1, slides2)``."""
+    discs to a relative change of 1e-14: the fallback where Newton's method does not
+    converge (both wheels barely slide, or one starts without slip on a robot whose wheel
+    matrix is far from the default's). Returns ``(a1, a2, b1, b2, slides1, slides2)``."""
     a1 = b1 = a2 = b2 = 0.0
     x1, x2, xt = s1, s2, st  # the slips after the impulses so far
     k1 = k2 = False
@@ -231,7 +232,8 @@ def _both_slide(s1, s2, st, q11, q12, q13, q33, m_top, c):
     Returns ``(a1, a2, b1, b2, converged)`` [N·s]."""
     y1, y2, yt, _ = _q_form(s1, s2, st, q11, q12, q13, q33)  # Q σ
     k1, k2 = math.sqrt(s1 * s1 + st * st) / c, math.sqrt(s2 * s2 + st * st) / c
-    mu1, mu2 = max(k1 - 0.5 * m_top, 1e-3 * k1), max(k2 - 0.5 * m_top, 1e-3 * k2)
+    floor = 1e-3 * max(k1, k2)  # (> 0: a wheel that starts without slip slides through the other)
+    mu1, mu2 = max(k1 - 0.5 * m_top, floor), max(k2 - 0.5 * m_top, floor)
     x1 = x2 = xt = r1 = r2 = 0.0
     converged = False
     for _ in range(40):
@@ -248,7 +250,7 @@ def _both_slide(s1, s2, st, q11, q12, q13, q33, m_top, c):
         n1, n2 = math.sqrt(x1 * x1 + xt * xt), math.sqrt(x2 * x2 + xt * xt)
         l1, l2 = r1 * n1, r2 * n2  # |λ_k|
         f1, f2 = 1.0 / l1 - 1.0 / c, 1.0 / l2 - 1.0 / c
-        if max(abs(f1), abs(f2)) * c <= 1e-13:
+        if abs(f1) * c <= 1e-13 and abs(f2) * c <= 1e-13:  # (false for a NaN: then the fallback)
             converged = True
             break
         # ∂σ⁺/∂ρ1 = −G (σ1⁺, 0, σt⁺), ∂σ⁺/∂ρ2 = −G (0, σ2⁺, σt⁺), G = (Q + W)⁻¹

@@ -291,7 +291,8 @@ def _lone(w, i, x_in, x, coef, P, I, scratch, px, py, beta, q1, q2, w1, w2, u1, 
     Perfect grip (no traction limit) and a gripping robot: RK4 of eq. (26) over the
     period, the paper's model. Otherwise per substep: if the wheels grip and the forces
     the step needs fit the friction discs, one RK4 step; else a slip step
-    (:func:`swarm_env.contact.slip_free` and the two wheel blocks)."""
+    (:func:`swarm_env.contact.slip_free`, then both wheels' friction solved exactly by
+    :func:`swarm_env.contact.wheels`)."""
     r, l, eps_f, h = P[P_R], P[P_L], P[P_EPS_F], P[P_DT]
     a4, b, f, i11, i12 = coef[w, i, C_A4], coef[w, i, C_B], coef[w, i, C_F], coef[w, i, C_INV11], coef[w, i,
                                                                                                        C_INV12]

@@ -7,7 +7,14 @@ import pytest
 import swarm_env as se
 from swarm_env import engine
 from swarm_env import kernel as K
-from swarm_env.contact import grip_forces, wheel_matrix, wheel_solve, wheels
+from swarm_env.contact import (
+    _disc_project,
+    _wheels_gauss_seidel,
+    grip_forces,
+    wheel_matrix,
+    wheel_solve,
+    wheels,
+)
 from swarm_env.dynamics import (
     BETA,
     C_IC,
@@ -196,6 +203,17 @@ def _wheel_problem(h=0.005):
     return wheel_matrix(1.0 / float(coef.mass), 1.0 / ic, iwinv, ROBOT.d_c, ROBOT.r, ROBOT.l)
 
 
+def _random_robot(rng, h=0.005):
+    """The wheel matrices of a robot whose mass, yaw inertia, offset of C (0 included) and
+    wheel inertia are drawn around the defaults."""
+    coef = se.make_task().config.coefficients()
+    mass = float(coef.mass) * rng.uniform(0.5, 2.0)
+    ic = float(coef.I_A - coef.md**2 / coef.mass) * rng.uniform(0.5, 2.0)
+    dc = ROBOT.d_c * rng.choice([0.0, rng.uniform(0.2, 3.0)])
+    iwinv = 1.0 / (float(coef.i_wheel) * rng.uniform(0.3, 3.0) + h * float(coef.b))
+    return wheel_matrix(1.0 / mass, 1.0 / ic, iwinv, dc, ROBOT.r, ROBOT.l)
+
+
 def _random_slips(rng, n):
     """Slips ``(σ1, σ2, σt)`` from gentle to violent, some with no lateral slip."""
     sig = rng.normal(size=(n, 3)) * rng.choice([1e-3, 0.01, 0.02, 0.03, 0.05, 0.1, 1.0], size=(n, 1))
@@ -207,13 +225,14 @@ def test_both_wheels_friction_meets_coulombs_law_with_maximal_dissipation():
     """The exact solve of a robot's two wheels: every impulse lies in its friction disc; a
     wheel inside its disc ends with zero slip, one on it with its impulse exactly opposing
     its slip after the impulse (the KKT conditions, which for this strictly convex problem
-    single out the minimiser); over 6,000 problems all four cases (stick, one slides, both
-    slide) occur."""
-    m = _wheel_problem()
-    mm = np.array([[m[0], m[1], m[2]], [m[1], m[0], -m[2]], [m[2], -m[2], m[3]]])
+    single out the minimiser); over 6,000 problems, half of them on robots with other
+    masses, inertias and offsets of C, all four cases (stick, one slides, both slide)
+    occur."""
     rng = np.random.default_rng(0)
     seen = set()
-    for sig in _random_slips(rng, 6000):
+    for k, sig in enumerate(_random_slips(rng, 6000)):
+        m = _wheel_problem() if k % 2 else _random_robot(rng)
+        mm = np.array([[m[0], m[1], m[2]], [m[1], m[0], -m[2]], [m[2], -m[2], m[3]]])
         c = 0.0155 * rng.choice([0.1, 1.0, 10.0])
         a1, a2, b1, b2, k1, k2 = wheel_solve(*sig, *m, c)
         post = sig + mm @ np.array([a1, a2, b1 + b2])
@@ -246,6 +265,70 @@ def test_both_wheels_friction_agrees_with_the_oracles_independent_solve():
         lam, slides = _friction(a4, np.array([sig[0], sig[2], sig[1], sig[2]]), c)
         assert [k1, k2] == slides
         assert np.abs([a1 - lam[0], a2 - lam[2], b1 + b2 - lam[1] - lam[3]]).max() <= 1e-12 * c
+
+
+def test_the_gauss_seidel_fallback_reaches_the_same_impulses_as_newtons_method():
+    """The fallback of :func:`wheel_solve` (projected Gauss-Seidel over the two discs, used
+    where Newton's method does not converge) on 500 problems where both wheels slide:
+    the same impulses to 1e-9 of the disc."""
+    m = _wheel_problem()
+    rng = np.random.default_rng(2)
+    tried = 0
+    for sig in _random_slips(rng, 2000):
+        c = 0.0155
+        a1, a2, b1, b2, k1, k2 = wheel_solve(*sig, *m, c)
+        if not (k1 and k2):
+            continue
+        g1, g2, h1, h2, j1, j2 = _wheels_gauss_seidel(*sig, *m[:4], c)
+        assert j1 and j2
+        assert np.abs([a1 - g1, a2 - g2, b1 - h1, b2 - h2]).max() <= 1e-9 * c
+        tried += 1
+    assert tried >= 500
+
+
+def test_disc_projection_is_the_nearest_point_of_the_friction_disc():
+    """The fallback's disc step minimises ½ (λ − λ*)ᵀ K (λ − λ*) on the disc: no point of
+    the disc's boundary does better (checked on 720 of them)."""
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a = rng.normal(size=(2, 2))
+        k = a @ a.T + 0.1 * np.eye(2)
+        star = rng.normal(scale=3.0, size=2)
+        c = 1.0
+        got = np.array(_disc_project(k[0, 0], k[0, 1], k[1, 1], star[0], star[1], c))
+        ang = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+        ring = c * np.stack([np.cos(ang), np.sin(ang)], -1)
+
+        def cost(p, star=star, k=k):
+            d = p - star
+            return 0.5 * np.einsum("...i,ij,...j->...", d, k, d)
+
+        assert np.linalg.norm(got) <= c * (1 + 1e-12)
+        assert cost(got) <= cost(ring).min() + 1e-9
+
+
+def test_a_wheel_that_starts_without_slip_is_solved_without_nan():
+    """Both wheels slide although one starts with no slip at all (a robot far from the
+    default, light with its C behind A, where the other wheel drags it): Newton's method
+    converges from its floored start (it gave NaN from a zero multiplier) to impulses
+    that meet Coulomb's law."""
+    from swarm_env.contact import _both_slide
+
+    m = wheel_matrix(0.17, 14169.0, 640.0, -0.02814, ROBOT.r, ROBOT.l)
+    mm = np.array([[m[0], m[1], m[2]], [m[1], m[0], -m[2]], [m[2], -m[2], m[3]]])
+    c = 0.01
+    sig = np.array([1.0, 0.0, 0.0])
+    a1, a2, b1, b2, k1, k2 = wheel_solve(*sig, *m, c)
+    assert k1 and k2 and np.all(np.isfinite([a1, a2, b1, b2]))
+    assert _both_slide(*sig, *m[4:], m[0] + abs(m[1]) + 2 * abs(m[2]) + m[3], c)[4]  # converged
+    post = sig + mm @ np.array([a1, a2, b1 + b2])
+    for a, b, slip, slides in ((a1, b1, post[0], k1), (a2, b2, post[1], k2)):
+        assert np.hypot(a, b) <= c * (1 + 1e-12)
+        if slides:
+            n = np.hypot(slip, post[2])
+            assert np.hypot(a + c * slip / n, b + c * post[2] / n) <= 1e-9 * c
+        else:
+            assert abs(slip) <= 1e-12 and abs(post[2]) <= 1e-12
 
 
 def test_a_sticking_robot_stops_slipping_and_a_sliding_one_is_braked_by_full_friction():

@@ -192,7 +192,7 @@ def test_collisions_equal_the_offline_count_when_robots_pile_up():
     same run (the contact candidates are kept in index order; the spring sums of eq. (1)
     add in another order, so to rounding, 1e-15 m over the first 100 periods; in the
     jammed cluster the solver's discrete decisions, a wheel sticking or a sweep stopping,
-    then amplify it, measured 1e-8 m at 1.5 s and 1 mm at 8 s)."""
+    then amplify it, measured 1e-8 m at 1.5 s, 3e-7 m at 3 s and 1 mm at 8 s)."""
     from swarm_env.metrics import safety_metrics
 
     runs = []
@@ -209,6 +209,7 @@ def test_collisions_equal_the_offline_count_when_robots_pile_up():
         assert out.robot[0, :, K.R_CONTACTS].max() >= 4  # a robot inside the cluster
         runs.append(np.array(pos))
     np.testing.assert_allclose(runs[0][:100], runs[1][:100], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(runs[0][:300], runs[1][:300], rtol=0, atol=1e-6)
     np.testing.assert_allclose(runs[0], runs[1], rtol=0, atol=5e-3)
 
 
