@@ -17,8 +17,9 @@ from __future__ import annotations
 import functools
 
 import numba
+import numba.extending
 
-__all__ = ["jit", "pjit", "prange", "numba"]
+__all__ = ["jit", "pjit", "prange", "numba", "borrowed"]
 
 #: Compile a function with the house defaults (serial).
 jit = functools.partial(numba.njit, cache=True, fastmath=False, error_model="numpy", nogil=True)
@@ -26,6 +27,39 @@ jit = functools.partial(numba.njit, cache=True, fastmath=False, error_model="num
 pjit = functools.partial(numba.njit, cache=True, fastmath=False, error_model="numpy", nogil=True,
                          parallel=True)
 prange = numba.prange
+
+
+@numba.extending.intrinsic
+def borrowed(typingctx, arr):
+    """A view of array ``arr`` that is not reference counted (no meminfo): valid only while
+    a caller holds ``arr``, and never to be returned or stored.
+
+    numba increfs every array argument on entry to a compiled function and decrefs it on
+    exit; its pruning pass removes these pairs only in simple control flow, so each call
+    of a per-robot function with several exits (the kernel's phases) cost two atomic
+    operations per array, about a quarter of the kernel's time (measured with perf:
+    ``NRT_decref`` 24 %). On a borrowed view they are calls that find no meminfo and
+    return. The kernel borrows its arguments once per world (``kernel._world``) or per
+    call (``kernel._robots_body``), below callers that own them.
+    """
+    from numba.core import cgutils, types
+
+    if not isinstance(arr, types.Array):
+        return None
+
+    def codegen(context, builder, signature, args):
+        src = context.make_array(arr)(context, builder, value=args[0])
+        out = context.make_array(arr)(context, builder)
+        out.meminfo = cgutils.get_null_value(out.meminfo.type)
+        out.parent = cgutils.get_null_value(out.parent.type)
+        out.nitems = src.nitems
+        out.itemsize = src.itemsize
+        out.data = src.data
+        out.shape = src.shape
+        out.strides = src.strides
+        return out._getvalue()
+
+    return arr(arr), codegen
 
 
 def _refresh_cache() -> None:

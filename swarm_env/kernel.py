@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from ._jit import jit, pjit, prange
+from ._jit import borrowed, jit, pjit, prange
 from .contact import (
     CONTACT_TOL,
     SETTLED,
@@ -216,7 +216,7 @@ def _clip1(v):
     return v, False
 
 
-@jit
+@jit(inline="always")
 def _act(mode, advance_, w, i, x_in, x, coef, act, P, I, scratch):
     """Phase A for robot ``i`` of world ``w``: the input stage and the voltage limit, then,
     for a robot with no contact candidate, its substeps (:func:`_lone`); a robot with one
@@ -644,7 +644,7 @@ def _encode_points(obs, w, i, o, m, k, filled, pts, c, s, scale, lo, hi):
             obs[w, i, m + q] = np.float32(0.0)
 
 
-@jit
+@jit(inline="always")
 def _control(mode, advance_, w, i, step, n_present, x, x_prev, geo, sensed, near, n_near, obst, P, I, scale,
              lo, hi, obs, core, rinfo, scratch):
     """Phase C for robot ``i`` of world ``w``: the tracking errors of the period, stage 1
@@ -1013,8 +1013,20 @@ def _candidates(x_out, w, use_grid, P, dist):
 def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
            x_out, acc_out, obs, core, rinfo, world, nbr_out, ws):
     """Phases A-D for world ``w``, serially; ``ws`` is one world's work space
-    (:func:`_workspace`, reused from world to world)."""
+    (:func:`_workspace`, reused from world to world). The arrays are borrowed
+    (:func:`swarm_env._jit.borrowed`: the callers own them) so that the per-robot calls
+    below count no references."""
+    x_in, coef, act, acc_in, keys, nbr_in, geo = (borrowed(x_in), borrowed(coef), borrowed(act),
+                                                  borrowed(acc_in), borrowed(keys), borrowed(nbr_in),
+                                                  borrowed(geo))
+    P, I, scale, lo, hi = borrowed(P), borrowed(I), borrowed(scale), borrowed(lo), borrowed(hi)
+    x_out, acc_out, obs, core, rinfo, world, nbr_out = (borrowed(x_out), borrowed(acc_out), borrowed(obs),
+                                                        borrowed(core), borrowed(rinfo), borrowed(world),
+                                                        borrowed(nbr_out))
     scratch, sensed, near, dist, cand, body, pairs, obst, members = ws
+    scratch, sensed, near, dist, cand = (borrowed(scratch), borrowed(sensed), borrowed(near), borrowed(dist),
+                                         borrowed(cand))
+    body, pairs, obst, members = borrowed(body), borrowed(pairs), borrowed(obst), borrowed(members)
     n = x_in.shape[1]
     coupled = _mark(w, advance_, nbr_in, I, scratch)
     for i in range(n):
@@ -1072,19 +1084,40 @@ def run_worlds(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I,
                    x_out, acc_out, obs, core, rinfo, world, nbr_out, ws)
 
 
-@pjit
+@jit
 def run_robots(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
                x_out, acc_out, obs, core, rinfo, world, nbr_out, n_chunks):
     """Robots of each world in parallel threads (few large worlds): the phases of
     :func:`_world` on ``n_chunks`` contiguous blocks of robots, with the grid and the
-    coupled robots' solve run serially between them."""
+    coupled robots' solve run serially between them (:func:`_robots_body`, on the work
+    space allocated here)."""
+    n = x_in.shape[1]
+    ws = _workspace(n, I[I_K], I[I_GRID] != 0, nbr_in.shape[2] - 1, I[I_KO])
+    cand = np.empty((n_chunks, n, 4))
+    _robots_body(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
+                 x_out, acc_out, obs, core, rinfo, world, nbr_out, n_chunks, ws, cand)
+
+
+@pjit
+def _robots_body(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
+                 x_out, acc_out, obs, core, rinfo, world, nbr_out, n_chunks, ws, cand):
+    """:func:`run_robots` on borrowed arrays (:func:`swarm_env._jit.borrowed`; the caller owns
+    them and the work space ``ws``, ``cand``)."""
+    x_in, coef, act, acc_in, keys, nbr_in, geo = (borrowed(x_in), borrowed(coef), borrowed(act),
+                                                  borrowed(acc_in), borrowed(keys), borrowed(nbr_in),
+                                                  borrowed(geo))
+    P, I, scale, lo, hi = borrowed(P), borrowed(I), borrowed(scale), borrowed(lo), borrowed(hi)
+    x_out, acc_out, obs, core, rinfo, world, nbr_out = (borrowed(x_out), borrowed(acc_out), borrowed(obs),
+                                                        borrowed(core), borrowed(rinfo), borrowed(world),
+                                                        borrowed(nbr_out))
+    scratch, sensed, near, dist, _cand0, body, pairs, obst, members = ws
+    scratch, sensed, near, dist = borrowed(scratch), borrowed(sensed), borrowed(near), borrowed(dist)
+    body, pairs, obst, members, cand = (borrowed(body), borrowed(pairs), borrowed(obst), borrowed(members),
+                                        borrowed(cand))
     n = x_in.shape[1]
     use_grid = I[I_GRID] != 0
     noisy = I[I_NOISY] != 0
     sp = P[P_SENSING]
-    ws = _workspace(n, I[I_K], use_grid, nbr_in.shape[2] - 1, I[I_KO])
-    scratch, sensed, near, dist, cand0, body, pairs, obst, members = ws
-    cand = np.empty((n_chunks, n, 4))
     for w in range(x_in.shape[0]):
         coupled = _mark(w, advance_, nbr_in, I, scratch)
         for i in prange(n):

@@ -174,7 +174,7 @@ def pair_distances(x, w, dist):
                         dist[j, i] = np.inf
 
 
-@jit
+@jit(inline="always")
 def sense_robot(w, i, x, x_prev, fresh, use_grid, geom, start, items, cpos, dist, sp, noisy, key, step,
                 sensed, near, k, cand, nbr):
     """What robot ``i`` of world ``w`` senses (positions ``x[w, :, 0:2]``).
