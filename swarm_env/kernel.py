@@ -1009,6 +1009,23 @@ def _candidates(x_out, w, use_grid, P, dist):
     return geom, start, items, cpos
 
 
+@jit(inline="always")
+def _borrow_io(x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi, x_out, acc_out, obs, core,
+               rinfo, world, nbr_out):
+    """The kernel's inputs and outputs as borrowed views (:func:`swarm_env._jit.borrowed`)."""
+    b = borrowed
+    return (b(x_in), b(coef), b(act), b(acc_in), b(keys), b(nbr_in), b(geo), b(P), b(I), b(scale), b(lo),
+            b(hi), b(x_out), b(acc_out), b(obs), b(core), b(rinfo), b(world), b(nbr_out))
+
+
+@jit(inline="always")
+def _borrow_ws(ws):
+    """A work space (:func:`_workspace`) as borrowed views."""
+    scratch, sensed, near, dist, cand, body, pairs, obst, members = ws
+    b = borrowed
+    return b(scratch), b(sensed), b(near), b(dist), b(cand), b(body), b(pairs), b(obst), b(members)
+
+
 @jit
 def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
            x_out, acc_out, obs, core, rinfo, world, nbr_out, ws):
@@ -1016,17 +1033,10 @@ def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, 
     (:func:`_workspace`, reused from world to world). The arrays are borrowed
     (:func:`swarm_env._jit.borrowed`: the callers own them) so that the per-robot calls
     below count no references."""
-    x_in, coef, act, acc_in, keys, nbr_in, geo = (borrowed(x_in), borrowed(coef), borrowed(act),
-                                                  borrowed(acc_in), borrowed(keys), borrowed(nbr_in),
-                                                  borrowed(geo))
-    P, I, scale, lo, hi = borrowed(P), borrowed(I), borrowed(scale), borrowed(lo), borrowed(hi)
-    x_out, acc_out, obs, core, rinfo, world, nbr_out = (borrowed(x_out), borrowed(acc_out), borrowed(obs),
-                                                        borrowed(core), borrowed(rinfo), borrowed(world),
-                                                        borrowed(nbr_out))
-    scratch, sensed, near, dist, cand, body, pairs, obst, members = ws
-    scratch, sensed, near, dist, cand = (borrowed(scratch), borrowed(sensed), borrowed(near), borrowed(dist),
-                                         borrowed(cand))
-    body, pairs, obst, members = borrowed(body), borrowed(pairs), borrowed(obst), borrowed(members)
+    (x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi, x_out, acc_out, obs, core, rinfo, world,
+     nbr_out) = _borrow_io(x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi, x_out, acc_out,
+                           obs, core, rinfo, world, nbr_out)
+    scratch, sensed, near, dist, cand, body, pairs, obst, members = _borrow_ws(ws)
     n = x_in.shape[1]
     coupled = _mark(w, advance_, nbr_in, I, scratch)
     for i in range(n):
@@ -1103,17 +1113,11 @@ def _robots_body(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, 
                  x_out, acc_out, obs, core, rinfo, world, nbr_out, n_chunks, ws, cand):
     """:func:`run_robots` on borrowed arrays (:func:`swarm_env._jit.borrowed`; the caller owns
     them and the work space ``ws``, ``cand``)."""
-    x_in, coef, act, acc_in, keys, nbr_in, geo = (borrowed(x_in), borrowed(coef), borrowed(act),
-                                                  borrowed(acc_in), borrowed(keys), borrowed(nbr_in),
-                                                  borrowed(geo))
-    P, I, scale, lo, hi = borrowed(P), borrowed(I), borrowed(scale), borrowed(lo), borrowed(hi)
-    x_out, acc_out, obs, core, rinfo, world, nbr_out = (borrowed(x_out), borrowed(acc_out), borrowed(obs),
-                                                        borrowed(core), borrowed(rinfo), borrowed(world),
-                                                        borrowed(nbr_out))
-    scratch, sensed, near, dist, _cand0, body, pairs, obst, members = ws
-    scratch, sensed, near, dist = borrowed(scratch), borrowed(sensed), borrowed(near), borrowed(dist)
-    body, pairs, obst, members, cand = (borrowed(body), borrowed(pairs), borrowed(obst), borrowed(members),
-                                        borrowed(cand))
+    (x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi, x_out, acc_out, obs, core, rinfo, world,
+     nbr_out) = _borrow_io(x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi, x_out, acc_out,
+                           obs, core, rinfo, world, nbr_out)
+    scratch, sensed, near, dist, _cand0, body, pairs, obst, members = _borrow_ws(ws)
+    cand = borrowed(cand)
     n = x_in.shape[1]
     use_grid = I[I_GRID] != 0
     noisy = I[I_NOISY] != 0
