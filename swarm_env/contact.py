@@ -236,8 +236,7 @@ def _both_slide(s1, s2, st, q11, q12, q13, q33, m_top, c):
     mu1, mu2 = max(k1 - 0.5 * m_top, floor), max(k2 - 0.5 * m_top, floor)
     x1 = x2 = xt = r1 = r2 = 0.0
     converged = False
-    ic = 1.0 / c
-    for _ in range(40):  # (six divisions an iteration: the reciprocals are reused)
+    for _ in range(40):
         r1, r2 = 1.0 / mu1, 1.0 / mu2
         h11, h22, h33 = q11 + r1, q11 + r2, q33 + r1 + r2
         h12, h13, h23 = q12, q13, -q13
@@ -249,8 +248,8 @@ def _both_slide(s1, s2, st, q11, q12, q13, q33, m_top, c):
         x2 = g12 * y1 + g22 * y2 + g23 * yt
         xt = g13 * y1 + g23 * y2 + g33 * yt
         n1, n2 = math.sqrt(x1 * x1 + xt * xt), math.sqrt(x2 * x2 + xt * xt)
-        in1, in2 = 1.0 / n1, 1.0 / n2
-        f1, f2 = mu1 * in1 - ic, mu2 * in2 - ic  # 1/|λ_k| − 1/c, |λ_k| = ρ_k n_k
+        l1, l2 = r1 * n1, r2 * n2  # |λ_k|
+        f1, f2 = 1.0 / l1 - 1.0 / c, 1.0 / l2 - 1.0 / c
         if abs(f1) * c <= 1e-13 and abs(f2) * c <= 1e-13:  # (false for a NaN: then the fallback)
             converged = True
             break
@@ -258,15 +257,14 @@ def _both_slide(s1, s2, st, q11, q12, q13, q33, m_top, c):
         u1, u2, ut = -(g11 * x1 + g13 * xt), -(g12 * x1 + g23 * xt), -(g13 * x1 + g33 * xt)
         v1, v2, vt = -(g12 * x2 + g13 * xt), -(g22 * x2 + g23 * xt), -(g23 * x2 + g33 * xt)
         # ∂|λ_k|/∂ρ_j, then ∂f_k/∂μ_j = ρ_j² ∂|λ_k|/∂ρ_j / |λ_k|²
-        d11 = n1 + r1 * (x1 * u1 + xt * ut) * in1
-        d12 = r1 * (x1 * v1 + xt * vt) * in1
-        d21 = r2 * (x2 * u2 + xt * ut) * in2
-        d22 = n2 + r2 * (x2 * v2 + xt * vt) * in2
-        a1, a2 = in1 * in1, in2 * in2
-        j11, j12 = d11 * a1, d12 * (r2 * mu1) * (r2 * mu1) * a1
-        j21, j22 = d21 * (r1 * mu2) * (r1 * mu2) * a2, d22 * a2
-        idet = 1.0 / (j11 * j22 - j12 * j21)
-        e1, e2 = -(j22 * f1 - j12 * f2) * idet, -(j11 * f2 - j21 * f1) * idet
+        d11 = n1 + r1 * (x1 * u1 + xt * ut) / n1
+        d12 = r1 * (x1 * v1 + xt * vt) / n1
+        d21 = r2 * (x2 * u2 + xt * ut) / n2
+        d22 = n2 + r2 * (x2 * v2 + xt * vt) / n2
+        j11, j12 = r1 * r1 * d11 / (l1 * l1), r2 * r2 * d12 / (l1 * l1)
+        j21, j22 = r1 * r1 * d21 / (l2 * l2), r2 * r2 * d22 / (l2 * l2)
+        det = j11 * j22 - j12 * j21
+        e1, e2 = -(j22 * f1 - j12 * f2) / det, -(j11 * f2 - j21 * f1) / det
         mu1, mu2 = max(mu1 + e1, 0.1 * mu1), max(mu2 + e2, 0.1 * mu2)  # (kept positive)
     s1, s2 = c / (r1 * math.sqrt(x1 * x1 + xt * xt)), c / (r2 * math.sqrt(x2 * x2 + xt * xt))
     return -r1 * x1 * s1, -r2 * x2 * s2, -r1 * xt * s1, -r2 * xt * s2, converged
