@@ -608,7 +608,9 @@ class PhysicsParams:
         mu: wheel–floor friction coefficient μ (rubber on a hard floor: 0.6-1.0): 0 (a
             frictionless floor) or from ``MU_MIN`` (1e-6) to 1000 (a grip that never gives,
             for tests of the limit) [-].
-        contact_iterations: sweeps of the impulse solver per physics step [-].
+        contact_iterations: Gauss-Seidel sweeps per physics step over the robots that have a
+            contact candidate and their contacts (a robot that touches nothing has its wheels
+            solved exactly, without sweeps) [-].
         position_iterations: sweeps of the position correction per physics step [-].
         contact_slop: overlap left to the position correction, a fraction of the
             diameter [-].
