@@ -32,7 +32,12 @@ prange = numba.prange
 @numba.extending.intrinsic
 def borrowed(typingctx, arr):
     """A view of array ``arr`` that is not reference counted (no meminfo): valid only while
-    a caller holds ``arr``, and never to be returned or stored.
+    a *caller* holds ``arr``, and never to be returned (to Python or otherwise) or stored.
+
+    Never borrow an array that the same function owns (one it allocated, or a local
+    returned to it): numba releases a local after its last use, and the borrowed view does
+    not count as one, so the memory is freed under the view (a review showed it:
+    ``b = borrowed(np.ones(n))`` then reads freed memory).
 
     numba increfs every array argument on entry to a compiled function and decrefs it on
     exit; its pruning pass removes these pairs only in simple control flow, so each call

@@ -1012,7 +1012,8 @@ def _candidates(x_out, w, use_grid, P, dist):
 @jit(inline="always")
 def _borrow_io(x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi, x_out, acc_out, obs, core,
                rinfo, world, nbr_out):
-    """The kernel's inputs and outputs as borrowed views (:func:`swarm_env._jit.borrowed`)."""
+    """The kernel's inputs and outputs as borrowed views (:func:`swarm_env._jit.borrowed`):
+    only for a function whose caller owns these arrays for the whole call; never returned."""
     b = borrowed
     return (b(x_in), b(coef), b(act), b(acc_in), b(keys), b(nbr_in), b(geo), b(P), b(I), b(scale), b(lo),
             b(hi), b(x_out), b(acc_out), b(obs), b(core), b(rinfo), b(world), b(nbr_out))
@@ -1020,7 +1021,8 @@ def _borrow_io(x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi, 
 
 @jit(inline="always")
 def _borrow_ws(ws):
-    """A work space (:func:`_workspace`) as borrowed views."""
+    """A work space (:func:`_workspace`) as borrowed views: only for a function whose caller
+    holds ``ws`` for the whole call; never returned."""
     scratch, sensed, near, dist, cand, body, pairs, obst, members = ws
     b = borrowed
     return b(scratch), b(sensed), b(near), b(dist), b(cand), b(body), b(pairs), b(obst), b(members)
