@@ -47,68 +47,62 @@ RANDOMIZED = {"randomize": {"mass": 0.3, "friction": [0.5, 2.0], "motor": 0.2},
 # metrics shown in the table, in order, with their direction (lower is better: -1): first
 # the outcomes a swarm user cares about (lattice, settling, safety, slip, effort), then the
 # diagnostics (tracking errors: the torque-level reward is built from them)
-OUTCOMES = [
-    ("edge_fraction_within_10pct", "edges within 10 % of δ", 1),
-    ("edge_error_mean", "edge error \\|l−δ\\|/δ", -1),
-    ("convergence_time", "time to settle [s]", -1),
-    ("collisions", "collisions (contact onsets)", -1),
-    ("contact_time", "time in contact [pair·s]", -1),
-    ("overlap_max", "deepest overlap [m]", -1),
-    ("slip_fraction", "wheel-time slipping", -1),
-    ("effort", "effort ∫\\|u\\|²dt [N²m²s]", -1),
-]
-DIAGNOSTICS = [
-    ("tracking_rmse_speed", "tracking RMSE q̇ [rad/s]", -1),
-    ("tracking_rmse_angle", "tracking RMSE e_t [rad]", -1),
-    ("clipped_fraction", "voltage-clipped fraction", -1),
-    ("e_delta_final_mean", "final mean e_δ [m]", -1),
-    ("lyapunov_final_mean", "final mean V (9)", -1),
-    ("neighbours_mean", "neighbours / robot", 0),
-    ("min_distance", "min distance [m]", 1),
-    ("radius_of_gyration", "radius of gyration [m]", 0),
-    ("nearest_neighbour_mean", "mean nearest neighbour [m]", 0),
-]
+#: every metric a table can show: its label and which way is better (1 higher, -1 lower,
+#: 0 neither); the tables below pick and order them
+METRICS: dict[str, tuple[str, int]] = {
+    "edge_fraction_within_10pct": ("edges within 10 % of δ", 1),
+    "edge_error_mean": ("edge error \\|l−δ\\|/δ", -1),
+    "convergence_time": ("time to settle [s]", -1),
+    "collisions": ("collisions (contact onsets)", -1),
+    "contact_time": ("time in contact [pair·s]", -1),
+    "overlap_max": ("deepest overlap [m]", -1),
+    "slip_fraction": ("wheel-time slipping", -1),
+    "effort": ("effort ∫\\|u\\|²dt [N²m²s]", -1),
+    "tracking_rmse_speed": ("tracking RMSE q̇ [rad/s]", -1),
+    "tracking_rmse_angle": ("tracking RMSE e_t [rad]", -1),
+    "clipped_fraction": ("voltage-clipped fraction", -1),
+    "e_delta_final_mean": ("final mean e_δ [m]", -1),
+    "lyapunov_final_mean": ("final mean V (9)", -1),
+    "neighbours_mean": ("neighbours / robot", 0),
+    "min_distance": ("min distance [m]", 1),
+    "radius_of_gyration": ("radius of gyration [m]", 0),
+    "nearest_neighbour_mean": ("mean nearest neighbour [m]", 0),
+    "leader_distance_mean": ("followers' centroid to the leader, time mean [m]", -1),
+    "leader_distance": ("followers' centroid to the leader at the end [m]", -1),
+    "robots_lost": ("followers lost (not connected to the leader) at the end", -1),
+    "goal_reached_fraction": ("robots in the goal at the end", 1),
+    "arrival_time": ("arrival: 90 % in the goal [s]", -1),
+    "obstacle_contacts": ("obstacle contacts (onsets)", -1),
+    "obstacle_clearance_min": ("least obstacle clearance [m]", 1),
+    "episode_return": ("return per member (the training reward)", 1),
+    "n_robots": ("robots drawn for the episode (a leader included)", 0),
+    "robots_active": ("members active at the end", 1),
+    "robots_stopped": ("robots stopped (failures)", -1),
+}
+
+
+def _rows(*keys: str) -> list[tuple[str, str, int]]:
+    """Table rows ``(key, label, better)`` of :data:`METRICS`, in this order."""
+    return [(k, *METRICS[k]) for k in keys]
+
+
+OUTCOMES = _rows("edge_fraction_within_10pct", "edge_error_mean", "convergence_time", "collisions",
+                 "contact_time", "overlap_max", "slip_fraction", "effort")
+DIAGNOSTICS = _rows("tracking_rmse_speed", "tracking_rmse_angle", "clipped_fraction", "e_delta_final_mean",
+                    "lyapunov_final_mean", "neighbours_mean", "min_distance", "radius_of_gyration",
+                    "nearest_neighbour_mean")
 TABLE = OUTCOMES + DIAGNOSTICS
 # the scenarios of the paper's future work: their own outcomes first, then the lattice and safety
-LEADER_OUTCOMES = [
-    ("leader_distance_mean", "followers' centroid to the leader, time mean [m]", -1),
-    ("leader_distance", "followers' centroid to the leader at the end [m]", -1),
-    ("robots_lost", "followers lost (not connected to the leader) at the end", -1),
-    ("edge_fraction_within_10pct", "edges within 10 % of δ", 1),
-    ("collisions", "collisions (contact onsets)", -1),
-    ("overlap_max", "deepest overlap [m]", -1),
-    ("slip_fraction", "wheel-time slipping", -1),
-    ("effort", "effort ∫\\|u\\|²dt [N²m²s]", -1),
-]
-OBSTACLE_OUTCOMES = [
-    ("goal_reached_fraction", "robots in the goal at the end", 1),
-    ("arrival_time", "arrival: 90 % in the goal [s]", -1),
-    ("obstacle_contacts", "obstacle contacts (onsets)", -1),
-    ("obstacle_clearance_min", "least obstacle clearance [m]", 1),
-    ("edge_fraction_within_10pct", "edges within 10 % of δ", 1),
-    ("collisions", "collisions (contact onsets)", -1),
-    ("slip_fraction", "wheel-time slipping", -1),
-    ("effort", "effort ∫\\|u\\|²dt [N²m²s]", -1),
-]
-SCENARIO_DIAGNOSTICS = [
-    ("edge_error_mean", "edge error \\|l−δ\\|/δ", -1),
-    ("convergence_time", "time to settle [s]", -1),
-    ("contact_time", "time in contact [pair·s]", -1),
-    ("tracking_rmse_speed", "tracking RMSE q̇ [rad/s]", -1),
-    ("tracking_rmse_angle", "tracking RMSE e_t [rad]", -1),
-    ("clipped_fraction", "voltage-clipped fraction", -1),
-    ("e_delta_final_mean", "final mean e_δ [m]", -1),
-    ("neighbours_mean", "neighbours / robot", 0),
-    ("min_distance", "min distance [m]", 1),
-    ("radius_of_gyration", "radius of gyration [m]", 0),
-    ("episode_return", "return per member (the training reward)", 1),
-]
+LEADER_OUTCOMES = _rows("leader_distance_mean", "leader_distance", "robots_lost",
+                        "edge_fraction_within_10pct", "collisions", "overlap_max", "slip_fraction", "effort")
+OBSTACLE_OUTCOMES = _rows("goal_reached_fraction", "arrival_time", "obstacle_contacts",
+                          "obstacle_clearance_min", "edge_fraction_within_10pct", "collisions",
+                          "slip_fraction", "effort")
+SCENARIO_DIAGNOSTICS = _rows("edge_error_mean", "convergence_time", "contact_time", "tracking_rmse_speed",
+                             "tracking_rmse_angle", "clipped_fraction", "e_delta_final_mean",
+                             "neighbours_mean", "min_distance", "radius_of_gyration", "episode_return")
 #: with drawn sizes or failures: how many robots there were and how many are left
-SIZE_ROWS = [
-    ("n_robots", "robots drawn for the episode (a leader included)", 0),
-    ("robots_active", "members active at the end", 1),
-    ("robots_stopped", "robots stopped (failures)", -1),
-]
+SIZE_ROWS = _rows("n_robots", "robots_active", "robots_stopped")
 #: metrics that are fractions, drawn on [0, 1]
 FRACTIONS = ("edge_fraction_within_10pct", "slip_fraction", "clipped_fraction", "goal_reached_fraction")
 

@@ -227,7 +227,7 @@ def trajectory_metrics(traj: Any, tol: float | None = None) -> dict[str, Any]:
         check_range("trajectory_metrics", "tol", tol, 0.0, lo_open=True)
     cfg = traj.config
     delta = cfg["swarm"]["delta"]
-    sr = cfg["swarm"]["sensing_range"] or 1.2 * delta
+    sr = traj.swarm_config.swarm.sr  # (SwarmParams.sr: 1.2 δ unless given)
     if tol is None:
         tol = convergence_tolerance(traj.swarm_config.eps_p, delta)
     pos = traj.pos

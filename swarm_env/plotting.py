@@ -67,7 +67,7 @@ def plot_swarm(traj: Any, ax=None, *, links: bool = True, title: str | None = No
         _, ax = plt.subplots(figsize=(6.5, 6.5))
     cfg = traj.config
     delta = cfg["swarm"]["delta"]
-    sr = cfg["swarm"]["sensing_range"] or 1.2 * delta
+    sr = traj.swarm_config.swarm.sr  # (SwarmParams.sr: 1.2 δ unless given)
     x, y = traj.x, traj.y
     extent = max(np.ptp(x), np.ptp(y), 1e-3)
     size = max(0.5 * cfg["robot"]["diameter"], 0.025 * extent)
@@ -217,7 +217,7 @@ def plot_scenario(traj: Any, ax=None, *, links: bool = True, title: str | None =
         _, ax = plt.subplots(figsize=(6.5, 6.5))
     cfg = traj.config
     delta = cfg["swarm"]["delta"]
-    sr = cfg["swarm"]["sensing_range"] or 1.2 * delta
+    sr = traj.swarm_config.swarm.sr  # (SwarmParams.sr: 1.2 δ unless given)
     diam = cfg["robot"]["diameter"]
     keep = traj.present
     x, y, beta = traj.x[:, keep], traj.y[:, keep], traj.beta[:, keep]
