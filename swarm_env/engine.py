@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -47,6 +48,7 @@ from .dynamics import (
 from .metrics import EDGE_BAND, convergence_tolerance
 from .observation import ObsLayout
 from .sensing import sensing_params, uses_grid
+from .threads import ThreadChooser, adaptive_enabled
 
 __all__ = [
     "Engine", "SwarmState", "PeriodOutput", "sample_positions", "initial_state", "reset",
@@ -56,6 +58,8 @@ __all__ = [
 #: Below this many robots in a call the kernel runs on the calling thread: starting the
 #: threads costs more than they give (measured in benchmarks/bench_step.py).
 SERIAL_MAX_AGENTS = 512
+#: whether the thread count of each threaded call is measured (swarm_env.threads); read at import
+ADAPTIVE = adaptive_enabled()
 #: Largest |x|, |y| of an initial position [m] (the cell grid sizes itself in floats).
 POSITION_LIMIT = 1e7
 #: With fewer worlds than this per thread, robots (not worlds) are shared out.
@@ -266,6 +270,7 @@ class Engine:
                 self._I[observe, info] = v
         self.I = self._I[True, True]
         self.mode = K.MODE_TORQUE if task.action_level == "torque" else K.MODE_VELOCITY
+        self._choosers: dict[tuple[int, int], ThreadChooser] = {}
 
     def run(self, mode: int, advance: bool, state: SwarmState, action: np.ndarray,
             observe: bool = True, info: bool = True) -> tuple[SwarmState, PeriodOutput]:
@@ -282,13 +287,28 @@ class Engine:
         args = (mode, advance, state.x, state.coef, action, state.acc, state.keys, state.nbr, state.geo,
                 self.P, self._I[observe, info], L.entry_scale, L.entry_low, L.entry_high, x_out, acc_out, obs,
                 core, robot, world, nbr_out)
-        threads = 1 if E * N <= SERIAL_MAX_AGENTS else numba.get_num_threads()
-        if threads == 1:
+        top = numba.get_num_threads()
+        if E * N <= SERIAL_MAX_AGENTS or top == 1:
             K.run_serial(*args)
-        elif E >= WORLDS_PER_THREAD * threads:
-            K.run_worlds(*args, min(E, threads))
         else:
-            K.run_robots(*args, threads)
+            # the driver follows the most threads allowed, so that the count the chooser
+            # picks (1 included) never compiles another driver (swarm_env.threads)
+            drive = K.run_worlds if E >= WORLDS_PER_THREAD * top else K.run_robots
+            chooser = self._choosers.get((E, N)) if ADAPTIVE else None
+            if chooser is None and ADAPTIVE:
+                chooser = self._choosers[E, N] = ThreadChooser()
+            threads = chooser.count(top) if chooser is not None else top
+            chunks = min(E, threads) if drive is K.run_worlds else threads
+            if threads != top:
+                numba.set_num_threads(threads)
+            t0 = time.perf_counter()
+            try:
+                drive(*args, chunks)
+            finally:
+                if threads != top:
+                    numba.set_num_threads(top)
+            if chooser is not None:
+                chooser.record(threads, time.perf_counter() - t0)
         new = SwarmState(x=x_out, coef=state.coef, acc=acc_out, keys=state.keys, nbr=nbr_out, geo=state.geo)
         return new, PeriodOutput(obs=obs, core=core, robot=robot if info else None, world=world)
 
