@@ -14,9 +14,9 @@ So each call's thread count is chosen by timing the calls themselves
 robot, and now and then times one call at another count (a *probe*). A probe that
 confirms the choice doubles the time to the next probe (up to :data:`PROBE_MAX_S`, or
 longer where a probe lost so much time that probes would cost more than
-:data:`MAX_OVERHEAD` of the run); one that wins switches the count. The results are bit-identical for any thread count
-(every robot is computed by one thread in a fixed order, the sums over a world run
-serially), so the choice changes the speed and never the numbers.
+:data:`MAX_OVERHEAD` of the run); one that wins switches the count. The results are
+bit-identical for any thread count (every robot is computed by one thread in a fixed
+order, the sums over a world run serially), so the choice changes the speed and never the numbers.
 
 ``SWARM_ENV_THREADS=fixed`` (read at import) turns the measurement off: every call then
 runs on ``numba.get_num_threads()`` threads, as before.
@@ -30,7 +30,8 @@ from collections.abc import Callable
 
 import numba
 
-__all__ = ["ThreadChooser", "PROBE_MIN_S", "PROBE_MAX_S", "SWITCH_MARGIN", "PROBE_CALLS", "MAX_OVERHEAD", "adaptive_enabled"]
+__all__ = ["ThreadChooser", "PROBE_MIN_S", "PROBE_MAX_S", "SWITCH_MARGIN", "PROBE_CALLS", "MAX_OVERHEAD",
+           "adaptive_enabled"]
 
 #: first wait before a probe [s]; doubled after every probe that confirms the choice
 PROBE_MIN_S = 0.2
