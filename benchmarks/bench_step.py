@@ -310,6 +310,12 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="skip N = 10000 and E = 1024")
     ap.add_argument("--no-peers", action="store_true", help="do not run mpe2 / VMAS even if installed")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
+    ap.add_argument("--no-contended", action="store_true",
+                    help="skip the thread modes, quiet and beside CPU-bound processes "
+                         "(benchmarks/contended.py)")
+    ap.add_argument("--train-load", action="store_true",
+                    help="also time train.py (1 M robot-steps) quiet and beside CPU-bound processes (~2 min)")
+
     ap.add_argument("--memory-probe", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.memory_probe:
@@ -355,6 +361,26 @@ def main(argv=None) -> int:
         for case in cases:
             add(case.row())
         timed += cases
+    # the engine on a busy machine (benchmarks/contended.py): the thread modes, quiet and loaded
+    threads_rows: list[dict] = []
+    if not args.no_contended:
+        from benchmarks import contended
+
+        sizes = contended.SIZES if not args.quick else contended.SIZES[:3]
+        k = os.cpu_count() or 2
+        for load, procs in (("quiet", 0), (f"beside {k} CPU-bound processes", k)):
+            cases = contended.thread_cases(Case, sizes)
+            sys.stderr.write(f"  threads, {load}: interleaving {len(cases)} cases in {args.rounds} rounds\n")
+            with contended.Load(procs):
+                interleaved(cases, args.seconds, args.rounds)
+            for case in cases:
+                add(dict(case.row(), name=f"{case.name} ({load})"))
+            threads_rows += contended.ratios(cases, load)
+            del cases
+    train_load = None
+    if args.train_load:
+        sys.stderr.write("  train.py, 1 M robot-steps, quiet and loaded\n")
+        train_load = contended.train_under_load(os.cpu_count() or 2)
     memory = None
     if not args.quick:
         res = subprocess.run([sys.executable, __file__, "--memory-probe"], capture_output=True, text=True,
@@ -409,8 +435,25 @@ def main(argv=None) -> int:
                   f"SwarmVecEnv E=1024 x N=21 ({drive}) / VMAS {scen}, best of 1 and 2 torch threads", 4)
     ratio(rounds_of("swarm_env core", 10000, 1), rounds_of("numpy + cKDTree", 10000, 1),
           "core N=10000 / numpy + cKDTree floor N=10000", 1.0)
+    if threads_rows:
+        print("\nthe thread modes (SwarmVecEnv, zero actions; benchmarks/contended.py), median of the "
+              "rounds' ratios [range]:")
+        for r in threads_rows:
+            lo, hi = r["range_measured_over_one"]
+            flo, fhi = r["range_measured_over_fixed"]
+            print(f"  {r['load']}, N={r['n_robots']} E={r['n_worlds']}: measured / 1 thread "
+                  f"{r['measured_over_one']:.2f}x [{lo:.2f}-{hi:.2f}], measured / fixed "
+                  f"{r['measured_over_fixed']:.2f}x [{flo:.2f}-{fhi:.2f}], fixed / 1 thread "
+                  f"{r['fixed_over_one']:.2f}x")
+        print("  (targets: beside the processes, measured >= 0.9x one thread; quiet, measured >= 0.95x "
+              "fixed)")
+    if train_load:
+        print(f"\ntrain.py --timesteps 1000000: quiet {train_load['quiet']:.1f} s, beside "
+              f"{os.cpu_count()} CPU-bound processes {train_load['loaded']:.1f} s: "
+              f"{train_load['ratio']:.2f}x (target <= 2.5x)")
     if args.json:
         args.json.write_text(json.dumps({"machine": m, "rows": rows, "compile_s": compile_s,
+                                         "threads": threads_rows, "train_under_load": train_load,
                                          "memory_mib_10000": memory,
                                          "exponents": {k: v[:2] for k, v in fits.items()}}, indent=1))
     return 0
