@@ -179,6 +179,39 @@ def _copy_checkpoint(src: Path, dest: Path) -> Path:
 # ------------------------------------------------------------------ environment and config
 
 
+def runner_cpus() -> int | None:
+    """The CPUs Ray assigned to this process if it is a Ray worker (an env runner), else
+    ``None`` (the driver, or Ray not running)."""
+    try:
+        import ray
+    except ImportError:
+        return None
+    if not ray.is_initialized():
+        return None
+    ctx = ray.get_runtime_context()
+    if ctx.worker.mode != ray.WORKER_MODE:
+        return None
+    return max(1, int(ctx.get_assigned_resources().get("CPU", 1.0)))
+
+
+def fit_threads_to_runner() -> int | None:
+    """Cap the kernel's threads (``swarm_env.threads.limit_threads``) and torch's at this env
+    runner's CPU share (``num_cpus_per_env_runner``, 1 by default), so that runners on one
+    machine do not oversubscribe its cores; ``OMP_NUM_THREADS``, if set, still decides
+    torch's. Returns the cap, or ``None`` outside a Ray worker."""
+    n = runner_cpus()
+    if n is None:
+        return None
+    from swarm_env.threads import limit_threads
+
+    limit_threads(n)
+    if "OMP_NUM_THREADS" not in os.environ:
+        import torch
+
+        torch.set_num_threads(n)
+    return n
+
+
 def make_env(env_config: dict[str, Any]):
     """The RLlib env creator: :func:`swarm_env.parallel_env` of the options in ``env_config``,
     wrapped as an RLlib ``MultiAgentEnv``."""
@@ -187,6 +220,7 @@ def make_env(env_config: dict[str, Any]):
 
     import swarm_env
 
+    fit_threads_to_runner()
     env = ParallelPettingZooEnv(swarm_env.parallel_env(**dict(env_config)))
     # RLlib's wrapper takes its agents and spaces from one reset; with drawn sizes
     # (n_robots=(lo, hi)) the agents differ from reset to reset: declare every possible one

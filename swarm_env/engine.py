@@ -48,7 +48,7 @@ from .dynamics import (
 from .metrics import EDGE_BAND, convergence_tolerance
 from .observation import ObsLayout
 from .sensing import sensing_params, uses_grid
-from .threads import ThreadChooser, adaptive_enabled
+from .threads import ThreadChooser, adaptive_enabled, max_threads
 
 __all__ = [
     "Engine", "SwarmState", "PeriodOutput", "sample_positions", "initial_state", "reset",
@@ -287,7 +287,7 @@ class Engine:
         args = (mode, advance, state.x, state.coef, action, state.acc, state.keys, state.nbr, state.geo,
                 self.P, self._I[observe, info], L.entry_scale, L.entry_low, L.entry_high, x_out, acc_out, obs,
                 core, robot, world, nbr_out)
-        top = numba.get_num_threads()
+        allowed, top = numba.get_num_threads(), max_threads()
         if E * N <= SERIAL_MAX_AGENTS or top == 1:
             K.run_serial(*args)
         else:
@@ -299,14 +299,14 @@ class Engine:
                 chooser = self._choosers[E, N] = ThreadChooser()
             threads = chooser.count(top) if chooser is not None else top
             chunks = min(E, threads) if drive is K.run_worlds else threads
-            if threads != top:
+            if threads != allowed:
                 numba.set_num_threads(threads)
             t0 = time.perf_counter()
             try:
                 drive(*args, chunks)
             finally:
-                if threads != top:
-                    numba.set_num_threads(top)
+                if threads != allowed:
+                    numba.set_num_threads(allowed)
             if chooser is not None:
                 chooser.record(threads, time.perf_counter() - t0)
         new = SwarmState(x=x_out, coef=state.coef, acc=acc_out, keys=state.keys, nbr=nbr_out, geo=state.geo)

@@ -31,7 +31,7 @@ from collections.abc import Callable
 import numba
 
 __all__ = ["ThreadChooser", "PROBE_MIN_S", "PROBE_MAX_S", "SWITCH_MARGIN", "PROBE_CALLS", "MAX_OVERHEAD",
-           "adaptive_enabled"]
+           "adaptive_enabled", "limit_threads", "max_threads"]
 
 #: first wait before a probe [s]; doubled after every probe that confirms the choice
 PROBE_MIN_S = 0.2
@@ -130,7 +130,34 @@ class ThreadChooser:
         self.next_probe = self.clock() + self.wait
 
 
+def _env_limit() -> int | None:
+    text = os.environ.get("SWARM_ENV_MAX_THREADS", "").strip()
+    if not text:
+        return None
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"SWARM_ENV_MAX_THREADS={text!r}: must be a whole number >= 1")
+    return n
+
+
+_limit: int | None = _env_limit()
+
+
+def limit_threads(n: int | None) -> None:
+    """Cap the threads of every kernel call of this process at ``n`` (``None``: no cap
+    beyond numba's own count). An RLlib env runner caps itself at its CPU share
+    (``baselines.rllib_backend.make_env``); ``SWARM_ENV_MAX_THREADS`` sets it at import."""
+    global _limit
+    if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+        raise ValueError(f"limit_threads: n={n!r}, must be a whole number >= 1 or None")
+    _limit = n
+
+
 def max_threads() -> int:
     """The most threads a call may use: numba's current count (``NUMBA_NUM_THREADS``,
-    ``numba.set_num_threads``)."""
-    return numba.get_num_threads()
+    ``numba.set_num_threads``) within the cap of :func:`limit_threads`."""
+    top = numba.get_num_threads()
+    return top if _limit is None else min(top, _limit)

@@ -134,3 +134,39 @@ def test_the_engine_gives_the_same_bits_whatever_counts_are_chosen(monkeypatch):
     for a, b in zip(fixed, varied, strict=True):
         for x, y in zip(a, b, strict=True):
             np.testing.assert_array_equal(x, y)
+
+
+def test_limit_threads_caps_every_call_and_refuses_nonsense(monkeypatch):
+    seen = []
+    real = ThreadChooser.count
+
+    def spy(self, top):
+        seen.append(top)
+        return real(self, top)
+
+    monkeypatch.setattr(ThreadChooser, "count", spy)
+    task = se.make_task(n_robots=21)
+    rngs = [np.random.default_rng(s) for s in range(32)]
+    state, _ = engine.reset(task, engine.initial_state(task, rngs))
+    seen.clear()
+    try:
+        threads.limit_threads(1)
+        assert threads.max_threads() == 1
+        engine.control_period(task, state, np.zeros((32, 21, 2)))
+        assert seen == []  # capped at one thread: the serial driver, nothing to choose
+        threads.limit_threads(None)
+        engine.control_period(task, state, np.zeros((32, 21, 2)))
+        assert seen == ([numba.get_num_threads()] if numba.get_num_threads() > 1 else [])
+    finally:
+        threads.limit_threads(None)
+    for bad in (0, -1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="limit_threads"):
+            threads.limit_threads(bad)
+
+
+def test_the_env_variable_cap_is_read_and_checked(monkeypatch):
+    monkeypatch.setenv("SWARM_ENV_MAX_THREADS", "3")
+    assert threads._env_limit() == 3
+    monkeypatch.setenv("SWARM_ENV_MAX_THREADS", "zero")
+    with pytest.raises(ValueError, match="SWARM_ENV_MAX_THREADS='zero'"):
+        threads._env_limit()

@@ -310,3 +310,33 @@ def test_drawn_sizes_failures_and_a_leader_train_on_rllib(tmp_path):
         pol = rb.load_rllib_policy(out / "checkpoint")
         res = evaluate(pol, task, [5, 6])
         assert all(math.isfinite(v) for v in res.metrics["effort"])
+
+
+def test_env_runners_fit_their_threads_to_their_cpu_share():
+    """A remote env runner (1 CPU, RLlib's default) caps the kernel's threads and torch's at
+    one; the driver's own env is left alone."""
+    import ray
+
+    from swarm_env import threads
+
+    ray.init(num_cpus=2, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
+    try:
+        cfg = rb.build_ppo_config(rb.load_rllib_config(None), {"n_robots": 4, "episode_seconds": 2.0}, seed=0,
+                                  num_env_runners=1, num_envs_per_env_runner=1)
+        algo = cfg.build_algo()
+        try:
+            def probe(runner):
+                import torch
+
+                from swarm_env import threads as t
+
+                return t.max_threads(), torch.get_num_threads(), rb.runner_cpus()
+
+            remote = algo.env_runner_group.foreach_env_runner(probe, local_env_runner=False)
+            assert remote == [(1, 1, 1)]
+            assert rb.runner_cpus() is None  # the driver is no env runner
+            assert threads.max_threads() == __import__("numba").get_num_threads()
+        finally:
+            algo.stop()
+    finally:
+        ray.shutdown()
