@@ -39,6 +39,7 @@ from .params import (
     SwarmParams,
     check_number,
     check_range,
+    check_start_disc,
     from_kwargs,
 )
 
@@ -58,6 +59,7 @@ __all__ = [
     "TaskParams",
     "make_task",
     "option_names",
+    "PAPER_MODEL",
 ]
 
 ACTION_LEVELS = ("torque", "velocity")
@@ -97,12 +99,32 @@ SCENARIO_EXTRAS: dict[str, dict[str, Any]] = {
 
 def _need(owner: str, name: str, value: Any, cls: type) -> None:
     if not isinstance(value, cls):
-        raise OptionTypeError(f"{owner}.{name} must be a {cls.__name__}, got {type(value).__name__}")
+        raise OptionTypeError(f"{owner}.{name} = {value!r} is not a {cls.__name__} "
+                              f"(got {type(value).__name__})")
 
 
 def _choice(owner: str, name: str, value: Any, allowed: tuple[str, ...]) -> None:
-    if not isinstance(value, str) or value not in allowed:
+    if not isinstance(value, str):
+        raise OptionTypeError(f"{owner}.{name} = {value!r} is not a str (got {type(value).__name__}); "
+                              f"allowed {list(allowed)}")
+    if value not in allowed:
         raise ValueError(f"{owner}.{name} = {value!r}; allowed {list(allowed)}")
+
+
+def _flag(owner: str, name: str, value: Any) -> None:
+    if not isinstance(value, bool):
+        raise OptionTypeError(f"{owner}.{name} = {value!r} is not a bool (got {type(value).__name__})")
+
+
+#: What the paper's model changes in our defaults (``docs/model.md`` §5): points that pass
+#: through each other (``contacts``), perfect grip (``traction``), the paper's proximity
+#: zone without our hysteresis (``eps_p_exit = 1``) and no angular ramp
+#: (``beta_acc_max = inf``). :meth:`SwarmConfig.paper_model` and ``make_task(paper_model=True)``
+#: apply it; nothing else defines the paper's model.
+PAPER_MODEL: dict[str, dict[str, Any]] = {
+    "physics": {"contacts": False, "traction": False},
+    "dpd": {"eps_p_exit": 1.0, "beta_acc_max": math.inf},
+}
 
 
 @dataclass(frozen=True)
@@ -132,6 +154,7 @@ class SwarmConfig:
                           ("swarm", SwarmParams), ("sim", SimParams), ("physics", PhysicsParams)]:
             _need("SwarmConfig", name, getattr(self, name), cls)
         _choice("SwarmConfig", "sensing_method", self.sensing_method, SENSING_METHODS)
+        check_start_disc(self.swarm, self.robot.diameter)
         arena = self.physics.arena_size
         if arena is not None and self.swarm.init_radius + 0.5 * self.robot.diameter > 0.5 * arena:
             raise ValueError(
@@ -139,6 +162,19 @@ class SwarmConfig:
                 f"{self.swarm.init_radius}: allowed arena_size > "
                 f"{2.0 * self.swarm.init_radius + self.robot.diameter:.6g}"
             )
+
+    def paper_model(self) -> SwarmConfig:
+        """This world in the paper's model, exactly (:data:`PAPER_MODEL`): contacts and
+        traction off, the DPD without our hysteresis and angular ramp; every other
+        parameter kept. Tested against the numpy oracle of the paper's equations."""
+        return self.replace(physics=dataclasses.replace(self.physics, **PAPER_MODEL["physics"]),
+                            dpd=dataclasses.replace(self.dpd, **PAPER_MODEL["dpd"]))
+
+    @property
+    def is_paper_model(self) -> bool:
+        """Whether every setting of :data:`PAPER_MODEL` is in force."""
+        return all(getattr(getattr(self, part), k) == v for part, kv in PAPER_MODEL.items()
+                   for k, v in kv.items())
 
     @property
     def eps_p(self) -> float:
@@ -408,8 +444,8 @@ class ScenarioParams:
         for name in ("leader_gain", "goal_gain", "obstacle_gain"):
             check_range("ScenarioParams", name, getattr(self, name), 0.0, 100.0)
         check_range("ScenarioParams", "obstacle_swirl", self.obstacle_swirl, 0.0, 10.0)
+        check_number("ScenarioParams", "goal_hold", self.goal_hold)
         if not 0.0 <= self.goal_hold <= self.goal_radius:
-            check_number("ScenarioParams", "goal_hold", self.goal_hold)
             raise ValueError(f"ScenarioParams.goal_hold = {self.goal_hold!r} must lie in [0, goal_radius = "
                              f"{self.goal_radius!r}]: allowed goal_hold <= goal_radius")
         check_range("ScenarioParams", "obstacle_gap", self.obstacle_gap, 0.0, LENGTH_MAX)
@@ -420,7 +456,10 @@ class ScenarioParams:
         check_range("ScenarioParams", "failure_rate", self.failure_rate, 0.0, 1e4)
         for name, size in (("leader_gains", 3), ("obstacle_radius", 2), ("obstacle_field", 3)):
             v = getattr(self, name)
-            if not isinstance(v, (tuple, list)) or len(v) != size:
+            if not isinstance(v, (tuple, list, np.ndarray)) or np.ndim(v) != 1:
+                raise OptionTypeError(f"ScenarioParams.{name} = {v!r} is not a sequence of {size} numbers "
+                                      f"(got {type(v).__name__})")
+            if len(v) != size:
                 raise ValueError(f"ScenarioParams.{name} = {v!r} must be a sequence of {size} numbers")
             for x in v:
                 check_range("ScenarioParams", name, x, -LENGTH_MAX, LENGTH_MAX)
@@ -489,8 +528,7 @@ class TaskParams:
     residual: bool = False
 
     def __post_init__(self) -> None:
-        if not isinstance(self.residual, bool):
-            raise OptionTypeError(f"TaskParams.residual = {self.residual!r} is not a bool")
+        _flag("TaskParams", "residual", self.residual)
         for name, cls in [("config", SwarmConfig), ("noise", SensorNoise),
                           ("randomization", Randomization), ("reward", RewardParams),
                           ("scenario", ScenarioParams)]:
@@ -514,6 +552,17 @@ class TaskParams:
             raise ValueError(f"TaskParams.max_cycles = {self.max_cycles} is not a whole number of policy "
                              f"periods of {self.policy_repeat} control periods; allowed: multiples of "
                              f"{self.policy_repeat}")
+        arena = self.config.physics.arena_size
+        reach = sc.goal_distance + sc.goal_radius  # the goal region's far edge [m]
+        if sc.has_goal and arena is not None and reach > 0.5 * arena:
+            raise ValueError(
+                f"ScenarioParams.goal_distance = {sc.goal_distance!r} with goal_radius = {sc.goal_radius!r} "
+                f"puts the goal region beyond the walls of PhysicsParams.arena_size = {arena!r} (at "
+                f"±{0.5 * arena:g} m): allowed arena_size >= {2.0 * reach:g} or "
+                f"goal_distance <= {0.5 * arena - sc.goal_radius:g}")
+        from .engine import check_obstacle_layout
+
+        check_obstacle_layout(self)
         # RK4 must be stable for the stiffest robot the randomisation can draw.
         robot = self.config.robot
         worst = max(self.randomization.corners(), key=lambda c: stiffness(robot.coefficients(**c)))
@@ -547,7 +596,7 @@ class TaskParams:
 # ------------------------------------------------------------------------- make_task
 #: Options of make_task that are not fields of a parameter dataclass.
 _TASK_OPTIONS = ("scenario", "action_level", "episode_seconds", "max_cycles", "k_nearest", "randomize",
-                 "reward", "robot", "dpd", "pd", "sensing_method", "policy_period", "residual")
+                 "reward", "robot", "dpd", "pd", "sensing_method", "policy_period", "residual", "paper_model")
 _SWARM_FIELDS = tuple(f.name for f in dataclasses.fields(SwarmParams))
 _SIM_FIELDS = tuple(f.name for f in dataclasses.fields(SimParams))
 _NOISE_FIELDS = tuple(f.name for f in dataclasses.fields(SensorNoise))
@@ -572,9 +621,34 @@ def _params(owner: str, cls: type, value: Any) -> Any:
     if value is None:
         return cls()
     if not isinstance(value, dict):
-        raise OptionTypeError(f"swarm_env: {owner} must be a {cls.__name__} or a dict, got "
-                              f"{type(value).__name__}")
+        raise OptionTypeError(f"swarm_env: {owner} = {value!r} is not a {cls.__name__} or a dict (got "
+                              f"{type(value).__name__})")
     return from_kwargs(cls, owner=owner, **value)
+
+
+def _paper_options(fields: dict[str, Any], dpd: Any) -> tuple[dict[str, Any], Any]:
+    """``make_task``'s options with :data:`PAPER_MODEL` applied; a contradiction raises."""
+    def clash(name: str, value: Any, need: Any) -> ValueError:
+        return ValueError(f"swarm_env: {name} = {value!r} contradicts paper_model = True, which needs "
+                          f"{name} = {need!r}; allowed: leave {name} out or set it to {need!r}")
+
+    fields = dict(fields)
+    for name, need in PAPER_MODEL["physics"].items():
+        if name in fields and fields[name] != need:
+            raise clash(name, fields[name], need)
+        fields[name] = need
+    if isinstance(dpd, DPDParams):
+        for name, need in PAPER_MODEL["dpd"].items():
+            if getattr(dpd, name) != need:
+                raise clash(f"dpd.{name}", getattr(dpd, name), need)
+        return fields, dpd
+    if dpd is None or isinstance(dpd, dict):
+        dpd = dict(dpd or {})
+        for name, need in PAPER_MODEL["dpd"].items():
+            if name in dpd and dpd[name] != need:
+                raise clash(f"dpd.{name}", dpd[name], need)
+            dpd[name] = need
+    return fields, dpd  # any other dpd is refused by _params, naming it
 
 
 def make_task(*, scenario: str = "formation", action_level: str = "torque",
@@ -582,7 +656,7 @@ def make_task(*, scenario: str = "formation", action_level: str = "torque",
               randomize: Any = None, reward: Any = None,
               robot: RobotParams | None = None, dpd: Any = None, pd: Any = None,
               sensing_method: str = "auto", policy_period: float | None = None, residual: bool = False,
-              **fields: Any) -> TaskParams:
+              paper_model: bool = False, **fields: Any) -> TaskParams:
     """Build :class:`TaskParams` from the environment's keyword options.
 
     ``fields`` are fields of :class:`SwarmParams` (``n_robots``, ``delta``, …, overriding
@@ -595,12 +669,19 @@ def make_task(*, scenario: str = "formation", action_level: str = "torque",
     defaults to the scenario's (30 s, 60 s for "leader" and "obstacles"). See
     :class:`swarm_env.parallel.SwarmParallelEnv` for every option. Unknown names raise
     ``TypeError``; values are checked as described in the module docstring.
+
+    ``paper_model=True`` gives the paper's model exactly (:data:`PAPER_MODEL`: contacts and
+    traction off, the DPD's ``eps_p_exit = 1`` and ``beta_acc_max = inf``); an option that
+    contradicts it (``contacts=True``, ``dpd={"eps_p_exit": 2.0}``) raises ``ValueError``.
     """
     known = _SWARM_FIELDS + _SIM_FIELDS + _NOISE_FIELDS + _PHYSICS_FIELDS + _SCENARIO_FIELDS
     unknown = set(fields) - set(known)
     if unknown:
         raise TypeError(f"swarm_env: unknown option(s) {sorted(unknown)}; known: {list(option_names())}")
     _choice("swarm_env", "scenario", scenario, tuple(SCENARIOS))
+    _flag("swarm_env", "paper_model", paper_model)
+    if paper_model:
+        fields, dpd = _paper_options(fields, dpd)
     if episode_seconds is None:
         episode_seconds = SCENARIO_EPISODE[scenario]
     swarm_kw = {**SCENARIOS[scenario], **{k: v for k, v in fields.items() if k in _SWARM_FIELDS}}

@@ -17,6 +17,7 @@ a single world seeded alike.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -46,6 +47,7 @@ from .dynamics import (
 )
 from .metrics import EDGE_BAND, convergence_tolerance
 from .observation import ObsLayout
+from .params import check_start_disc
 from .sensing import sensing_params, uses_grid
 
 __all__ = [
@@ -297,13 +299,16 @@ _NO_ACTION = np.zeros((1, 1, 2))
 
 
 def fastest_robot(task: Any) -> float:
-    """The no-load speed at ``V_max`` of the fastest robot the task can draw [m/s]."""
+    """The largest no-load speed at ``V_max`` (:attr:`Coefficients.no_load_speed`) of any
+    robot the task can draw [m/s], exact over the randomisation range.
+
+    Only the motor factor changes it, and not monotonically: the speed peaks inside the
+    range where the back-emf damping ``K_D K_M k² / R`` equals the rotor's ``B_k``
+    (:meth:`MotorParams.fastest_factor`), so the range's ends are not enough.
+    """
     cfg = task.config
-    v = 0.0
-    for corner in task.randomization.corners():
-        c = cfg.robot.coefficients(**corner)
-        v = max(v, float(np.max(cfg.robot.r * c.u_max / c.b)))
-    return v
+    k = cfg.robot.motor.fastest_factor(*task.randomization.bounds("motor"))
+    return float(np.max(cfg.robot.coefficients(motor=k).no_load_speed))
 
 
 def contact_skin(task: Any, v_bound: float) -> float:
@@ -326,24 +331,26 @@ def static_bodies(cfg: Any, E: int) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(walls, (E, 4, K.GEO_DIM)))
 
 
-#: tries per obstacle before the placement gives up
+#: tries per obstacle before a layout attempt gives up
 PLACEMENT_TRIES = 2000
+#: whole layouts a reset attempts before the placement gives up (it starts again from the
+#: first obstacle, drawing on from the same generator, when one obstacle finds no room)
+PLACEMENT_RESTARTS = 50
+#: seeds of the trial placement at construction (:func:`check_obstacle_layout`)
+PLACEMENT_TRIAL_SEEDS = 8
 
 
-def place_obstacles(task: Any, rng: np.random.Generator) -> np.ndarray:
-    """Seeded disc obstacles ``(n_obstacles, 5)`` (geo rows ``(0, x, y, radius, 0)``) between
-    the start disc and the goal region (``ScenarioParams``).
+def _start_reach(task: Any) -> float:
+    """Radius of the start region that obstacles keep clear of: the start disc grown by one
+    diameter [m]."""
+    return task.config.swarm.init_radius + task.config.robot.diameter
 
-    Centres are uniform in ``obstacle_field``, radii uniform in ``obstacle_radius``; a
-    draw is kept when its free gap to every obstacle so far, to the start disc (the
-    initial disc grown by one diameter) and to the goal region is at least
-    ``obstacle_gap``, so the swarm always has a way through. Raises ``ValueError`` when the
-    field is too crowded for that.
-    """
-    sc, cfg = task.scenario, task.config
+
+def _layout_attempt(sc: Any, start_r: float, rng: np.random.Generator) -> tuple[np.ndarray, int]:
+    """One sequential placement: the rows and how many obstacles found room (all of them
+    when it succeeded)."""
     x0, x1, half = sc.obstacle_field
     r_lo, r_hi = sc.obstacle_radius
-    start_r = cfg.swarm.init_radius + cfg.robot.diameter
     rows = np.zeros((sc.n_obstacles, K.GEO_DIM))
     for k in range(sc.n_obstacles):
         for _ in range(PLACEMENT_TRIES):
@@ -359,28 +366,78 @@ def place_obstacles(task: Any, rng: np.random.Generator) -> np.ndarray:
             rows[k] = (K.GEO_DISC, cx, cy, rad, 0.0)
             break
         else:
-            raise ValueError(f"ScenarioParams.n_obstacles = {sc.n_obstacles}: no room for obstacle {k} in "
-                             f"obstacle_field = {sc.obstacle_field} with obstacle_gap = {sc.obstacle_gap}; "
-                             "allowed: fewer or smaller obstacles, a smaller gap or a larger field")
-    return rows
+            return rows, k
+    return rows, sc.n_obstacles
+
+
+def _no_room(sc: Any, placed: int, how: str) -> ValueError:
+    return ValueError(
+        f"ScenarioParams.n_obstacles = {sc.n_obstacles}: {how} only {placed} obstacle(s) in obstacle_field = "
+        f"{sc.obstacle_field} with obstacle_radius = {sc.obstacle_radius} and obstacle_gap = "
+        f"{sc.obstacle_gap} (clear of the start disc and of the goal region); allowed: fewer or smaller "
+        "obstacles, a smaller gap or a larger field")
+
+
+def place_obstacles(task: Any, rng: np.random.Generator) -> np.ndarray:
+    """Seeded disc obstacles ``(n_obstacles, 5)`` (geo rows ``(0, x, y, radius, 0)``) between
+    the start disc and the goal region (``ScenarioParams``).
+
+    Centres are uniform in ``obstacle_field``, radii uniform in ``obstacle_radius``; a
+    draw is kept when its free gap to every obstacle so far, to the start disc (the
+    initial disc grown by one diameter) and to the goal region is at least
+    ``obstacle_gap``, so the swarm always has a way through. An obstacle that finds no
+    room in ``PLACEMENT_TRIES`` draws restarts the layout, up to ``PLACEMENT_RESTARTS``
+    times; a task whose layout fails the trial of :func:`check_obstacle_layout` is refused
+    at construction, so that a reset does not fail.
+    """
+    sc, start_r = task.scenario, _start_reach(task)
+    placed = 0
+    for _ in range(PLACEMENT_RESTARTS):
+        rows, placed = _layout_attempt(sc, start_r, rng)
+        if placed == sc.n_obstacles:
+            return rows
+    raise _no_room(sc, placed, f"{PLACEMENT_RESTARTS} layouts placed")  # pragma: no cover - see above
+
+
+@functools.lru_cache(maxsize=64)
+def _trial(sc: Any, start_r: float) -> tuple[int, int]:
+    """The first trial seed whose first layout attempt fails and what it placed, or ``(-1, n)``."""
+    for seed in range(PLACEMENT_TRIAL_SEEDS):
+        _, placed = _layout_attempt(sc, start_r, np.random.default_rng(seed))
+        if placed < sc.n_obstacles:
+            return seed, placed
+    return -1, sc.n_obstacles
+
+
+def check_obstacle_layout(task: Any) -> None:
+    """Refuse, with ``ValueError`` naming the options, an obstacle layout that does not place
+    at the first attempt for each of ``PLACEMENT_TRIAL_SEEDS`` fixed seeds.
+
+    If one attempt fails with probability ``p``, such a layout passes with probability
+    ``(1 − p)^8`` and a reset then fails with ``p^50`` (``PLACEMENT_RESTARTS``): below
+    1e-15 for any ``p``. Called by :class:`~swarm_env.config.TaskParams` (cached: a few
+    ms for the obstacles scenario).
+    """
+    sc = task.scenario
+    if sc.n_obstacles == 0:
+        return
+    seed, placed = _trial(sc, _start_reach(task))
+    if seed >= 0:
+        raise _no_room(sc, placed, f"a trial placement (seed {seed}) fitted")
 
 
 def sample_positions(swarm: Any, diameter: float, rng: np.random.Generator) -> np.ndarray:
     """Uniform positions ``(N, 2)`` in a disc of ``init_radius`` about the origin.
 
     No two centres are closer than ``init_min_separation`` (default: one diameter):
-    conflicting robots are redrawn until none conflict (seeded, deterministic).
+    conflicting robots are redrawn until none conflict (seeded, deterministic). The
+    density bound of :func:`~swarm_env.params.check_start_disc`, checked at construction,
+    keeps that to a few hundred rounds.
     """
     from scipy.spatial import cKDTree
 
     n, radius = swarm.n_robots, swarm.init_radius
-    sep = diameter if swarm.init_min_separation is None else swarm.init_min_separation
-    if n * (0.5 * sep) ** 2 > 0.5 * radius**2:
-        which = "init_min_separation" if swarm.init_min_separation is not None else "one robot diameter"
-        raise ValueError(
-            f"SwarmParams.init_radius = {radius!r} is too small for n_robots = {n} at a minimum "
-            f"separation of {sep} m ({which}); allowed init_radius >= {sep * np.sqrt(n / 2):.4g}"
-        )
+    sep = check_start_disc(swarm, diameter)
     rho = radius * np.sqrt(rng.random(n))
     phi = 2.0 * np.pi * rng.random(n)
     p = np.stack([rho * np.cos(phi), rho * np.sin(phi)], -1)
@@ -464,12 +521,12 @@ def initial_state(task: Any, rngs: list[np.random.Generator], positions: np.ndar
     else:
         coef = cfg.coefficients()
     check_step(coef, cfg.sim.dt, where="the robots drawn")
-    fastest = float(np.max(cfg.robot.r * coef.u_max / coef.b))
+    fastest = float(np.max(coef.no_load_speed))
     if fastest > task.engine.v_bound * (1.0 + 1e-9):
         raise ValueError(
             f"coef_scale gives robots a no-load speed of {fastest:.3g} m/s, above the "
             f"{task.engine.v_bound:.3g} m/s that the contact candidates of this task allow for; "
-            "draw such robots through the task's Randomization (its corners size the contact skin)"
+            "draw such robots through the task's Randomization (its motor range sizes the contact skin)"
         )
     x[..., GRIP] = 1.0
     acc = np.zeros((E, K.ACC_DIM))

@@ -28,6 +28,7 @@ __all__ = [
     "LENGTH_MAX",
     "MU_MIN",
     "INIT_RADIUS_MIN",
+    "START_DENSITY_MAX",
     "OptionTypeError",
     "MotorParams",
     "RobotParams",
@@ -38,6 +39,7 @@ __all__ = [
     "PhysicsParams",
     "Coefficients",
     "check_range",
+    "check_start_disc",
     "from_kwargs",
 ]
 
@@ -150,6 +152,9 @@ class MotorParams:
     def __post_init__(self) -> None:
         _positive("MotorParams", self, "K_M", "R", "r_k", "V_max")
         _nonnegative("MotorParams", self, "K_D", "J_k", "B_k")
+        if self.B_k == 0.0 and self.K_D == 0.0:
+            raise ValueError("MotorParams.B_k = 0.0 and MotorParams.K_D = 0.0 leave the wheel undamped (its "
+                             "no-load speed is unbounded): allowed B_k > 0 or K_D > 0")
 
     @property
     def J(self) -> float:
@@ -170,6 +175,20 @@ class MotorParams:
     def u_max(self) -> float:
         """Largest wheel input, reached at ``V_max`` [N·m]."""
         return self.u_per_volt * self.V_max
+
+    def fastest_factor(self, lo: float, hi: float) -> float:
+        """The factor ``k`` in ``[lo, hi]`` on ``K_M`` and ``K_D`` (``Randomization.motor``)
+        whose wheel turns fastest at ``V_max`` with no load [-].
+
+        The no-load wheel speed is ``ω(k) = u_max(k) / B(k)``, by eqs. (25), (26)
+        ``= (K_M V_max r_k / R) · k / (B_k + K_D K_M k² / R)``: it rises while
+        ``c k² < B_k`` (``c = K_D K_M / R``) and falls after, so its maximum over
+        ``[lo, hi]`` lies at ``k* = √(B_k / c)`` clipped to the range (``hi`` if ``K_D = 0``,
+        ``lo`` if ``B_k = 0``). Exact, no search.
+        """
+        c = self.K_D * self.K_M / self.R
+        k_star = math.inf if c == 0.0 else math.sqrt(self.B_k / c)
+        return min(max(k_star, float(lo)), float(hi))
 
 
 @dataclass(frozen=True)
@@ -429,6 +448,12 @@ class Coefficients:
         """Largest wheel input per robot, at the voltage limit [N·m]."""
         return self.u_per_volt * self.v_max
 
+    @property
+    def no_load_speed(self) -> np.ndarray:
+        """Each robot's speed at ``V_max`` on both wheels with no load but the motor damping,
+        ``r u_max / B`` (eq. 26 at rest, ``M``, ``C`` and ``F`` left out) [m/s]."""
+        return self.r * self.u_max / self.b
+
 
 @dataclass(frozen=True)
 class DPDParams:
@@ -558,6 +583,41 @@ class SwarmParams:
                 raise ValueError("SwarmParams.sensing_range must be given when delta = 0")
             return 1.2 * self.delta
         return float(self.sensing_range)
+
+
+#: Largest share of the start disc that the robots' separation discs may cover,
+#: ``n (s/2)² / init_radius²`` (``check_start_disc``): the redraw of
+#: ``engine.sample_positions`` settles there in a few hundred rounds (measured: 386 rounds at
+#: N = 2,000, 485 at N = 20,000), where at 0.5 it did not settle in 10,000 at N = 2,000.
+START_DENSITY_MAX = 0.4
+
+
+def check_start_disc(swarm: SwarmParams, diameter: float) -> float:
+    """Raise ``ValueError`` unless the random start of ``swarm`` can be drawn: ``n_robots``
+    discs of the separation ``s`` (``init_min_separation``, default one ``diameter``) may
+    cover at most ``START_DENSITY_MAX`` of the start disc, ``n (s/2)² ≤ 0.4 init_radius²``.
+
+    Checked at construction (``SwarmConfig``) and by the draw. Returns ``s`` [m].
+    """
+    n, radius = swarm.n_robots, swarm.init_radius
+    sep = diameter if swarm.init_min_separation is None else swarm.init_min_separation
+    if n >= 2 and n * (0.5 * sep) ** 2 > START_DENSITY_MAX * radius**2:
+        which = "init_min_separation" if swarm.init_min_separation is not None else "one robot diameter"
+        raise ValueError(
+            f"SwarmParams.init_radius = {radius!r} is too small for n_robots = {n} at a minimum "
+            f"separation of {sep} m ({which}): the separated start covers at most "
+            f"{START_DENSITY_MAX:g} of the disc; allowed init_radius >= "
+            f"{_round_up(0.5 * sep * math.sqrt(n / START_DENSITY_MAX))}"
+        )
+    return sep
+
+
+def _round_up(x: float, digits: int = 4) -> str:
+    """``x`` to ``digits`` significant digits, rounded up (a bound that the printed value meets)."""
+    if x <= 0.0 or not math.isfinite(x):
+        return f"{x:g}"
+    step = 10.0 ** (math.floor(math.log10(x)) - digits + 1)
+    return f"{math.ceil(x / step - 1e-9) * step:.{digits}g}"
 
 
 @dataclass(frozen=True)
