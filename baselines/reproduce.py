@@ -37,15 +37,15 @@ from swarm_env.plotting import require_matplotlib
 
 from ._progress import Progress
 
-#: the paper's model: no bodies, perfect grip, the paper's DPD
-IDEAL = {"physics": se.PhysicsParams(contacts=False, traction=False),
-         "dpd": se.DPDParams(eps_p_exit=1.0, beta_acc_max=math.inf)}
+#: name: (scenario, SwarmParams overrides, in the paper's model). The paper's model is
+#: ``SwarmConfig.paper_model()`` (``swarm_env.config.PAPER_MODEL``): no bodies, perfect grip,
+#: the paper's DPD without our hysteresis and angular ramp.
 EXPERIMENTS = {
-    "formation": ("formation", {}, {}),
-    "formation_sparse": ("formation", {"init_radius": 3.0}, {}),
-    "aggregation": ("aggregation", {}, {}),
-    "formation_ideal": ("formation", {}, IDEAL),
-    "aggregation_ideal": ("aggregation", {}, IDEAL),
+    "formation": ("formation", {}, False),
+    "formation_sparse": ("formation", {"init_radius": 3.0}, False),
+    "aggregation": ("aggregation", {}, False),
+    "formation_ideal": ("formation", {}, True),
+    "aggregation_ideal": ("aggregation", {}, True),
 }
 ROBOT = 4  # robot no. 5 of the paper, 0-based
 
@@ -58,8 +58,10 @@ def robot_reach_time(traj: se.Trajectory, robot: int, tol: float) -> float:
 
 
 def run_experiment(name: str, seeds: list[int], seconds: float, out: Path, figures: bool = True):
-    scenario, overrides, changes = EXPERIMENTS[name]
-    cfg = se.SwarmConfig.scenario(scenario, **overrides).replace(**changes)
+    scenario, overrides, paper = EXPERIMENTS[name]
+    cfg = se.SwarmConfig.scenario(scenario, **overrides)
+    if paper:
+        cfg = cfg.paper_model()
     n_periods = int(round(seconds / cfg.sim.control_period)) + 1
     t0 = time.time()
     with Progress(n_periods, desc=f"{name:17s} ({len(seeds)} seeds)") as bar:

@@ -6,6 +6,7 @@ would not stay finite; and the command lines, which fail in one line (no traceba
 they simulate or create anything.
 """
 
+import dataclasses
 import json
 import math
 import re
@@ -13,15 +14,17 @@ import subprocess
 import sys
 import zipfile
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 import swarm_env as se
 from baselines import figures, reproduce
+from swarm_env import engine
 from swarm_env.config import EPISODE_SECONDS_MAX, MAX_CYCLES, RewardParams, SensorNoise, make_task
 from swarm_env.metrics import trajectory_metrics
-from swarm_env.params import INIT_RADIUS_MIN, LENGTH_MAX, MU_MIN
+from swarm_env.params import INIT_RADIUS_MIN, LENGTH_MAX, MU_MIN, START_DENSITY_MAX
 from swarm_env.sim import Trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -314,16 +317,108 @@ def test_the_largest_lengths_still_run_finite():
     assert np.abs(env.state()[:, :2]).max() <= LENGTH_MAX + 1.0
 
 
-def test_a_start_disc_too_small_for_the_swarm_is_refused_when_drawn():
-    # the task is valid with given positions; only the random draw needs the wide disc
-    env = se.parallel_env(n_robots=8, init_min_separation=5.0, max_cycles=5)
-    pos = np.stack([np.arange(8.0), np.zeros(8)], axis=-1)
-    env.reset(seed=0, options={"positions": pos, "headings": np.zeros(8)})
+def test_a_start_disc_too_small_for_the_swarm_is_refused_at_construction():
+    # refused even though every reset could give its positions: a reset without them would fail
     with pytest.raises(ValueError) as info:
-        env.reset(seed=0)
+        se.parallel_env(n_robots=8, init_min_separation=5.0, max_cycles=5)
     msg = str(info.value)
     assert "SwarmParams.init_radius = 1.5" in msg and "n_robots = 8" in msg and "separation of 5.0 m" in msg
-    assert "allowed init_radius >= 10" in msg
+    assert "allowed init_radius >= 11.19" in msg  # 2.5 m · √(8 / 0.4) = 11.18 rounded up
+
+
+@pytest.mark.parametrize("n, sep", [(2, 0.15), (21, 0.15), (2000, 0.15), (50, 1.0)])
+def test_a_start_disc_is_refused_below_the_bound_it_names_and_drawn_at_it(n, sep):
+    """N = 2,000 in a 4.8 m disc (42 % of it covered) used to fail at reset; now construction
+    refuses it, and the bound the message names constructs and draws."""
+    kw = dict(n_robots=n, init_min_separation=sep, delta=1.5, max_cycles=1)
+    with pytest.raises(ValueError, match="init_radius") as info:
+        make_task(init_radius=0.9 * 0.5 * sep * math.sqrt(n / START_DENSITY_MAX), **kw)
+    bound = float(str(info.value).rsplit(">=", 1)[1])
+    assert bound == pytest.approx(0.5 * sep * math.sqrt(n / START_DENSITY_MAX), rel=1e-3)
+    task = make_task(init_radius=bound, **kw)
+    from swarm_env.metrics import pair_distances
+
+    for seed in range(2 if n >= 2000 else 5):
+        rng = np.random.default_rng(seed)
+        p = engine.sample_positions(task.config.swarm, task.config.robot.diameter, rng)
+        assert pair_distances(p[None]).min() >= sep and np.hypot(*p.T).max() <= bound
+
+
+def test_the_start_disc_bound_holds_for_the_largest_swarm_of_a_range():
+    with pytest.raises(ValueError, match="n_robots = 300"):
+        make_task(n_robots=(2, 300), init_radius=1.5)
+    assert make_task(n_robots=(2, 300), init_radius=2.1).n_min == 2
+
+
+def test_the_goal_outside_the_arena_is_refused_naming_both_options():
+    with pytest.raises(ValueError) as info:
+        make_task(scenario="obstacles", arena_size=12.0)
+    msg = str(info.value)
+    assert "goal_distance = 9.0" in msg and "arena_size = 12.0" in msg
+    assert "allowed arena_size >= 21" in msg and "goal_distance <= 4.5" in msg
+    make_task(scenario="obstacles", arena_size=21.0)  # the goal region touches the walls
+    make_task(scenario="obstacles", arena_size=12.0, goal_distance=4.5, obstacle_field=(2.0, 2.6, 2.5),
+              n_obstacles=2)
+    with pytest.raises(ValueError, match="goal_distance"):
+        make_task(scenario="obstacles", arena_size=20.9)
+    make_task(arena_size=12.0)  # no goal, no constraint
+
+
+@pytest.mark.parametrize("n_obstacles", [12, 20, 64])
+def test_an_obstacle_layout_that_cannot_be_placed_is_refused_at_construction(n_obstacles):
+    with pytest.raises(ValueError) as info:
+        make_task(scenario="obstacles", n_obstacles=n_obstacles)
+    msg = str(info.value)
+    assert f"ScenarioParams.n_obstacles = {n_obstacles}" in msg and "obstacle_gap" in msg
+    placed = int(re.search(r"fitted only (\d+) obstacle", msg).group(1))
+    assert placed < n_obstacles
+
+
+def layout_ok(task, rows) -> bool:
+    """Every gap of ScenarioParams.obstacle_gap, computed from the rows alone."""
+    sc = task.scenario
+    x, y, rad = rows[:, 1], rows[:, 2], rows[:, 3]
+    gap = np.hypot(x[:, None] - x, y[:, None] - y) - rad[:, None] - rad
+    np.fill_diagonal(gap, np.inf)
+    start = np.hypot(x, y) - rad - (task.config.swarm.init_radius + task.config.robot.diameter)
+    goal = np.hypot(x - sc.goal_distance, y) - rad - sc.goal_radius
+    x0, x1, half = sc.obstacle_field
+    inside = (x0 <= x) & (x <= x1) & (np.abs(y) <= half)
+    return bool(gap.min() >= sc.obstacle_gap and start.min() >= sc.obstacle_gap
+                and goal.min() >= sc.obstacle_gap and inside.all() and (rows[:, 0] == 0).all())
+
+
+@pytest.mark.parametrize("n_obstacles", [6, 8])
+def test_an_accepted_obstacle_layout_places_at_every_reset(n_obstacles):
+    task = make_task(scenario="obstacles", n_obstacles=n_obstacles)
+    for seed in range(20):
+        rows = engine.place_obstacles(task, np.random.default_rng(seed))
+        assert rows.shape == (n_obstacles, 5) and layout_ok(task, rows)
+    env = se.parallel_env(scenario="obstacles", n_obstacles=n_obstacles)
+    for seed in range(3):
+        env.reset(seed=seed)
+
+
+def test_a_layout_attempt_that_finds_no_room_restarts_deterministically():
+    """A first attempt that fails (found by search for a crowded field) is followed by a
+    fresh layout from the same generator: valid, and the same for the same seed."""
+    task = make_task(scenario="obstacles", n_obstacles=8)
+    sc = dataclasses.replace(task.scenario, n_obstacles=10)  # 65 % of first attempts fail
+    crowded = SimpleNamespace(scenario=sc, config=task.config)
+    reach = engine._start_reach(task)
+    seed = next(s for s in range(100) if engine._layout_attempt(sc, reach, np.random.default_rng(s))[1] < 10)
+    rows = engine.place_obstacles(crowded, np.random.default_rng(seed))
+    assert layout_ok(crowded, rows) and rows.shape == (10, 5)
+    np.testing.assert_array_equal(rows, engine.place_obstacles(crowded, np.random.default_rng(seed)))
+
+
+def test_a_first_attempt_that_succeeds_is_the_layout_of_old():
+    """Restarts change nothing where the first attempt succeeds: the same draws, in order."""
+    task = make_task(scenario="obstacles")
+    rng = np.random.default_rng(3)
+    first, placed = engine._layout_attempt(task.scenario, engine._start_reach(task), np.random.default_rng(3))
+    assert placed == 6
+    np.testing.assert_array_equal(engine.place_obstacles(task, rng), first)
 
 
 def test_sensor_noise_bounds_are_the_documented_ones():
