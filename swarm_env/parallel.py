@@ -96,6 +96,9 @@ class SwarmParallelEnv(ParallelEnv):
       coefficient; ``arena_size`` [None m]: side of a square arena of walls;
       ``contact_iterations`` [16], ``position_iterations`` [4], ``contact_slop`` [0.002 of
       the diameter]: the contact solver (:class:`~swarm_env.params.PhysicsParams`).
+    - ``paper_model`` [False]: the paper's model exactly, contacts and traction off and the
+      DPD without our hysteresis and angular ramp (``eps_p_exit = 1``, ``beta_acc_max =
+      inf``; :data:`~swarm_env.config.PAPER_MODEL`); an option that contradicts it raises.
     - ``reward`` [None]: weights overriding :class:`~swarm_env.config.RewardParams`.
     - ``robot``, ``dpd``, ``pd``: parameter objects (or dicts for ``dpd`` and ``pd``).
     - ``sensing_method`` ["auto"]: "all_pairs", "grid" (a cell grid, for large swarms) or
