@@ -370,12 +370,13 @@ def _layout_attempt(sc: Any, start_r: float, rng: np.random.Generator) -> tuple[
     return rows, sc.n_obstacles
 
 
-def _no_room(sc: Any, placed: int, how: str) -> ValueError:
+def _no_room(sc: Any, placed: int, how: str, start_r: float) -> ValueError:
     return ValueError(
         f"ScenarioParams.n_obstacles = {sc.n_obstacles}: {how} only {placed} obstacle(s) in obstacle_field = "
         f"{sc.obstacle_field} with obstacle_radius = {sc.obstacle_radius} and obstacle_gap = "
-        f"{sc.obstacle_gap} (clear of the start disc and of the goal region); allowed: fewer or smaller "
-        "obstacles, a smaller gap or a larger field")
+        f"{sc.obstacle_gap}, clear of the start disc (init_radius plus a diameter, {start_r:g} m) and of "
+        f"the goal region (goal_radius = {sc.goal_radius:g} m at goal_distance = {sc.goal_distance:g} m); "
+        "allowed: fewer or smaller obstacles, a smaller gap or a larger field")
 
 
 def place_obstacles(task: Any, rng: np.random.Generator) -> np.ndarray:
@@ -396,7 +397,7 @@ def place_obstacles(task: Any, rng: np.random.Generator) -> np.ndarray:
         rows, placed = _layout_attempt(sc, start_r, rng)
         if placed == sc.n_obstacles:
             return rows
-    raise _no_room(sc, placed, f"{PLACEMENT_RESTARTS} layouts placed")  # pragma: no cover - see above
+    raise _no_room(sc, placed, f"{PLACEMENT_RESTARTS} layouts placed", start_r)  # pragma: no cover
 
 
 @functools.lru_cache(maxsize=64)
@@ -421,9 +422,10 @@ def check_obstacle_layout(task: Any) -> None:
     sc = task.scenario
     if sc.n_obstacles == 0:
         return
-    seed, placed = _trial(sc, _start_reach(task))
+    start_r = _start_reach(task)
+    seed, placed = _trial(sc, start_r)
     if seed >= 0:
-        raise _no_room(sc, placed, f"a trial placement (seed {seed}) fitted")
+        raise _no_room(sc, placed, f"a trial placement (seed {seed}) fitted", start_r)
 
 
 def sample_positions(swarm: Any, diameter: float, rng: np.random.Generator) -> np.ndarray:

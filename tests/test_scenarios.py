@@ -148,9 +148,8 @@ def test_obstacles_are_seeded_and_leave_gaps():
 
 
 def test_a_crowded_field_is_refused_with_the_option_named():
-    task = se.make_task(scenario="obstacles", n_obstacles=40)
-    with pytest.raises(ValueError, match="n_obstacles = 40"):
-        engine.initial_state(task, [np.random.default_rng(0)])
+    with pytest.raises(ValueError, match="n_obstacles = 40"):  # at construction, not at a reset
+        se.make_task(scenario="obstacles", n_obstacles=40)
 
 
 def test_obstacle_and_goal_observations_match_numpy():
