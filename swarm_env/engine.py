@@ -335,9 +335,9 @@ def static_bodies(cfg: Any, E: int) -> np.ndarray:
 PLACEMENT_TRIES = 2000
 #: whole layouts a reset attempts before the placement gives up (it starts again from the
 #: first obstacle, drawing on from the same generator, when one obstacle finds no room)
-PLACEMENT_RESTARTS = 50
+PLACEMENT_RESTARTS = 100
 #: seeds of the trial placement at construction (:func:`check_obstacle_layout`)
-PLACEMENT_TRIAL_SEEDS = 8
+PLACEMENT_TRIAL_SEEDS = 16
 
 
 def _start_reach(task: Any) -> float:
@@ -414,10 +414,10 @@ def check_obstacle_layout(task: Any) -> None:
     """Refuse, with ``ValueError`` naming the options, an obstacle layout that does not place
     at the first attempt for each of ``PLACEMENT_TRIAL_SEEDS`` fixed seeds.
 
-    If one attempt fails with probability ``p``, such a layout passes with probability
-    ``(1 − p)^8`` and a reset then fails with ``p^50`` (``PLACEMENT_RESTARTS``): below
-    1e-15 for any ``p``. Called by :class:`~swarm_env.config.TaskParams` (cached: a few
-    ms for the obstacles scenario).
+    If one attempt fails with probability ``p``, a layout passes with probability
+    ``(1 − p)^16`` and a reset of it then fails with ``p^100`` (``PLACEMENT_RESTARTS``):
+    both together below 1e-20 for any ``p`` (at most at ``p = 100/116``). Called by
+    :class:`~swarm_env.config.TaskParams` (cached; a few tens of ms for the default layout).
     """
     sc = task.scenario
     if sc.n_obstacles == 0:

@@ -364,7 +364,7 @@ def test_the_goal_outside_the_arena_is_refused_naming_both_options():
     make_task(arena_size=12.0)  # no goal, no constraint
 
 
-@pytest.mark.parametrize("n_obstacles", [12, 20, 64])
+@pytest.mark.parametrize("n_obstacles", [9, 12, 20, 64])  # docs/env.md: 8 accepted, 9 not
 def test_an_obstacle_layout_that_cannot_be_placed_is_refused_at_construction(n_obstacles):
     with pytest.raises(ValueError) as info:
         make_task(scenario="obstacles", n_obstacles=n_obstacles)
