@@ -271,7 +271,9 @@ class Randomization:
         mass: all masses and inertias of the robot (``a1 .. a4``, rolling load).
         inertia: the yaw inertia ``I_A`` on top of ``mass``.
         friction: rolling resistance ``a5, a6``.
-        motor: motor torque and back-emf constants ``K_M, K_D`` together.
+        motor: motor torque and back-emf constants ``K_M, K_D`` together (the no-load
+            speed peaks inside a wide range, :meth:`MotorParams.fastest_factor`, which
+            sizes the contact skin).
         traction: the wheel–floor friction coefficient μ (floors differ).
     """
 
@@ -514,6 +516,11 @@ class TaskParams:
             (27) plus ``a · V_max``; at the velocity level the command is the DPD's (with
             the scenario's terms) plus ``a · (v_max, β̇_max)``, then shaped. A zero action
             is then the paper's controller.
+
+    Construction also refuses what a reset could not do: a goal region beyond the arena's
+    walls, an obstacle layout that fails its trial placement
+    (:func:`swarm_env.engine.check_obstacle_layout`) and a ``dt`` too large for the
+    stiffest robot the randomisation can draw.
     """
 
     config: SwarmConfig = field(default_factory=SwarmConfig)

@@ -542,7 +542,9 @@ class SwarmParams:
         allow_any_range: accept a sensing range outside ``(δ, δ√3)`` of eq. (4), which
             the aggregation scenario needs; otherwise such a range raises.
         init_radius: robots start uniformly in a disc of this radius about the origin, at
-            least ``INIT_RADIUS_MIN`` (1 mm) [m].
+            least ``INIT_RADIUS_MIN`` (1 mm), and wide enough for the separated start,
+            ``n (s/2)² ≤ 0.4 init_radius²`` (:func:`check_start_disc`, checked with the
+            robot's diameter by ``SwarmConfig``) [m].
         init_min_separation: smallest initial centre distance; ``None`` means one robot
             diameter [m].
 
