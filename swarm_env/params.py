@@ -239,7 +239,8 @@ class RobotParams:
         else:
             check_range("RobotParams", "caster_offset", self.caster_offset, self.d_c, lo_open=True)
         if not isinstance(self.motor, MotorParams):
-            raise ValueError(f"RobotParams.motor must be a MotorParams, got {type(self.motor).__name__}")
+            raise OptionTypeError(f"RobotParams.motor = {self.motor!r} is not a MotorParams "
+                                  f"(got {type(self.motor).__name__})")
 
     # Masses and inertias -----------------------------------------------------------------
     @property

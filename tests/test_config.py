@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import swarm_env as se
-from swarm_env.config import SensorNoise, make_task, option_names
+from swarm_env.config import Randomization, RewardParams, SensorNoise, make_task, option_names
 from swarm_env.params import MAX_ROBOTS, OptionTypeError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -97,7 +97,10 @@ def _wrong_values(annotation: str) -> list:
     allowed; a bool, a string, a sequence where a number belongs; a number where a
     sequence, a string or a bool belongs)."""
     base = annotation.replace(" | None", "")
+    if base == "float | tuple[float, float]":  # a fraction or a (lo, hi) pair
+        base = "fraction"
     values = {
+        "fraction": ["0.3", True],
         "bool": [1, 0.0, "True"],
         "int": [1.5, "3", True],
         "float": ["1.0", True, [1.0]],
@@ -128,6 +131,27 @@ def test_every_option_refuses_a_wrong_type_naming_the_option_and_the_value(name,
     msg = str(info.value)
     assert name in msg and repr(value) in msg and "is not a" in msg, msg
     assert isinstance(info.value, TypeError) and isinstance(info.value, ValueError)
+
+
+#: the options given as a dict of a dataclass's fields, and that dataclass
+NESTED = {"dpd": se.DPDParams, "pd": se.PDParams, "reward": RewardParams, "randomize": Randomization}
+NESTED_WRONG = [(option, f.name, value) for option, cls in NESTED.items() for f in dataclasses.fields(cls)
+                for value in _wrong_values(f.type)]
+
+
+@pytest.mark.parametrize("option, name, value", NESTED_WRONG,
+                         ids=[f"{o}.{n}={v!r}" for o, n, v in NESTED_WRONG])
+def test_every_field_of_a_dict_option_refuses_a_wrong_type(option, name, value):
+    with pytest.raises(OptionTypeError) as info:
+        make_task(**{option: {name: value}})
+    msg = str(info.value)
+    assert name in msg and repr(value) in msg and "is not a" in msg, msg
+
+
+@pytest.mark.parametrize("name, value", [("motor", "x"), ("r", "0.025"), ("wheel_load_fraction", True)])
+def test_the_robot_refuses_a_wrong_type_naming_the_field(name, value):
+    with pytest.raises(OptionTypeError, match=f"RobotParams.{name} = {value!r}"):
+        se.RobotParams(**{name: value})
 
 
 def test_goal_hold_of_the_wrong_type_is_refused():
