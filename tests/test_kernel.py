@@ -167,7 +167,8 @@ def test_results_are_identical_across_processes_and_thread_counts():
 def test_contacts_are_credited_to_their_own_world(n_robots):
     """Of 256 worlds only world 200 has two robots touching: only it counts a collision
     (all pairs and grid)."""
-    task = se.make_task(n_robots=n_robots, init_radius=1.0, delta=0.5,
+    # positions are given; the start disc only has to be one a random draw could fill
+    task = se.make_task(n_robots=n_robots, init_radius=1.2, delta=0.5,
                         sensing_method="all_pairs" if n_robots == 3 else "grid")
     E = 256 if n_robots == 3 else 8
     hit = 200 if n_robots == 3 else 5
