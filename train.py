@@ -8,7 +8,14 @@
 See ``baselines/training.py`` for what is written, and ``docs/training.md`` for a recorded run.
 """
 
-from baselines.training import main
+import os
+
+# Before torch or numba load the OpenMP runtime (both use one libgomp): threads that wait
+# sleep instead of spinning, so training beside other processes keeps its speed
+# (docs/performance.md, "On a busy machine"). Set OMP_WAIT_POLICY yourself to override.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from baselines.training import main  # noqa: E402
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -542,6 +542,18 @@ def _previous_rows(out: Path, done: int, run_dir: Path | None = None) -> list[di
     return [r for r in rows if isinstance(r, dict) and r.get("timesteps", math.inf) <= done]
 
 
+def _say_threads() -> None:
+    """One line on stderr: the threads this run computes on (docs/performance.md)."""
+    import torch
+
+    from swarm_env import threads
+
+    kernel = (f"up to {threads.max_threads()}, each call's count measured" if threads.adaptive_enabled()
+              else f"{threads.max_threads()} (fixed)")
+    sys.stderr.write(f"threads: torch {torch.get_num_threads()}, kernel {kernel}; OpenMP wait policy "
+                     f"{os.environ.get('OMP_WAIT_POLICY', 'unset (spin)')}\n")
+
+
 def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) -> int:
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
@@ -609,6 +621,7 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
             kw["batch_size"] = rollout
         model = _algo_class(algo)(cfg.get("policy", "MlpPolicy"), env, seed=args.seed, device="cpu",
                                   tensorboard_log=tb, verbose=0, **kw)
+    _say_threads()
     out.mkdir(parents=True, exist_ok=True)
     command = " ".join(["python train.py"] + (argv if argv is not None else sys.argv[1:]))
     resolved = {

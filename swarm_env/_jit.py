@@ -19,7 +19,7 @@ import functools
 import numba
 import numba.extending
 
-__all__ = ["jit", "pjit", "prange", "numba", "borrowed"]
+__all__ = ["jit", "pjit", "prange", "numba", "borrowed", "announce_compile"]
 
 #: Compile a function with the house defaults (serial).
 jit = functools.partial(numba.njit, cache=True, fastmath=False, error_model="numpy", nogil=True)
@@ -65,6 +65,37 @@ def borrowed(typingctx, arr):
         return out._getvalue()
 
     return arr(arr), codegen
+
+
+_called: set[str] = set()
+
+
+def announce_compile(dispatcher, what: str = "the simulation kernel") -> None:
+    """Before the first call of ``dispatcher`` in this process: if nothing compiled for it is
+    loaded or cached, say on stderr (``logging``, once) that it is compiling and about how
+    long that takes, so that a first ``reset()`` of 20-60 s is not taken for a hang.
+    Cheap after the first call (one set lookup)."""
+    name = dispatcher.__name__
+    if name in _called:
+        return
+    _called.add(name)
+    if dispatcher.signatures:
+        return
+    try:
+        cache = dispatcher._cache
+        cached = cache._cache_file._index_path
+        where = cache._cache_path
+    except AttributeError:  # numba's internals moved: say nothing rather than fail
+        return
+    import os
+
+    if os.path.exists(cached):
+        return
+    import logging
+
+    logging.getLogger("swarm_env").warning(
+        "swarm_env: compiling %s (%s) for this machine: about 20-40 s on a quiet 2-core machine, longer "
+        "on a busy one; once, later runs load it from %s", what, name, where)
 
 
 def _refresh_cache() -> None:

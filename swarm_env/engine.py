@@ -27,6 +27,7 @@ import numba
 import numpy as np
 
 from . import kernel as K
+from ._jit import announce_compile
 from .config import LEADER_PATHS
 from .contact import CONTACT_TOL, candidate_slots
 from .controllers import path_point
@@ -291,11 +292,13 @@ class Engine:
                 core, robot, world, nbr_out)
         allowed, top = numba.get_num_threads(), max_threads()
         if E * N <= SERIAL_MAX_AGENTS or top == 1:
+            announce_compile(K.run_serial)
             K.run_serial(*args)
         else:
             # the driver follows the most threads allowed, so that the count the chooser
             # picks (1 included) never compiles another driver (swarm_env.threads)
             drive = K.run_worlds if E >= WORLDS_PER_THREAD * top else K.run_robots
+            announce_compile(drive)
             chooser = self._choosers.get((E, N)) if ADAPTIVE else None
             if chooser is None and ADAPTIVE:
                 chooser = self._choosers[E, N] = ThreadChooser()

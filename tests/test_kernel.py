@@ -220,9 +220,16 @@ def test_compiled_code_is_cached_in_numba_cache_dir(tmp_path):
     """A fresh process with NUMBA_CACHE_DIR compiles into that directory."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
     code = "import swarm_env as se; se.simulate(se.SwarmConfig.scenario('formation'), 0.05, 0)"
-    subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=600, capture_output=True)
+    cold = subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=600, capture_output=True,
+                          text=True)
     cached = [p.name for p in tmp_path.rglob("*.nbi")]
     assert any("kernel" in name for name in cached), cached
+    # the cold compile says so on stderr, once; a run that loads the cache says nothing
+    assert cold.stderr.count("swarm_env: compiling the simulation kernel (run_serial)") == 1, cold.stderr
+    assert str(tmp_path) in cold.stderr
+    warm = subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=600, capture_output=True,
+                          text=True)
+    assert "compiling" not in warm.stderr, warm.stderr
     # a stamp of other sources marks the cache stale: this package's files are dropped
     (tmp_path / "swarm_env_sources.sha256").write_text("an older version")
     stale = next(tmp_path.rglob("kernel.*.nbi"))
