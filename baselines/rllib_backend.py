@@ -221,7 +221,8 @@ def make_env(env_config: dict[str, Any]):
     import swarm_env
 
     fit_threads_to_runner()
-    env = ParallelPettingZooEnv(swarm_env.parallel_env(**dict(env_config)))
+    # the swarm's metrics reach RLlib's callbacks through the agents' infos
+    env = ParallelPettingZooEnv(swarm_env.parallel_env(**{"infos": "full", **dict(env_config)}))
     # RLlib's wrapper takes its agents and spaces from one reset; with drawn sizes
     # (n_robots=(lo, hi)) the agents differ from reset to reset: declare every possible one
     par = env.par_env

@@ -21,11 +21,15 @@ from pettingzoo import ParallelEnv
 from .batched import STATE_COLUMNS, BatchedSwarm
 from .config import make_task
 
-__all__ = ["SwarmParallelEnv", "UNDEFINED", "info_keys", "parallel_env", "env", "raw_env", "register_envs"]
+__all__ = ["SwarmParallelEnv", "UNDEFINED", "INFO_MODES", "info_keys", "parallel_env", "env", "raw_env",
+           "register_envs"]
 
 #: the value of a metric that is undefined (no edges yet, not converged, no robot within
 #: reach) in the flat infos and in JSON: every such metric is non-negative when defined
 UNDEFINED = -1.0
+#: what each agent's info dict holds (``SwarmParallelEnv(infos=...)``)
+INFO_MODES = ("robot", "full")
+_NO_SWARM = np.zeros(0)
 
 
 def info_keys(robot_keys: tuple[str, ...]) -> tuple[str, ...]:
@@ -104,6 +108,10 @@ class SwarmParallelEnv(ParallelEnv):
     - ``sensing_method`` ["auto"]: "all_pairs", "grid" (a cell grid, for large swarms) or
       "auto" (all pairs up to 64 robots).
     - ``render_mode`` [None]: "rgb_array" or "human".
+    - ``infos`` ["robot"]: each agent's info dict holds that robot's own quantities
+      (``env.info_keys``); "full" adds the swarm's running metrics as
+      ``swarm_<metric>`` (the same in every agent's dict), which :meth:`swarm_metrics` also
+      gives once per step.
 
     ``reset(seed, options)``: ``options`` may hold ``positions`` ``(N, 2)`` and
     ``headings`` ``(N,)`` to start every policy from the same swarm.
@@ -116,10 +124,15 @@ class SwarmParallelEnv(ParallelEnv):
         "is_parallelizable": True,
     }
 
-    def __init__(self, render_mode: str | None = None, **options: Any):
+    def __init__(self, render_mode: str | None = None, infos: str = "robot", **options: Any):
+        if not isinstance(infos, str) or infos not in INFO_MODES:
+            raise ValueError(f"infos = {infos!r}; allowed {list(INFO_MODES)}")
         self.task = make_task(**options)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode = {render_mode!r}; allowed {self.metadata['render_modes']}")
+        #: "robot": each agent's info holds its own quantities; "full": and the swarm's
+        #: running metrics ``swarm_<metric>`` (the same in every agent's dict)
+        self.infos = infos
         self.metadata = dict(self.metadata)
         self.metadata["name"] = f"swarm_{options.get('scenario', 'formation')}_v0"
         self.render_mode = render_mode
@@ -128,7 +141,8 @@ class SwarmParallelEnv(ParallelEnv):
 
         #: the keys of every agent's info dict, the same at reset and at every step: the
         #: robot's own quantities, then the swarm's running metrics prefixed ``swarm_``
-        self.info_keys: tuple[str, ...] = info_keys(self.world.info_keys)
+        self.info_keys: tuple[str, ...] = (info_keys(self.world.info_keys) if infos == "full"
+                                           else tuple(self.world.info_keys))
         # the hot path builds each agent's dict as a copy of one dict that already holds the
         # swarm's part (a copy of a dict is one C-level clone), then stores the robot's own
         # values under constant keys: about half the time of a dict display and an update
@@ -136,8 +150,11 @@ class SwarmParallelEnv(ParallelEnv):
         stores = "".join(f"        d[{k!r}] = row[{c}]\n" for c, k in enumerate(self.world.info_keys))
         base = ", ".join([f"{k!r}: None" for k in self.info_keys[:n_own]]
                          + [f"{k!r}: s[{c}]" for c, k in enumerate(self.info_keys[n_own:])])
+        own = ", ".join(f"{k!r}: row[{c}]" for c, k in enumerate(self.world.info_keys))
         code = (f"def fill(s, rows):\n    base = {{{base}}}\n    out = []\n    for row in rows:\n"
-                f"        d = base.copy()\n{stores}        out.append(d)\n    return out\n")
+                f"        d = base.copy()\n{stores}        out.append(d)\n    return out\n"
+                if infos == "full" else  # the robot's own keys alone: one dict display each
+                f"def fill(s, rows):\n    return [{{{own}}} for row in rows]\n")
         namespace: dict[str, Any] = {}
         exec(compile(code, "<swarm_env infos>", "exec"), namespace)  # noqa: S102
         self._fill_infos = namespace["fill"]
@@ -305,13 +322,27 @@ class SwarmParallelEnv(ParallelEnv):
             return dict(zip(self.possible_agents, v[self._rows[0]:].tolist(), strict=True))
         return {agent: float(v[self._index[agent]]) for agent in self.agents}
 
+    def _swarm_values(self) -> np.ndarray:
+        world = self.world.out.world[0]
+        if not np.isfinite(world).all():
+            world = np.where(np.isfinite(world), world, UNDEFINED)
+        return world
+
+    def swarm_metrics(self) -> dict[str, float]:
+        """The swarm's running metrics of the last reset or step (``docs/model.md`` §4), by
+        name without the ``swarm_`` prefix; an undefined one is :data:`UNDEFINED`. The same
+        values that ``infos="full"`` puts in every agent's info."""
+        from .kernel import WORLD_COLUMNS
+
+        if self.world.out is None:
+            raise RuntimeError("swarm_metrics() before reset()")
+        return dict(zip(WORLD_COLUMNS, self._swarm_values().tolist(), strict=True))
+
     def _info_dict(self) -> dict[str, dict[str, float]]:
         # flat and numeric, the same keys at reset and at every step; an undefined metric
         # (NaN: not converged yet, no edges; inf: no robot within reach) is UNDEFINED = -1.0
         w = self.world
-        world = w.out.world[0]
-        if not np.isfinite(world).all():
-            world = np.where(np.isfinite(world), world, UNDEFINED)
+        world = self._swarm_values() if self.infos == "full" else _NO_SWARM
         # one tolist() for all robots and quantities, then per agent a copy of one dict that
         # holds the swarm's part and the stores of its own values (the robot's keys first)
         robot = w.out.robot[0, :, :w.info_width]

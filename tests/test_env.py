@@ -14,6 +14,8 @@ from swarm_env.metrics import trajectory_metrics
 
 
 def small(**kw):
+    """A small env; its infos hold the swarm's metrics too (``infos="full"``) unless asked."""
+    kw.setdefault("infos", "full")
     return se.parallel_env(n_robots=kw.pop("n_robots", 7), init_radius=kw.pop("init_radius", 1.0), **kw)
 
 
@@ -112,7 +114,7 @@ def test_reference_policy_rollout_equals_the_simulator(scenario):
     rounding can flip one proximity-zone decision (``e_δ < ε_p``) in the dense cluster, and
     the paths then differ by up to a millimetre (measured: 5e-4 m), metrics by < 1e-3.
     """
-    e = se.parallel_env(scenario=scenario, episode_seconds=20.0)
+    e = se.parallel_env(scenario=scenario, episode_seconds=20.0, infos="full")
     pol = reference_policy(e)
     obs, _ = e.reset(seed=4)
     traj = se.simulate(e.task.config, 20.0, seed=4)
@@ -373,6 +375,34 @@ def test_infos_are_flat_numeric_with_the_same_keys_at_reset_and_step():
     _, _, _, _, info = e.step({a: np.zeros(2) for a in e.agents})
     assert info["robot_0"]["swarm_min_distance"] == pytest.approx(1.0, abs=1e-3)
     assert info["robot_0"]["swarm_edge_error_mean"] >= 0.0
+
+
+def test_default_infos_hold_the_robots_own_values_and_swarm_metrics_the_rest():
+    """The default infos (``infos="robot"``): each agent's own quantities, the same values
+    as the full infos; the swarm's metrics come once from ``swarm_metrics()``, equal to the
+    ``swarm_`` entries of the full infos."""
+    lean, full = small(infos="robot"), small()
+    with pytest.raises(ValueError, match="infos = 'all'"):
+        small(infos="all")
+    with pytest.raises(RuntimeError, match="before reset"):
+        lean.swarm_metrics()
+    rng = np.random.default_rng(4)
+    for e in (lean, full):
+        e.reset(seed=5)
+    for _ in range(30):
+        act = {a: rng.uniform(-1.2, 1.2, 2) for a in lean.agents}
+        _, _, _, _, li = lean.step(act)
+        _, _, _, _, fi = full.step(act)
+        assert tuple(lean.info_keys) == tuple(k for k in full.info_keys if not k.startswith("swarm_"))
+        for a in lean.agents:
+            assert tuple(li[a]) == lean.info_keys
+            assert li[a] == {k: fi[a][k] for k in lean.info_keys}
+        assert {f"swarm_{k}": v for k, v in lean.swarm_metrics().items()} == swarm_part(fi["robot_0"])
+    assert lean.swarm_metrics()["clipped_actions"] > 0
+
+
+def swarm_part(info: dict) -> dict:
+    return {k: v for k, v in info.items() if k.startswith("swarm_")}
 
 
 def test_swarm_metrics_are_non_negative_or_undefined_in_a_random_run():

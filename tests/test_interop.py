@@ -18,6 +18,7 @@ SCENARIOS = sorted({kw["scenario"] for kw in ENV_IDS.values()})
 
 
 def small(scenario: str, level: str, **kw):
+    kw.setdefault("infos", "full")
     return se.parallel_env(scenario=scenario, action_level=level, n_robots=5, init_radius=1.0,
                            episode_seconds=0.15, **kw)
 
@@ -33,8 +34,11 @@ def test_state_space_is_declared_and_holds_state():
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
 @pytest.mark.parametrize("level", ["torque", "velocity"])
-def test_torchrl_pettingzoo_wrapper_checks_specs_and_rolls_out_with_state(scenario, level):
-    raw = small(scenario, level)
+@pytest.mark.parametrize("infos", ["full", "robot"])
+def test_torchrl_pettingzoo_wrapper_checks_specs_and_rolls_out_with_state(scenario, level, infos):
+    if infos == "robot" and (scenario, level) != ("formation", "torque"):
+        pytest.skip("the default infos: one scenario and level suffice")
+    raw = small(scenario, level, infos=infos)
     env = PettingZooWrapper(env=raw, return_state=True, categorical_actions=False, seed=0)
     check_env_specs(env)  # reset and step agree with the specs built from the reset's infos
     n_agents = len(raw.possible_agents)  # 5 robots; in "leader" robot 0 leads and is not an agent
@@ -59,7 +63,9 @@ def test_torchrl_pettingzoo_wrapper_checks_specs_and_rolls_out_with_state(scenar
         _, rew, _, _, infos = ref.step({a: acts[k, i] for i, a in enumerate(ref.possible_agents)})
         np.testing.assert_allclose(td["next", "robot", "reward"][k, :, 0].numpy(),
                                    [rew[a] for a in ref.possible_agents], rtol=1e-6, atol=1e-7)
-        assert float(info["swarm_time"][k, 0]) == pytest.approx(infos[ref.possible_agents[0]]["swarm_time"])
+        if raw.infos == "full":
+            first = infos[ref.possible_agents[0]]
+            assert float(info["swarm_time"][k, 0]) == pytest.approx(first["swarm_time"])
     # the episode ends by truncation after max_cycles = 15 periods, and TorchRL sees it
     trunc = td["next", "truncated"][:, 0].numpy()
     assert trunc[14] and not trunc[:14].any()

@@ -75,7 +75,7 @@ def test_the_leader_tracks_its_scripted_path():
 
 def test_leader_observation_metrics_and_lost_robots_match_numpy():
     task = se.make_task(scenario="leader", episode_seconds=20.0)
-    e = se.parallel_env(scenario="leader", episode_seconds=20.0)
+    e = se.parallel_env(scenario="leader", episode_seconds=20.0, infos="full")
     assert "robot_0" not in e.possible_agents and len(e.possible_agents) == task.config.n - 1
     obs, _ = e.reset(seed=5)
     pol = reference_policy(e)
@@ -153,7 +153,7 @@ def test_a_crowded_field_is_refused_with_the_option_named():
 
 
 def test_obstacle_and_goal_observations_match_numpy():
-    e = se.parallel_env(scenario="obstacles", episode_seconds=30.0)
+    e = se.parallel_env(scenario="obstacles", episode_seconds=30.0, infos="full")
     obs, _ = e.reset(seed=2)
     pol = reference_policy(e)
     task, L = e.task, e.layout
@@ -206,7 +206,7 @@ def test_the_reference_reaches_the_goal_without_touching_an_obstacle():
 def test_the_velocity_level_reference_reads_the_navigation_from_observations():
     """The DPD with the navigational terms computed on float32 observations drives the
     swarm as the kernel's reference does: to the goal, round the obstacles."""
-    e = se.parallel_env(scenario="obstacles", action_level="velocity")
+    e = se.parallel_env(scenario="obstacles", action_level="velocity", infos="full")
     pol = reference_policy(e)
     obs, _ = e.reset(seed=1)
     while e.agents:
@@ -446,7 +446,8 @@ def test_review_fixes_leader_reward_obstacles_in_a_lattice_active_count_and_undr
     assert b.world.out.world_info()["obstacle_clearance_min"][0] < 1.0  # the walls were in range
     np.testing.assert_allclose(a.world.state.pos, b.world.state.pos, atol=1e-4)
     # robots_active counts a robot out in the step it fails; an undrawn robot's action is refused
-    e = se.parallel_env(n_robots=(3, 8), failure_rate=600.0, init_radius=1.2, episode_seconds=2.0)
+    e = se.parallel_env(n_robots=(3, 8), failure_rate=600.0, init_radius=1.2, episode_seconds=2.0,
+                        infos="full")
     for seed in range(10):
         e.reset(seed=seed)
         undrawn = [a for a in e.possible_agents if a not in e.agents]
