@@ -51,7 +51,7 @@ from .metrics import EDGE_BAND, convergence_tolerance
 from .observation import ObsLayout
 from .params import check_start_disc
 from .sensing import sensing_params, uses_grid
-from .threads import ThreadChooser, adaptive_enabled, max_threads
+from .threads import ThreadChooser, adaptive_enabled, keep_freed_memory, max_threads
 
 __all__ = [
     "Engine", "SwarmState", "PeriodOutput", "sample_positions", "initial_state", "reset",
@@ -61,6 +61,8 @@ __all__ = [
 #: Below this many robots in a call the kernel runs on the calling thread: starting the
 #: threads costs more than they give (measured in benchmarks/bench_step.py).
 SERIAL_MAX_AGENTS = 512
+#: from this many robots in a call the allocator keeps freed memory (swarm_env.threads.keep_freed_memory)
+LARGE_CALL_AGENTS = 2048
 #: whether the thread count of each threaded call is measured (swarm_env.threads); read at import
 ADAPTIVE = adaptive_enabled()
 #: Largest |x|, |y| of an initial position [m] (the cell grid sizes itself in floats).
@@ -291,6 +293,8 @@ class Engine:
                 self.P, self._I[observe, info], L.entry_scale, L.entry_low, L.entry_high, x_out, acc_out, obs,
                 core, robot, world, nbr_out)
         allowed, top = numba.get_num_threads(), max_threads()
+        if E * N >= LARGE_CALL_AGENTS:
+            keep_freed_memory()
         if E * N <= SERIAL_MAX_AGENTS or top == 1:
             announce_compile(K.run_serial)
             K.run_serial(*args)

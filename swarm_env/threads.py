@@ -31,7 +31,7 @@ from collections.abc import Callable
 import numba
 
 __all__ = ["ThreadChooser", "PROBE_MIN_S", "PROBE_MAX_S", "SWITCH_MARGIN", "PROBE_CALLS", "MAX_OVERHEAD",
-           "adaptive_enabled", "limit_threads", "max_threads"]
+           "adaptive_enabled", "limit_threads", "max_threads", "keep_freed_memory"]
 
 #: first wait before a probe [s]; doubled after every probe that confirms the choice
 PROBE_MIN_S = 0.2
@@ -161,3 +161,41 @@ def max_threads() -> int:
     ``numba.set_num_threads``) within the cap of :func:`limit_threads`."""
     top = numba.get_num_threads()
     return top if _limit is None else min(top, _limit)
+
+
+#: glibc's mallopt parameters and the values set by :func:`keep_freed_memory`
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+MMAP_THRESHOLD = 32 * 2**20  # glibc's largest (HEAP_MAX_SIZE / 2 on 64-bit)
+TRIM_THRESHOLD = 128 * 2**20
+_malloc_tuned: bool | None = None
+
+
+def keep_freed_memory() -> bool:
+    """Let glibc keep freed memory for the next period instead of returning it to the
+    kernel (``mallopt``: blocks under 32 MiB from the heap, the heap trimmed only past
+    128 MiB free). A large swarm's period allocates its outputs and work space afresh
+    (the pure ``control_period``), several MiB at N = 10,000, and with glibc's defaults
+    every other period page-faulted them in again: 13.2 against 8.1 ms a period at
+    N = 10,000 (``docs/performance.md``). Process-wide and done once, on the first large
+    call (:meth:`swarm_env.engine.Engine.run`); ``SWARM_ENV_MALLOPT=0`` leaves the
+    allocator alone, as do other C libraries than glibc. Returns whether it was set."""
+    global _malloc_tuned
+    if _malloc_tuned is not None:
+        return _malloc_tuned
+    _malloc_tuned = False
+    if os.environ.get("SWARM_ENV_MALLOPT", "1").strip() == "0":
+        return False
+    import ctypes
+    import platform
+
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return False
+    try:
+        libc = ctypes.CDLL(None)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    _malloc_tuned = bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(mallopt(M_TRIM_THRESHOLD,
+                                                                                     TRIM_THRESHOLD))
+    return _malloc_tuned

@@ -170,3 +170,17 @@ def test_the_env_variable_cap_is_read_and_checked(monkeypatch):
     monkeypatch.setenv("SWARM_ENV_MAX_THREADS", "zero")
     with pytest.raises(ValueError, match="SWARM_ENV_MAX_THREADS='zero'"):
         threads._env_limit()
+
+
+def test_keep_freed_memory_is_set_once_on_glibc_and_can_be_refused():
+    import platform
+    import subprocess
+    import sys
+
+    code = ("from swarm_env import threads; a = threads.keep_freed_memory(); "
+            "print(a, threads.keep_freed_memory() is a)")
+    for env, expect in (({}, platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"),
+                        ({"SWARM_ENV_MALLOPT": "0"}, False)):
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                             env={**__import__("os").environ, **env}, timeout=300)
+        assert out.stdout.split() == [str(expect), "True"]
