@@ -197,18 +197,18 @@ def runner_cpus() -> int | None:
 def fit_threads_to_runner() -> int | None:
     """Cap the kernel's threads (``swarm_env.threads.limit_threads``) and torch's at this env
     runner's CPU share (``num_cpus_per_env_runner``, 1 by default), so that runners on one
-    machine do not oversubscribe its cores; ``OMP_NUM_THREADS``, if set, still decides
-    torch's. Returns the cap, or ``None`` outside a Ray worker."""
+    machine do not oversubscribe its cores (Ray sets ``OMP_NUM_THREADS`` in its workers, yet
+    torch came up with two threads in a 1-CPU runner here: the share is set explicitly).
+    Returns the cap, or ``None`` outside a Ray worker."""
     n = runner_cpus()
     if n is None:
         return None
+    import torch
+
     from swarm_env.threads import limit_threads
 
     limit_threads(n)
-    if "OMP_NUM_THREADS" not in os.environ:
-        import torch
-
-        torch.set_num_threads(n)
+    torch.set_num_threads(n)
     return n
 
 
