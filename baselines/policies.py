@@ -105,7 +105,8 @@ def load_policy(path: str | Path, task: TaskParams | None = None):
     """Load a policy trained by ``train.py``; check it against ``task`` if given.
 
     ``path`` is a ``model.zip`` (SB3), a run directory (its ``model.zip``, else its newest
-    checkpoint), or an RLlib checkpoint directory written by ``train.py --backend rllib``.
+    checkpoint), an RLlib checkpoint directory written by ``train.py --backend rllib``, or a
+    TorchRL run directory (its ``model.pt`` and ``meta.json``) of ``--backend torchrl``.
     Nothing is unpickled (:func:`baselines.checkpoints.load_model`). Raises
     ``FileNotFoundError`` or ``ValueError`` naming the file.
     """
@@ -119,6 +120,11 @@ def load_policy(path: str | Path, task: TaskParams | None = None):
             from .rllib_backend import load_rllib_policy
 
             return load_rllib_policy(path, task)
+    if (path / "meta.json" if path.is_dir() else path.with_name("meta.json")).exists():
+        from .torchrl_backend import is_torchrl_run, load_torchrl_policy
+
+        if is_torchrl_run(path):
+            return load_torchrl_policy(path, task)
     file = resolve_model_path(path)
     model, meta = load_model(file)
     name = file.parent.name if file.name in ("model.zip", "interrupted.zip") else file.stem

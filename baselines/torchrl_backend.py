@@ -34,7 +34,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ALGOS", "TorchRLConfig", "build", "train", "TorchRLPolicy", "load_torchrl_policy"]
+from baselines.policies import LearnedPolicy, check_compatible, layout_of
+
+__all__ = ["ALGOS", "TorchRLConfig", "build", "train", "TorchRLPolicy", "load_torchrl_policy",
+           "is_torchrl_run"]
 
 ALGOS = ("mappo", "ippo")
 GROUP = "robot"
@@ -119,13 +122,14 @@ def _critic_net(algo: str, obs_dim: int, state_dim: int, n_agents: int, hidden: 
 
 
 def make_torchrl_env(options: dict[str, Any], seed: int):
-    """The swarm env as a TorchRL env (``PettingZooWrapper``, the global state returned)."""
+    """The swarm env as a TorchRL env (``PettingZooWrapper``, the global state returned) and
+    the task behind it."""
     from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
     import swarm_env
 
-    return PettingZooWrapper(env=swarm_env.parallel_env(**dict(options)), return_state=True,
-                             categorical_actions=False, seed=seed)
+    raw = swarm_env.parallel_env(**dict(options))
+    return PettingZooWrapper(env=raw, return_state=True, categorical_actions=False, seed=seed), raw.task
 
 
 def _policy_module(net, spec_low, spec_high):
@@ -147,7 +151,7 @@ def build(algo: str, options: dict[str, Any], cfg: TorchRLConfig, seed: int = 0)
     from tensordict.nn import TensorDictModule
 
     torch.manual_seed(seed)
-    env = make_torchrl_env(options, seed)
+    env, task = make_torchrl_env(options, seed)
     n_agents, obs_dim = env.observation_spec[GROUP, "observation"].shape
     act_dim = env.full_action_spec[GROUP, "action"].shape[-1]
     state_dim = env.observation_spec["state"].shape[-1]
@@ -159,7 +163,8 @@ def build(algo: str, options: dict[str, Any], cfg: TorchRLConfig, seed: int = 0)
     meta = {"backend": "torchrl", "algo": algo, "env_options": dict(options), "n_agents": int(n_agents),
             "obs_dim": int(obs_dim), "act_dim": int(act_dim), "state_dim": int(state_dim),
             "hidden": cfg.hidden,
-            "critic_inputs": ["state" if k == "state" else "/".join(k) for k in in_keys]}
+            "critic_inputs": ["state" if k == "state" else "/".join(k) for k in in_keys],
+            "action_level": task.action_level, "layout": layout_of(task)}
     return env, actor, critic, meta
 
 
@@ -233,13 +238,14 @@ def train(algo: str, options: dict[str, Any], total_frames: int, out: Path, *, s
     return rows[-1]
 
 
-class TorchRLPolicy:
+class TorchRLPolicy(LearnedPolicy):
     """A trained TorchRL actor as a deterministic policy: ``act(obs)`` maps observations
     ``(..., obs_dim)`` (any leading shape) to the mean action, ``tanh(loc)`` within
     ``[-1, 1]``, as numpy float32."""
 
     def __init__(self, net, meta: dict, name: str = "torchrl"):
         self.net, self.meta, self.name = net, meta, name
+        self.action_level = meta.get("action_level")
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         import torch
@@ -260,16 +266,21 @@ class TorchRLPolicy:
             loc, _ = self.net(torch.from_numpy(x).reshape(-1, n, d))
         return np.tanh(loc.reshape(rows, -1)[: len(flat)].numpy()).reshape(*lead, -1).astype(np.float32)
 
-    def __call__(self, obs: dict) -> dict:
-        """PettingZoo's dict call: ``{agent: observation}`` to ``{agent: action}``."""
-        agents = list(obs)
-        acts = self.act(np.stack([obs[a] for a in agents]))
-        return dict(zip(agents, acts, strict=True))
+
+def is_torchrl_run(path: str | Path) -> bool:
+    """Whether ``path`` is a run directory (or its ``model.pt``) of :func:`train`."""
+    path = Path(path)
+    d = path if path.is_dir() else path.parent
+    try:
+        return json.loads((d / "meta.json").read_text()).get("backend") == "torchrl"
+    except (OSError, ValueError, AttributeError):
+        return False
 
 
-def load_torchrl_policy(path: str | Path) -> TorchRLPolicy:
+def load_torchrl_policy(path: str | Path, task: Any = None) -> TorchRLPolicy:
     """Load ``model.pt`` + ``meta.json`` of a run directory (or the file) as a
-    :class:`TorchRLPolicy`; the weights are read with ``weights_only=True``."""
+    :class:`TorchRLPolicy`, checked against ``task`` if given (action level, observation
+    layout); the weights are read with ``weights_only=True``."""
     import torch
 
     path = Path(path)
@@ -292,4 +303,6 @@ def load_torchrl_policy(path: str | Path) -> TorchRLPolicy:
         raise ValueError(f"{d / 'model.pt'}: the weights do not fit the network meta.json describes "
                          f"({str(exc).splitlines()[0]})") from None
     net.eval()
+    if task is not None:
+        check_compatible(meta, task, str(d))
     return TorchRLPolicy(net, meta, name=d.name)

@@ -82,3 +82,23 @@ def test_bad_settings_and_files_are_refused_in_one_line(tmp_path):
     (tmp_path / "model.pt").write_bytes(b"not a torch file")
     with pytest.raises(ValueError, match="not a readable TorchRL model"):
         tb.load_torchrl_policy(tmp_path)
+
+
+def test_a_run_loads_through_load_policy_and_is_evaluated_beside_the_reference(tmp_path):
+    """``baselines.policies.load_policy`` takes a TorchRL run directory as it takes SB3 and
+    RLlib ones, checks it against the task, and the evaluator rolls it out on seeded swarms."""
+    import swarm_env as se
+    from baselines.evaluation import evaluate
+    from baselines.policies import load_policy
+
+    tb.train("ippo", OPTIONS, 100, tmp_path / "run", cfg=TINY, log_every_s=0)
+    task = se.make_task(**OPTIONS)
+    pol = load_policy(tmp_path / "run", task)
+    assert isinstance(pol, tb.TorchRLPolicy)
+    res = evaluate(pol, task, [0, 1])
+    again = evaluate(load_policy(tmp_path / "run" / "model.pt", task), task, [0, 1])
+    for a, b in zip(res.trajectories, again.trajectories, strict=True):  # deterministic, same swarms
+        np.testing.assert_array_equal(a.pos, b.pos)
+    assert res.metrics.keys() == again.metrics.keys() and len(res.metrics["collisions"]) == 2
+    with pytest.raises(ValueError, match="action level"):
+        load_policy(tmp_path / "run", se.make_task(**OPTIONS, action_level="velocity"))
