@@ -306,3 +306,34 @@ def load_torchrl_policy(path: str | Path, task: Any = None) -> TorchRLPolicy:
     if task is not None:
         check_compatible(meta, task, str(d))
     return TorchRLPolicy(net, meta, name=d.name)
+
+
+#: robot-steps of ``train.py --backend torchrl`` when neither --timesteps nor a config says
+DEFAULT_TIMESTEPS = 200_000
+
+
+def main(args: Any, given: set[str]) -> int:
+    """``train.py --backend torchrl``: the env options from the flags (as the other
+    backends read them), ``--timesteps`` robot-steps (env steps x robots), ``--seed``,
+    ``--torch-threads`` (default 1), into ``--out``."""
+    from baselines._cli import report_errors
+    from baselines.training import env_options_from_args
+
+    def run() -> int:
+        if args.algo not in ALGOS:
+            raise ValueError(f"--algo {args.algo}: --backend torchrl trains {' or '.join(ALGOS)}")
+        for flag in ("resume", "config", "n_worlds"):
+            if flag in given:
+                raise ValueError(f"--{flag.replace('_', '-')} is not supported with --backend torchrl yet")
+        options = env_options_from_args(args, {})
+        import swarm_env
+
+        n = swarm_env.parallel_env(**options).max_num_agents
+        steps = int(args.timesteps if args.timesteps is not None else DEFAULT_TIMESTEPS)
+        out = Path(args.out if args.out is not None else f"results/torchrl_{args.algo}")
+        row = train(args.algo, options, max(1, math.ceil(steps / n)), out, seed=args.seed,
+                    torch_threads=args.torch_threads or 1)
+        print(f"saved {out / 'model.pt'} after {row['robot_steps']} robot-steps in {row['wall_s']:.0f} s")
+        return 0
+
+    return report_errors("train.py", run, (ValueError,))

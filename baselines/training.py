@@ -385,10 +385,11 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         formatter_class=DefaultsHelp,
     )
-    ap.add_argument("--backend", default="sb3", choices=["sb3", "rllib"],
-                    help="stable-baselines3 on this machine, or Ray RLlib's PPO (the rllib extra), locally "
-                         "or on a Ray cluster")
-    ap.add_argument("--algo", default="ppo", choices=["ppo", "sac"], help="RL algorithm")
+    ap.add_argument("--backend", default="sb3", choices=["sb3", "rllib", "torchrl"],
+                    help="stable-baselines3 on this machine, Ray RLlib's PPO (the rllib extra), locally "
+                         "or on a Ray cluster, or TorchRL's MAPPO/IPPO (--algo mappo|ippo)")
+    ap.add_argument("--algo", default=None, choices=["ppo", "sac", "mappo", "ippo"],
+                    help="RL algorithm (default: ppo; torchrl: mappo)")
     ap.add_argument("--action-level", default="torque", choices=["torque", "velocity"],
                     help="which stage of the paper's controller the policy replaces")
     ap.add_argument("--timesteps", type=positive_float, default=None,
@@ -482,11 +483,21 @@ def main(argv: list[str] | None = None) -> int:
     given = explicit_flags(parser, argv)
     # a flag the chosen backend would ignore is refused, not dropped
     other = {"sb3": {"ray_address", "num_env_runners"},
-             "rllib": {"progress_bar", "torch_threads"}}[args.backend]
+             "rllib": {"progress_bar", "torch_threads"},
+             "torchrl": {"ray_address", "num_env_runners", "progress_bar", "tensorboard"}}[args.backend]
     ignored = sorted(f"--{d.replace('_', '-')}" for d in given & other)
     if ignored:
         sys.stderr.write(f"train.py: error: {', '.join(ignored)} has no effect with "
                          f"--backend {args.backend}\n")
+        return 2
+    if args.backend == "torchrl":
+        from baselines.torchrl_backend import main as torchrl_main
+
+        args.algo = args.algo or "mappo"
+        return torchrl_main(args, given)
+    args.algo = args.algo or "ppo"
+    if args.algo in ("mappo", "ippo"):
+        sys.stderr.write(f"train.py: error: --algo {args.algo} trains on --backend torchrl\n")
         return 2
     if args.backend == "rllib":
         from baselines.rllib_backend import main as rllib_main

@@ -102,3 +102,19 @@ def test_a_run_loads_through_load_policy_and_is_evaluated_beside_the_reference(t
     assert res.metrics.keys() == again.metrics.keys() and len(res.metrics["collisions"]) == 2
     with pytest.raises(ValueError, match="action level"):
         load_policy(tmp_path / "run", se.make_task(**OPTIONS, action_level="velocity"))
+
+
+def test_train_py_runs_the_torchrl_backend_and_refuses_what_it_cannot(tmp_path, capsys):
+    from baselines import training
+
+    flags = ["--n-robots", "4", "--episode-seconds", "0.5", "--timesteps", "400"]
+    run = ["--backend", "torchrl", "--algo", "ippo", *flags, "--out", str(tmp_path / "r")]
+    assert training.main(run) == 0
+    assert tb.is_torchrl_run(tmp_path / "r")
+    assert _strict((tmp_path / "r" / "meta.json").read_text())["algo"] == "ippo"
+    assert training.main(["--algo", "mappo", *flags, "--out", str(tmp_path / "s")]) == 2
+    assert "--algo mappo trains on --backend torchrl" in capsys.readouterr().err
+    assert training.main(["--backend", "torchrl", "--algo", "sac", *flags, "--out", str(tmp_path / "t")]) == 2
+    assert "--backend torchrl trains mappo or ippo" in capsys.readouterr().err
+    assert training.main(["--backend", "torchrl", "--num-env-runners", "2", *flags]) == 2
+    assert "--num-env-runners has no effect with --backend torchrl" in capsys.readouterr().err
