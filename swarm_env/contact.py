@@ -55,9 +55,10 @@ from ._jit import jit
 from .dynamics import cos_sin_shifted, tanh
 
 __all__ = [
-    "CONTACT_TOL", "CMAX", "SLIP_TOL", "SETTLED", "candidate_slots", "grip_forces", "grip_holds",
+    "CONTACT_TOL", "CMAX", "RESTITUTION_SPEED", "SLIP_TOL", "SETTLED", "candidate_slots", "grip_forces",
+    "grip_holds",
     "wheel_matrix", "wheel_solve", "robot_slips", "wheels", "slip_speed", "slipping", "slip_free",
-    "body_velocity", "finish", "pair_row", "pair_push", "wall_row",
+    "body_velocity", "free_pose", "finish", "pair_row", "pair_push", "wall_row",
 ]
 
 #: Pairs whose centres are closer than ``D (1 + CONTACT_TOL)`` are reported in contact.
@@ -74,6 +75,10 @@ def candidate_slots(diameter: float, skin: float, n_static: int) -> int:
     reach = diameter + skin + 0.5 * diameter
     discs = 0.9069 * (reach / (0.49 * diameter)) ** 2
     return max(CMAX, int(math.ceil(discs)) + n_static)
+#: Contacts that close slower than this are inelastic whatever the restitution: resting and
+#: pushing contacts (a robot at full voltage closes by at most ~0.03 m/s per physics step
+#: against what it pushes) do not bounce, as in Box2D [m/s].
+RESTITUTION_SPEED = 0.1
 #: Fraction of an overlap beyond the slop that one position sweep removes.
 POSITION_GAIN = 0.8
 #: The coupled robots' Gauss-Seidel (wheel blocks and contact rows) stops once a sweep
@@ -390,12 +395,22 @@ def body_velocity(u, v, om, ce, se, dc):
 
 
 @jit
+def free_pose(px, py, vx, vy, c0, s0, c1, s1, dc, h):
+    """Where A goes in a step ``h`` of a free rigid body [m]: C moves with its velocity
+    ``(vx, vy)`` and the heading turns from ``(c0, s0)`` to ``(c1, s1)``, so A, a distance
+    ``d_C`` behind C, moves by ``h v_C + d_C (ê(β0) − ê(β1))`` (exact: a body spinning
+    while it slides keeps its centre of mass on a straight line and its angular momentum)."""
+    return px + h * vx + dc * (c0 - c1), py + h * vy + dc * (s0 - s1)
+
+
+@jit
 def slip_free(px, py, beta, ce, se, q1, q2, w1, w2, u, v, om, u1, u2, b, f, iw, dc, eps_f, h):
     """The force-free semi-implicit step of a robot whose wheels may slip.
 
     Wheels: ``(I_w' + h B) α̇⁺ = I_w' α̇ + h (u − F(α̇))`` (damping implicit); body: no
-    force, so ``v_C`` and ``β̇`` are kept; then the pose and wheel angles move with these
-    velocities (the impulses solved afterwards add ``h Δv``, :func:`finish`). ``(ce, se)``
+    force, so ``v_C`` and ``β̇`` are kept; then the pose moves exactly as a free rigid body
+    does with these velocities (:func:`free_pose`) and the wheel angles with theirs (the
+    impulses solved afterwards correct both, :func:`finish`). ``(ce, se)``
     is ``(cos β, sin β)``. Returns ``(x, y, β, cos β, sin β, α1, α2, vx, vy, β̇, α̇1, α̇2)``
     with ``(vx, vy)`` the world velocity of C.
     """
@@ -403,10 +418,10 @@ def slip_free(px, py, beta, ce, se, q1, q2, w1, w2, u, v, om, u1, u2, b, f, iw, 
     den = iw + h * b
     w1 = (iw * w1 + h * (u1 - f * tanh(w1 / eps_f))) / den
     w2 = (iw * w2 + h * (u2 - f * tanh(w2 / eps_f))) / den
-    px += h * (vx + om * dc * se)
-    py += h * (vy - om * dc * ce)
+    c, s = cos_sin_shifted(ce, se, h * om)
+    px, py = free_pose(px, py, vx, vy, ce, se, c, s, dc, h)
     beta += h * om
-    ce, se = cos_sin_shifted(ce, se, h * om)
+    ce, se = c, s
     q1 += h * w1
     q2 += h * w2
     return px, py, beta, ce, se, q1, q2, vx, vy, om, w1, w2
@@ -414,18 +429,21 @@ def slip_free(px, py, beta, ce, se, q1, q2, w1, w2, u, v, om, u1, u2, b, f, iw, 
 
 @jit
 def finish(px, py, beta, q1, q2, vx, vy, om, w1, w2, vx0, vy0, om0, w10, w20, ce, se, dc, stuck, r, l, h):
-    """After the impulses: move the pose by ``h Δv`` and return the robot-frame state.
+    """After the impulses: move the pose as the free rigid body with the velocities after
+    them (:func:`free_pose` from the start of the step) and return the robot-frame state.
 
-    ``(vx0, …)`` are the velocities before the impulses, ``(ce, se)`` the heading
-    ``(cos β, sin β)`` they were solved at. A robot whose wheels both stuck returns to the
+    ``(vx0, …)`` are the velocities before the impulses (those the free step moved the pose
+    with), ``(ce, se)`` the heading ``(cos β, sin β)`` after the free step, at which they
+    were solved. A robot whose wheels both stuck returns to the
     gripping model (``V = 0`` and ``U``, ``β̇`` from the wheels). Returns
     ``(x, y, β, cos β, sin β, α1, α2, α̇1, α̇2, U, V, β̇)``.
     """
     dom = om - om0
-    px += h * ((vx - vx0) + dom * dc * se)
-    py += h * ((vy - vy0) - dom * dc * ce)
-    beta += h * dom
     c, s = cos_sin_shifted(ce, se, h * dom)
+    # the free step put A at A0 + h v0 + d_C (ê(β0) − ê(β)); now A0 + h v + d_C (ê(β0) − ê(β'))
+    px += h * (vx - vx0) + dc * (ce - c)
+    py += h * (vy - vy0) + dc * (se - s)
+    beta += h * dom
     q1 += h * (w1 - w10)
     q2 += h * (w2 - w20)
     if stuck:

@@ -75,6 +75,10 @@ class SwarmState:
         nbr: contact candidates of the next period ``(E, N, 1 + slots)`` int64 (count, then
             indices: a robot of higher index, or ``N + g`` for static body ``g``), found by
             the last period's sensing.
+        lam: the impulses of each robot's contact pairs at the last physics step
+            ``(E, N, slots, 3)``: rows ``(j, normal, tangential)`` [-, N·s, N·s] in index order,
+            ``j = −1`` ending the list; the warm start of the next period's contact solve
+            (``docs/model.md`` §5).
         geo: static bodies of each world ``(E, G, 5)``: rows ``(0, x, y, radius, 0)`` for a
             disc, ``(1, x1, y1, x2, y2)`` for a wall segment [m].
     """
@@ -84,6 +88,7 @@ class SwarmState:
     acc: np.ndarray
     keys: np.ndarray
     nbr: np.ndarray
+    lam: np.ndarray
     geo: np.ndarray
 
     @property
@@ -221,6 +226,7 @@ class Engine:
         P[K.P_K_P], P[K.P_K_D], P[K.P_ET_MAX] = pd.k_p, pd.k_d, pd.e_t_max
         P[K.P_CONV_TOL] = convergence_tolerance(cfg.eps_p, sw.delta)
         P[K.P_RADIUS], P[K.P_SLOP] = 0.5 * rob.diameter, ph.contact_slop * rob.diameter
+        P[K.P_REST], P[K.P_SHELL_MU] = rob.restitution, rob.shell_friction
         P[K.P_W_SPEED], P[K.P_SPEED_SCALE], P[K.P_W_ANGLE] = rw.w_speed, rw.speed_scale, rw.w_angle
         P[K.P_ANGLE_SCALE], P[K.P_W_EFFORT], P[K.P_W_SLIP] = rw.angle_scale, rw.w_effort, rw.w_slip
         P[K.P_FORM_POW] = rw.formation_power
@@ -274,14 +280,15 @@ class Engine:
         x_out = np.empty_like(state.x)
         acc_out = np.empty_like(state.acc)
         nbr_out = np.empty_like(state.nbr)
+        lam_out = np.empty_like(state.lam)
         obs = np.empty((E, N, self.layout.size if observe else 0), dtype=np.float32)
         core = np.empty((E, N, K.CORE_DIM))
         robot = np.empty((E, N, K.ROBOT_DIM) if info else (1, 1, K.ROBOT_DIM))
         world = np.empty((E, K.WORLD_DIM))
         L = self.layout
-        args = (mode, advance, state.x, state.coef, action, state.acc, state.keys, state.nbr, state.geo,
-                self.P, self._I[observe, info], L.entry_scale, L.entry_low, L.entry_high, x_out, acc_out, obs,
-                core, robot, world, nbr_out)
+        args = (mode, advance, state.x, state.coef, action, state.acc, state.keys, state.nbr, state.lam,
+                state.geo, self.P, self._I[observe, info], L.entry_scale, L.entry_low, L.entry_high, x_out,
+                acc_out, obs, core, robot, world, nbr_out, lam_out)
         threads = 1 if E * N <= SERIAL_MAX_AGENTS else numba.get_num_threads()
         if threads == 1:
             K.run_serial(*args)
@@ -289,7 +296,8 @@ class Engine:
             K.run_worlds(*args, min(E, threads))
         else:
             K.run_robots(*args, threads)
-        new = SwarmState(x=x_out, coef=state.coef, acc=acc_out, keys=state.keys, nbr=nbr_out, geo=state.geo)
+        new = SwarmState(x=x_out, coef=state.coef, acc=acc_out, keys=state.keys, nbr=nbr_out, lam=lam_out,
+                         geo=state.geo)
         return new, PeriodOutput(obs=obs, core=core, robot=robot if info else None, world=world)
 
 
@@ -478,9 +486,12 @@ def initial_state(task: Any, rngs: list[np.random.Generator], positions: np.ndar
     acc[:, K.A_ARRIVED] = np.nan
     acc[:, K.A_CLEARANCE] = np.inf
     geo = np.ascontiguousarray(np.concatenate([static_bodies(cfg, E), obstacles], axis=1))
-    nbr = np.zeros((E, N, 1 + candidate_slots(cfg.robot.diameter, task.engine.skin, geo.shape[1])),
-                   dtype=np.int64)
-    return SwarmState(x=x, coef=pack_coefficients(coef, (E, N)), acc=acc, keys=keys, nbr=nbr, geo=geo)
+    slots = candidate_slots(cfg.robot.diameter, task.engine.skin, geo.shape[1])
+    nbr = np.zeros((E, N, 1 + slots), dtype=np.int64)
+    lam = np.zeros((E, N, slots, K.LAM_DIM))
+    lam[..., 0, K.L_J] = -1.0  # no impulses carried into the first period
+    return SwarmState(x=x, coef=pack_coefficients(coef, (E, N)), acc=acc, keys=keys, nbr=nbr, lam=lam,
+                      geo=geo)
 
 
 def reset(task: Any, state: SwarmState, *, reference: bool = False, observe: bool = True,

@@ -39,6 +39,7 @@ import numpy as np
 from ._jit import borrowed, jit, pjit, prange
 from .contact import (
     CONTACT_TOL,
+    RESTITUTION_SPEED,
     SETTLED,
     SLIP_TOL,
     body_velocity,
@@ -135,8 +136,8 @@ MODE_TORQUE, MODE_VELOCITY, MODE_REFERENCE = 0, 1, 2
  P_W_COLL, P_W_ISO, P_W_ACT, P_EPS_EXIT, P_BACC_MAX, P_RADIUS, P_SLOP, P_W_SLIP, P_FORM_POW,
  P_LEAD_A, P_LEAD_OM, P_LEAD_KX, P_LEAD_KY, P_LEAD_KTH, P_LEAD_GAIN, P_GOAL_X, P_GOAL_Y, P_GOAL_R,
  P_GOAL_GAIN, P_GOAL_SAT, P_OBS_RANGE, P_OBS_GAIN, P_OBS_SWIRL, P_GOAL_HOLD, P_W_LEADER, P_W_GOAL,
- P_W_OBSTACLE) = range(60)
-P_DIM = 60
+ P_W_OBSTACLE, P_REST, P_SHELL_MU) = range(62)
+P_DIM = 62
 P_SENSING = slice(P_DELTA, P_CAND + 1)  # the sensing vector ``sp`` of swarm_env.sensing
 # int parameters I
 (I_SUBSTEPS, I_K, I_GRID, I_NOISY, I_O_ET, I_O_W, I_O_WD, I_O_CMD, I_O_EV, I_O_PSI, I_O_NB,
@@ -199,8 +200,12 @@ SCRATCH_DIM = 18
 (B_VX, B_VY, B_OM, B_W1, B_W2, B_VX0, B_VY0, B_OM0, B_W10, B_W20, B_CE, B_SE, B_INVM, B_INVI, B_DC,
  B_IWINV, B_CONE, B_A1, B_A2, B_LAT, B_C1, B_C2, B_DIRTY) = range(23)
 BODY_DIM = 23
-(PR_I, PR_J, PR_NX, PR_NY, PR_T, PR_K, PR_LAM) = range(7)
-PAIR_DIM = 7
+(PR_I, PR_J, PR_NX, PR_NY, PR_T, PR_K, PR_LAM, PR_TAN, PR_KT, PR_AI, PR_AJ) = range(11)
+PAIR_DIM = 11
+#: the impulses a solve leaves for the next period (``SwarmState.lam``), per candidate slot:
+#: the index of the other body (−1 ends the list), the normal and the tangential impulse
+(L_J, L_N, L_T) = range(3)
+LAM_DIM = 3
 #: static bodies (geo rows): a disc (centre, radius) or a wall segment (two end points)
 GEO_DISC, GEO_WALL = 0, 1
 GEO_DIM = 5
@@ -342,12 +347,15 @@ def _lone(w, i, x_in, x, coef, P, I, scratch, px, py, beta, q1, q2, w1, w2, u1, 
 
 
 @jit
-def _mark(w, advance_, nbr, I, scratch):
+def _mark(w, advance_, nbr, lam_out, I, scratch):
     """Which robots of world ``w`` have a contact candidate this period (``T_COUPLED``);
-    returns whether any has (never at a reset or with contacts off)."""
+    returns whether any has (never at a reset or with contacts off). Every robot's list of
+    impulses for the next period (``lam_out``) starts empty; :func:`_coupled` fills those
+    of its pairs."""
     n = nbr.shape[1]
     for i in range(n):
         scratch[i, T_COUPLED] = 0.0
+        lam_out[w, i, 0, L_J] = -1.0
     if not advance_ or I[I_CONTACTS] == 0:
         return False
     any_pair = False
@@ -429,14 +437,83 @@ def _va_n(body, i, nx, ny):
 
 
 @jit
-def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs, members):
+def _rows_velocity(body, p, pairs, n):
+    """The relative velocities of pair ``p``: normal (of the points A, along the line of
+    centres ``n``) and tangential (of the contact points, along ``t = (−n_y, n_x)``), body
+    ``j`` relative to robot ``i`` (a static ``j`` is at rest) [m/s]."""
+    i, j = int(pairs[p, PR_I]), int(pairs[p, PR_J])
+    nx, ny = pairs[p, PR_NX], pairs[p, PR_NY]
+    vn = -_va_n(body, i, nx, ny)
+    vt = -(-body[i, B_VX] * ny + body[i, B_VY] * nx + body[i, B_OM] * pairs[p, PR_AI])
+    if j < n:
+        vn += _va_n(body, j, nx, ny)
+        vt += -body[j, B_VX] * ny + body[j, B_VY] * nx + body[j, B_OM] * pairs[p, PR_AJ]
+    return vn, vt
+
+
+@jit
+def _push(body, p, pairs, n, dn, dt):
+    """Apply the impulse changes of pair ``p``: ``dn`` along the normal through the points A
+    and ``dt`` along the tangent at the contact point, ``+`` on body ``j``, ``−`` on robot
+    ``i`` (equal and opposite) [N·s]."""
+    i, j = int(pairs[p, PR_I]), int(pairs[p, PR_J])
+    nx, ny = pairs[p, PR_NX], pairs[p, PR_NY]
+    fx, fy = dn * nx - dt * ny, dn * ny + dt * nx
+    ni = -body[i, B_SE] * nx + body[i, B_CE] * ny
+    body[i, B_VX] -= fx * body[i, B_INVM]
+    body[i, B_VY] -= fy * body[i, B_INVM]
+    body[i, B_OM] += (dn * body[i, B_DC] * ni - dt * pairs[p, PR_AI]) * body[i, B_INVI]
+    body[i, B_DIRTY] = 1.0
+    if j < n:
+        nj = -body[j, B_SE] * nx + body[j, B_CE] * ny
+        body[j, B_VX] += fx * body[j, B_INVM]
+        body[j, B_VY] += fy * body[j, B_INVM]
+        body[j, B_OM] += (-dn * body[j, B_DC] * nj + dt * pairs[p, PR_AJ]) * body[j, B_INVI]
+        body[j, B_DIRTY] = 1.0
+
+
+@jit
+def _warm_start(body, pairs, n_pairs, members, n_mem, n):
+    """Apply the impulses carried from the last physics step (Box2D's warm start), scaled
+    by the ``α ∈ [0, 1]`` that minimises the bodies' kinetic energy along them when the
+    whole of them would add energy (so the warm start never adds energy): with
+    ``Δv`` their velocity change, ``E(α) = E0 + α b + ½ α² a`` and ``α = −b/a``."""
+    for p in range(n_pairs):
+        if pairs[p, PR_LAM] != 0.0 or pairs[p, PR_TAN] != 0.0:
+            _push(body, p, pairs, n, pairs[p, PR_LAM], pairs[p, PR_TAN])
+    b = a = 0.0
+    for m in range(n_mem):
+        i = members[m]
+        dvx, dvy = body[i, B_VX] - body[i, B_VX0], body[i, B_VY] - body[i, B_VY0]
+        dom = body[i, B_OM] - body[i, B_OM0]
+        mass, ic = 1.0 / body[i, B_INVM], 1.0 / body[i, B_INVI]
+        b += mass * (body[i, B_VX0] * dvx + body[i, B_VY0] * dvy) + ic * body[i, B_OM0] * dom
+        a += mass * (dvx * dvx + dvy * dvy) + ic * dom * dom
+    if a > 0.0 and b + 0.5 * a > 0.0:
+        alpha = max(min(-b / a, 1.0), 0.0)
+        for m in range(n_mem):
+            i = members[m]
+            body[i, B_VX] = body[i, B_VX0] + alpha * (body[i, B_VX] - body[i, B_VX0])
+            body[i, B_VY] = body[i, B_VY0] + alpha * (body[i, B_VY] - body[i, B_VY0])
+            body[i, B_OM] = body[i, B_OM0] + alpha * (body[i, B_OM] - body[i, B_OM0])
+        for p in range(n_pairs):
+            pairs[p, PR_LAM] *= alpha
+            pairs[p, PR_TAN] *= alpha
+
+
+@jit
+def _coupled(w, x, coef, nbr, lam_in, lam_out, geo, P, I, scratch, body, pairs, members):
     """The robots of world ``w`` with contact candidates, substep by substep, serially:
     free steps (:func:`_free`), the impulse solve (wheel blocks and contact rows,
-    ``I_ITERS`` sweeps), the pose update, the position pass (``I_PITERS`` sweeps) and the
-    contact metrics of each substep (swarm_env.contact). ``members`` is room for their
-    indices (a large world has few of them)."""
+    ``I_ITERS`` sweeps, warm started from the impulses of the last physics step:
+    ``lam_in`` for the first substep, matched to this period's pairs by index), the pose
+    update, the position pass (``I_PITERS`` sweeps) and the contact metrics of each
+    substep (swarm_env.contact). The last substep's impulses go to ``lam_out``.
+    ``members`` is room for the robots' indices (a large world has few of them)."""
     n = x.shape[1]
+    slots = lam_in.shape[2]
     h, r, l, radius, slop = P[P_DT], P[P_R], P[P_L], P[P_RADIUS], P[P_SLOP]
+    e_rest, mu_s = P[P_REST], P[P_SHELL_MU]
     touch = 2.0 * radius * CONTACT_TOL
     n_pairs = 0
     n_mem = 0
@@ -444,9 +521,18 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs, members):
         if scratch[i, T_COUPLED] != 0.0:
             members[n_mem] = i
             n_mem += 1
+        q = 0  # the last period's pairs of robot i, in index order as this period's
         for c in range(nbr[w, i, 0]):
+            j = nbr[w, i, 1 + c]
+            while q < slots and 0.0 <= lam_in[w, i, q, L_J] < j:
+                q += 1
+            ln = lt = 0.0
+            if q < slots and lam_in[w, i, q, L_J] == j:
+                ln, lt = lam_in[w, i, q, L_N], lam_in[w, i, q, L_T]
             pairs[n_pairs, PR_I] = i
-            pairs[n_pairs, PR_J] = nbr[w, i, 1 + c]
+            pairs[n_pairs, PR_J] = j
+            pairs[n_pairs, PR_LAM] = ln
+            pairs[n_pairs, PR_TAN] = lt
             n_pairs += 1
     for _s in range(I[I_SUBSTEPS]):
         for m in range(n_mem):
@@ -456,17 +542,27 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs, members):
         for p in range(n_pairs):
             i, j = int(pairs[p, PR_I]), int(pairs[p, PR_J])
             nx, ny, gap = _other(w, j, n, x, geo, x[w, i, X], x[w, i, Y], radius)
-            vn = -_va_n(body, i, nx, ny)
+            pairs[p, PR_NX], pairs[p, PR_NY] = nx, ny
+            # the contact point's lever arm about C along the tangent: (p − C)·n
+            ai = radius - body[i, B_DC] * (body[i, B_CE] * nx + body[i, B_SE] * ny)
             ni = -body[i, B_SE] * nx + body[i, B_CE] * ny
             k = body[i, B_INVM] + body[i, B_DC] * body[i, B_DC] * ni * ni * body[i, B_INVI]
+            kt = body[i, B_INVM] + ai * ai * body[i, B_INVI]
+            aj = 0.0
             if j < n:
-                vn += _va_n(body, j, nx, ny)
+                aj = -radius - body[j, B_DC] * (body[j, B_CE] * nx + body[j, B_SE] * ny)
                 nj = -body[j, B_SE] * nx + body[j, B_CE] * ny
                 k += body[j, B_INVM] + body[j, B_DC] * body[j, B_DC] * nj * nj * body[j, B_INVI]
-            pairs[p, PR_NX], pairs[p, PR_NY] = nx, ny
-            pairs[p, PR_T] = min(0.0, vn - gap / h)
+                kt += body[j, B_INVM] + aj * aj * body[j, B_INVI]
+            pairs[p, PR_AI], pairs[p, PR_AJ] = ai, aj
+            vn, _vt = _rows_velocity(body, p, pairs, n)
+            target = min(0.0, vn - gap / h)
+            if gap < 0.0 and vn < -RESTITUTION_SPEED:  # a collision within this step bounces
+                target = max(target, -e_rest * vn)
+            pairs[p, PR_T] = target
             pairs[p, PR_K] = 1.0 / k
-            pairs[p, PR_LAM] = 0.0
+            pairs[p, PR_KT] = 1.0 / kt
+        _warm_start(body, pairs, n_pairs, members, n_mem, n)
         for _it in range(I[I_ITERS]):
             change = 0.0  # the largest impulse change of the sweep, and the largest impulse [N·s]
             largest = 0.0
@@ -488,12 +584,18 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs, members):
                 change = max(change, abs(a1 - p1), abs(a2 - p2), abs(lat - p3))
                 largest = max(largest, abs(a1), abs(a2), abs(lat))
             for p in range(n_pairs):
-                i, j = int(pairs[p, PR_I]), int(pairs[p, PR_J])
-                nx, ny = pairs[p, PR_NX], pairs[p, PR_NY]
-                vn = -_va_n(body, i, nx, ny)
-                if j < n:
-                    vn += _va_n(body, j, nx, ny)
-                lam = pairs[p, PR_LAM]
+                lam, tan = pairs[p, PR_LAM], pairs[p, PR_TAN]
+                vn, vt = _rows_velocity(body, p, pairs, n)
+                # the shell's friction, within μ_s times the normal impulse so far, then the normal
+                bound = mu_s * lam
+                new_t = min(max(tan - vt * pairs[p, PR_KT], -bound), bound)
+                dt = new_t - tan
+                if dt != 0.0:
+                    _push(body, p, pairs, n, 0.0, dt)
+                    pairs[p, PR_TAN] = new_t
+                    change = max(change, abs(dt))
+                    largest = max(largest, abs(new_t))
+                    vn, vt = _rows_velocity(body, p, pairs, n)
                 new = max(lam + (pairs[p, PR_T] - vn) * pairs[p, PR_K], 0.0)
                 d = new - lam
                 if d == 0.0:
@@ -501,18 +603,7 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs, members):
                 change = max(change, abs(d))
                 largest = max(largest, new)
                 pairs[p, PR_LAM] = new
-                # -d n on robot i at A_i, +d n on body j at A_j (the line of centres)
-                ni = -body[i, B_SE] * nx + body[i, B_CE] * ny
-                body[i, B_VX] -= d * nx * body[i, B_INVM]
-                body[i, B_VY] -= d * ny * body[i, B_INVM]
-                body[i, B_OM] += d * body[i, B_DC] * ni * body[i, B_INVI]
-                body[i, B_DIRTY] = 1.0
-                if j < n:
-                    nj = -body[j, B_SE] * nx + body[j, B_CE] * ny
-                    body[j, B_VX] += d * nx * body[j, B_INVM]
-                    body[j, B_VY] += d * ny * body[j, B_INVM]
-                    body[j, B_OM] -= d * body[j, B_DC] * nj * body[j, B_INVI]
-                    body[j, B_DIRTY] = 1.0
+                _push(body, p, pairs, n, d, 0.0)  # -d n on robot i at A_i, +d n on body j at A_j
             if change <= SETTLED * largest:
                 break
         # the pose moves by h Δv; back to the robot-frame state
@@ -559,6 +650,19 @@ def _coupled(w, x, coef, nbr, geo, P, I, scratch, body, pairs, members):
             if j < n:
                 scratch[j, T_OVERLAP] = max(scratch[j, T_OVERLAP], over)
                 scratch[j, T_FORCE] = max(scratch[j, T_FORCE], force)
+    # the impulses of the last substep, for the next period's warm start
+    p = 0
+    while p < n_pairs:
+        i = int(pairs[p, PR_I])
+        c = 0
+        while p < n_pairs and int(pairs[p, PR_I]) == i:
+            lam_out[w, i, c, L_J] = pairs[p, PR_J]
+            lam_out[w, i, c, L_N] = pairs[p, PR_LAM]
+            lam_out[w, i, c, L_T] = pairs[p, PR_TAN]
+            c += 1
+            p += 1
+        if c < slots:
+            lam_out[w, i, c, L_J] = -1.0
 
 
 @jit
@@ -1010,13 +1114,13 @@ def _candidates(x_out, w, use_grid, P, dist):
 
 
 @jit(inline="always")
-def _borrow_io(x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi, x_out, acc_out, obs, core,
-               rinfo, world, nbr_out):
+def _borrow_io(x_in, coef, act, acc_in, keys, nbr_in, lam_in, geo, P, I, scale, lo, hi, x_out, acc_out, obs,
+               core, rinfo, world, nbr_out, lam_out):
     """The kernel's inputs and outputs as borrowed views (:func:`swarm_env._jit.borrowed`):
     only for a function whose caller owns these arrays for the whole call; never returned."""
     b = borrowed
-    return (b(x_in), b(coef), b(act), b(acc_in), b(keys), b(nbr_in), b(geo), b(P), b(I), b(scale), b(lo),
-            b(hi), b(x_out), b(acc_out), b(obs), b(core), b(rinfo), b(world), b(nbr_out))
+    return (b(x_in), b(coef), b(act), b(acc_in), b(keys), b(nbr_in), b(lam_in), b(geo), b(P), b(I), b(scale),
+            b(lo), b(hi), b(x_out), b(acc_out), b(obs), b(core), b(rinfo), b(world), b(nbr_out), b(lam_out))
 
 
 @jit(inline="always")
@@ -1029,22 +1133,23 @@ def _borrow_ws(ws):
 
 
 @jit
-def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
-           x_out, acc_out, obs, core, rinfo, world, nbr_out, ws):
+def _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, lam_in, geo, P, I, scale, lo, hi,
+           x_out, acc_out, obs, core, rinfo, world, nbr_out, lam_out, ws):
     """Phases A-D for world ``w``, serially; ``ws`` is one world's work space
     (:func:`_workspace`, reused from world to world). The arrays are borrowed
     (:func:`swarm_env._jit.borrowed`: the callers own them) so that the per-robot calls
     below count no references."""
-    (x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi, x_out, acc_out, obs, core, rinfo, world,
-     nbr_out) = _borrow_io(x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi, x_out, acc_out,
-                           obs, core, rinfo, world, nbr_out)
+    (x_in, coef, act, acc_in, keys, nbr_in, lam_in, geo, P, I, scale, lo, hi, x_out, acc_out, obs, core,
+     rinfo, world, nbr_out, lam_out) = _borrow_io(x_in, coef, act, acc_in, keys, nbr_in, lam_in, geo, P, I,
+                                                  scale, lo, hi, x_out, acc_out, obs, core, rinfo, world,
+                                                  nbr_out, lam_out)
     scratch, sensed, near, dist, cand, body, pairs, obst, members = _borrow_ws(ws)
     n = x_in.shape[1]
-    coupled = _mark(w, advance_, nbr_in, I, scratch)
+    coupled = _mark(w, advance_, nbr_in, lam_out, I, scratch)
     for i in range(n):
         _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
     if coupled:
-        _coupled(w, x_out, coef, nbr_in, geo, P, I, scratch, body, pairs, members)
+        _coupled(w, x_out, coef, nbr_in, lam_in, lam_out, geo, P, I, scratch, body, pairs, members)
     use_grid = I[I_GRID] != 0
     geom, start, items, cpos = _candidates(x_out, w, use_grid, P, dist)
     step = int(acc_in[w, A_STEPS]) + (1 if advance_ else 0)
@@ -1074,31 +1179,31 @@ def _workspace(n, k, use_grid, slots, k_obs):
 
 
 @jit
-def run_serial(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
-               x_out, acc_out, obs, core, rinfo, world, nbr_out):
+def run_serial(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, lam_in, geo, P, I, scale, lo, hi,
+               x_out, acc_out, obs, core, rinfo, world, nbr_out, lam_out):
     """Every world, one after another, on the calling thread."""
     ws = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0, nbr_in.shape[2] - 1, I[I_KO])
     for w in range(x_in.shape[0]):
-        _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
-               x_out, acc_out, obs, core, rinfo, world, nbr_out, ws)
+        _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, lam_in, geo, P, I, scale, lo, hi,
+               x_out, acc_out, obs, core, rinfo, world, nbr_out, lam_out, ws)
 
 
 @pjit
-def run_worlds(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
-               x_out, acc_out, obs, core, rinfo, world, nbr_out, n_chunks):
+def run_worlds(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, lam_in, geo, P, I, scale, lo, hi,
+               x_out, acc_out, obs, core, rinfo, world, nbr_out, lam_out, n_chunks):
     """Worlds in parallel threads (many small worlds): ``n_chunks`` contiguous blocks of
     worlds, each with its own work space."""
     E = x_in.shape[0]
     for c in prange(n_chunks):
         ws = _workspace(x_in.shape[1], I[I_K], I[I_GRID] != 0, nbr_in.shape[2] - 1, I[I_KO])
         for w in range(c * E // n_chunks, (c + 1) * E // n_chunks):
-            _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
-                   x_out, acc_out, obs, core, rinfo, world, nbr_out, ws)
+            _world(w, mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, lam_in, geo, P, I, scale, lo, hi,
+                   x_out, acc_out, obs, core, rinfo, world, nbr_out, lam_out, ws)
 
 
 @jit
-def run_robots(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
-               x_out, acc_out, obs, core, rinfo, world, nbr_out, n_chunks):
+def run_robots(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, lam_in, geo, P, I, scale, lo, hi,
+               x_out, acc_out, obs, core, rinfo, world, nbr_out, lam_out, n_chunks):
     """Robots of each world in parallel threads (few large worlds): the phases of
     :func:`_world` on ``n_chunks`` contiguous blocks of robots, with the grid and the
     coupled robots' solve run serially between them (:func:`_robots_body`, on the work
@@ -1106,18 +1211,19 @@ def run_robots(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I,
     n = x_in.shape[1]
     ws = _workspace(n, I[I_K], I[I_GRID] != 0, nbr_in.shape[2] - 1, I[I_KO])
     cand = np.empty((n_chunks, n, 4))
-    _robots_body(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
-                 x_out, acc_out, obs, core, rinfo, world, nbr_out, n_chunks, ws, cand)
+    _robots_body(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, lam_in, geo, P, I, scale, lo, hi,
+                 x_out, acc_out, obs, core, rinfo, world, nbr_out, lam_out, n_chunks, ws, cand)
 
 
 @pjit
-def _robots_body(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi,
-                 x_out, acc_out, obs, core, rinfo, world, nbr_out, n_chunks, ws, cand):
+def _robots_body(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, lam_in, geo, P, I, scale, lo, hi,
+                 x_out, acc_out, obs, core, rinfo, world, nbr_out, lam_out, n_chunks, ws, cand):
     """:func:`run_robots` on borrowed arrays (:func:`swarm_env._jit.borrowed`; the caller owns
     them and the work space ``ws``, ``cand``)."""
-    (x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi, x_out, acc_out, obs, core, rinfo, world,
-     nbr_out) = _borrow_io(x_in, coef, act, acc_in, keys, nbr_in, geo, P, I, scale, lo, hi, x_out, acc_out,
-                           obs, core, rinfo, world, nbr_out)
+    (x_in, coef, act, acc_in, keys, nbr_in, lam_in, geo, P, I, scale, lo, hi, x_out, acc_out, obs, core,
+     rinfo, world, nbr_out, lam_out) = _borrow_io(x_in, coef, act, acc_in, keys, nbr_in, lam_in, geo, P, I,
+                                                  scale, lo, hi, x_out, acc_out, obs, core, rinfo, world,
+                                                  nbr_out, lam_out)
     scratch, sensed, near, dist, _cand0, body, pairs, obst, members = _borrow_ws(ws)
     cand = borrowed(cand)
     n = x_in.shape[1]
@@ -1125,11 +1231,11 @@ def _robots_body(mode, advance_, x_in, coef, act, acc_in, keys, nbr_in, geo, P, 
     noisy = I[I_NOISY] != 0
     sp = P[P_SENSING]
     for w in range(x_in.shape[0]):
-        coupled = _mark(w, advance_, nbr_in, I, scratch)
+        coupled = _mark(w, advance_, nbr_in, lam_out, I, scratch)
         for i in prange(n):
             _act(mode, advance_, w, i, x_in, x_out, coef, act, P, I, scratch)
         if coupled:
-            _coupled(w, x_out, coef, nbr_in, geo, P, I, scratch, body, pairs, members)
+            _coupled(w, x_out, coef, nbr_in, lam_in, lam_out, geo, P, I, scratch, body, pairs, members)
         geom, start, items, cpos = _candidates(x_out, w, use_grid, P, dist)
         step = int(acc_in[w, A_STEPS]) + (1 if advance_ else 0)
         n_present = _present(x_in, w) if I[I_NAV] == NAV_LEADER else n

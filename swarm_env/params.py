@@ -195,6 +195,12 @@ class RobotParams:
             with ``d_C = m_c d / m`` the centre of mass ahead of A (0.360 by default) [-].
         eps_f: velocity scale of the smoothed rolling resistance ``tanh(q̇/ε_F)`` [rad/s].
         diameter: collision diameter; two robots collide when their centres are closer [m].
+        restitution: coefficient of restitution of the shell, in [0, 1], for robot-robot and
+            robot-wall or obstacle contacts closing faster than ``contact.RESTITUTION_SPEED``
+            (slower contacts, resting and pushing ones, are inelastic); 0.3 is an assumed
+            value for hard plastic shells at these speeds, not a measurement (``docs/model.md`` §5) [-].
+        shell_friction: Coulomb friction coefficient between the shell and another shell, a
+            wall or an obstacle, in [0, 10]; 0.3 is an assumed value for ABS on ABS [-].
         motor: the servomotor of each wheel.
     """
 
@@ -210,6 +216,8 @@ class RobotParams:
     wheel_load_fraction: float | None = None
     eps_f: float = 0.05
     diameter: float = 0.15
+    restitution: float = 0.3
+    shell_friction: float = 0.3
     motor: MotorParams = field(default_factory=MotorParams)
 
     def __post_init__(self) -> None:
@@ -219,6 +227,8 @@ class RobotParams:
             check_range("RobotParams", "wheel_load_fraction", self.wheel_load_fraction, 0.0, 0.5)
         else:
             check_range("RobotParams", "caster_offset", self.caster_offset, self.d_c, lo_open=True)
+        check_range("RobotParams", "restitution", self.restitution, 0.0, 1.0)
+        check_range("RobotParams", "shell_friction", self.shell_friction, 0.0, 10.0)
         if not isinstance(self.motor, MotorParams):
             raise ValueError(f"RobotParams.motor must be a MotorParams, got {type(self.motor).__name__}")
 

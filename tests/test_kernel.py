@@ -110,9 +110,9 @@ def _kernel_args(task, state, action, mode):
     L = eng.layout
     outs = (np.empty_like(state.x), np.empty_like(state.acc), np.empty((E, N, L.size), np.float32),
             np.empty((E, N, K.CORE_DIM)), np.empty((E, N, K.ROBOT_DIM)), np.empty((E, K.WORLD_DIM)),
-            np.empty_like(state.nbr))
-    args = (mode, True, state.x, state.coef, action, state.acc, state.keys, state.nbr, state.geo, eng.P,
-            eng.I, L.entry_scale, L.entry_low, L.entry_high) + outs
+            np.empty_like(state.nbr), np.empty_like(state.lam))
+    args = (mode, True, state.x, state.coef, action, state.acc, state.keys, state.nbr, state.lam, state.geo,
+            eng.P, eng.I, L.entry_scale, L.entry_low, L.entry_high) + outs
     return args, outs
 
 

@@ -8,7 +8,10 @@ Jacobian whose friction impulses are solved exactly from the KKT conditions of C
 law (numpy least squares and scipy's ``fsolve``, not the kernel's case analysis in three
 unknowns and Newton on the multipliers), and each contact is a row, swept with
 ``K = J M⁻¹ Jᵀ`` by projected Gauss-Seidel in the order the model states (the wheels of
-every robot in index order, then the pairs in index order). The grip check and the gripping step
+every robot in index order, then per pair in index order its shell friction row and its normal
+row), warm started from the impulses of the last physics step (scaled down where they would add
+kinetic energy). A free body's pose moves exactly: its centre of mass on a straight line while
+its heading turns. The grip check and the gripping step
 use eq. (26) from :mod:`oracle.dynamics`; candidates come from a k-d tree (no N × N
 array). The kernel must agree with it to rounding.
 """
@@ -22,7 +25,7 @@ from scipy.optimize import fsolve
 from scipy.spatial import cKDTree
 
 from oracle.dynamics import rk4, wheel_acceleration
-from swarm_env.contact import SETTLED, SLIP_TOL
+from swarm_env.contact import RESTITUTION_SPEED, SETTLED, SLIP_TOL
 from swarm_env.dynamics import BETA, GRIP, OM, Q1, Q2, W1, W2, U, V, X, Y
 
 
@@ -130,12 +133,14 @@ class _Robot:
         w = x[W1:W2 + 1]
         w = (self.iw * w + h * (self.u - self.f * np.tanh(w / self.eps))) / (self.iw + h * self.b)
         om = x[OM]
-        x[X] += h * (vc[0] + om * self.dc * se)
-        x[Y] += h * (vc[1] - om * self.dc * ce)
         x[BETA] += h * om
+        c1, s1 = math.cos(x[BETA]), math.sin(x[BETA])
+        # A = C − d_C ê(β): C moves on a straight line, ê turns
+        x[X] += h * vc[0] + self.dc * (ce - c1)
+        x[Y] += h * vc[1] + self.dc * (se - s1)
         x[Q1] += h * w[0]
         x[Q2] += h * w[1]
-        ce, se = math.cos(x[BETA]), math.sin(x[BETA])
+        ce, se = c1, s1
         return np.array([vc[0], vc[1], om, w[0], w[1]]), lam, (ce, se), False
 
     def wheel_jacobian(self, k, ce, se):
@@ -147,10 +152,12 @@ class _Robot:
         return J
 
 
-def oracle_period(task, x, coef, u):
+def oracle_period(task, x, coef, u, carried=None):
     """One control period of world 0: ``x`` ``(N, STATE_DIM)`` kernel state, ``coef`` the robots'
     :class:`~swarm_env.params.Coefficients` (nominal, scalars), ``u`` ``(N, 2)`` the held
-    input [N·m]. Returns the new state ``(N, STATE_DIM)``."""
+    input [N·m], ``carried`` the impulses ``{(i, j): (normal, tangential)}`` of the last
+    physics step (the warm start; none if omitted). Returns the new state ``(N, STATE_DIM)``
+    and the impulses of this period's last physics step, in the same form."""
     cfg = task.config
     ph = cfg.physics
     h, S = cfg.sim.dt, cfg.sim.substeps
@@ -162,6 +169,8 @@ def oracle_period(task, x, coef, u):
     coupled = sorted({i for p in pairs for i in p})
     robots = [_Robot(x[i], coef, u[i], cfg, h) for i in range(n)]
     lone = np.setdiff1d(np.arange(n), coupled)
+    warm = {p: np.array(carried.get(p, (0.0, 0.0)), float) for p in pairs} if carried else {
+        p: np.zeros(2) for p in pairs}
     for _ in range(S):  # robots that touch nothing: alone; those that grip, all at once
         q_dot = x[lone, W1:W2 + 1]
         acc = wheel_acceleration(q_dot, u[lone], coef)
@@ -179,18 +188,20 @@ def oracle_period(task, x, coef, u):
         x[grip, U], x[grip, V], x[grip, OM] = cfg.robot.r * (w1 + w2) / 2, 0.0, k * (w1 - w2)
         for i in lone[~ok]:  # alone and slipping
             nu, lam, (ce, se), _ = robots[i].free()
-            _solve(robots, [i], [], {i: (nu, lam, ce, se)}, h, ph, D)
+            _solve(robots, [i], [], {i: (nu, lam, ce, se)}, h, ph, D, cfg.robot, {})
     for _ in range(S):
         if not coupled:
             break
         st = {i: robots[i].free() for i in coupled}
         st = {i: (v[0], v[1], v[2][0], v[2][1]) for i, v in st.items()}
-        _solve(robots, coupled, pairs, st, h, ph, D)
-    return x
+        _solve(robots, coupled, pairs, st, h, ph, D, cfg.robot, warm)
+    return x, {p: tuple(v) for p, v in warm.items()}
 
 
-def _solve(robots, ids, pairs, st, h, ph, D):
-    """Impulses, pose update, position pass for robots ``ids`` and ``pairs`` (one substep)."""
+def _solve(robots, ids, pairs, st, h, ph, D, rob, warm):
+    """Impulses, pose update, position pass for robots ``ids`` and ``pairs`` (one substep);
+    ``warm`` holds each pair's (normal, tangential) impulse, the warm start, and gets the
+    new ones."""
     nu = {i: st[i][0].copy() for i in ids}
     nu0 = {i: st[i][0].copy() for i in ids}
     lam = {i: st[i][1].copy() for i in ids}
@@ -211,7 +222,33 @@ def _solve(robots, ids, pairs, st, h, ph, D):
         Jj[:3] = n[0], n[1], -rj.dc * (-sj * n[0] + cj * n[1])
         vn = Ji @ nu[i] + Jj @ nu[j]
         k = Ji @ (ri.minv * Ji) + Jj @ (rj.minv * Jj)
-        rows.append([i, j, Ji, Jj, min(0.0, vn - gap / h), k, 0.0])
+        # the shell friction row: the tangent t = (−n_y, n_x) at the contact point p = A_i + R n,
+        # lever (p − C)·n about each centre of mass
+        t = np.array([-n[1], n[0]])
+        Ti, Tj = np.zeros(5), np.zeros(5)
+        Ti[:3] = -t[0], -t[1], -(D / 2 - ri.dc * (ci * n[0] + si * n[1]))
+        Tj[:3] = t[0], t[1], -D / 2 - rj.dc * (cj * n[0] + sj * n[1])
+        kt = Ti @ (ri.minv * Ti) + Tj @ (rj.minv * Tj)
+        target = min(0.0, vn - gap / h)
+        if gap < 0.0 and vn < -RESTITUTION_SPEED:
+            target = max(target, -rob.restitution * vn)
+        rows.append([i, j, Ji, Jj, target, k, warm[(i, j)][0], Ti, Tj, kt, warm[(i, j)][1]])
+    # the warm start, scaled to the least kinetic energy along it if the whole would add energy
+    for i, j, Ji, Jj, _t, _k, lm, Ti, Tj, _kt, lt in rows:
+        nu[i] += robots[i].minv * (Ji * lm + Ti * lt)
+        nu[j] += robots[j].minv * (Jj * lm + Tj * lt)
+    if rows:
+        mass = {i: 1.0 / robots[i].minv[:3] for i in ids}
+        dv = {i: nu[i][:3] - nu0[i][:3] for i in ids}
+        b = sum(np.sum(mass[i] * nu0[i][:3] * dv[i]) for i in ids)
+        a = sum(np.sum(mass[i] * dv[i] ** 2) for i in ids)
+        if a > 0 and b + 0.5 * a > 0:
+            alpha = min(max(-b / a, 0.0), 1.0)
+            for i in ids:
+                nu[i][:3] = nu0[i][:3] + alpha * dv[i]
+            for row in rows:
+                row[6] *= alpha
+                row[10] *= alpha
     for _ in range(ph.contact_iterations):
         change = largest = 0.0
         for i in ids:  # both wheels of a robot at once, exactly
@@ -228,7 +265,16 @@ def _solve(robots, ids, pairs, st, h, ph, D):
             change = max(change, np.abs(np.subtract(z_new, z_old)).max())
             largest = max(largest, np.abs(z_new).max())
         for row in rows:
-            i, j, Ji, Jj, t, k, lm = row
+            i, j, Ji, Jj, t, k, lm, Ti, Tj, kt, lt = row
+            vt = Ti @ nu[i] + Tj @ nu[j]
+            bound = rob.shell_friction * lm
+            new_t = min(max(lt - vt / kt, -bound), bound)
+            if new_t != lt:
+                change = max(change, abs(new_t - lt))
+                largest = max(largest, abs(new_t))
+                nu[i] += robots[i].minv * Ti * (new_t - lt)
+                nu[j] += robots[j].minv * Tj * (new_t - lt)
+                row[10] = new_t
             vn = Ji @ nu[i] + Jj @ nu[j]
             new = max(lm + (t - vn) / k, 0.0)
             d = new - lm
@@ -245,9 +291,10 @@ def _solve(robots, ids, pairs, st, h, ph, D):
         rb, x = robots[i], robots[i].x
         ce, se = head[i]
         dv = nu[i] - nu0[i]
-        x[X] += h * (dv[0] + dv[2] * rb.dc * se)
-        x[Y] += h * (dv[1] - dv[2] * rb.dc * ce)
         x[BETA] += h * dv[2]
+        c1, s1 = math.cos(x[BETA]), math.sin(x[BETA])
+        x[X] += h * dv[0] + rb.dc * (ce - c1)
+        x[Y] += h * dv[1] + rb.dc * (se - s1)
         x[Q1] += h * dv[3]
         x[Q2] += h * dv[4]
         slips = [np.linalg.norm(rb.wheel_jacobian(k, ce, se) @ nu[i]) if clamped[i][k] else 0.0
@@ -261,6 +308,8 @@ def _solve(robots, ids, pairs, st, h, ph, D):
             vc = nu[i][:2]
             x[U], x[V], x[OM] = vc[0] * c + vc[1] * s, -vc[0] * s + vc[1] * c - nu[i][2] * rb.dc, nu[i][2]
         x[GRIP] = 1.0 if stuck else 0.0
+    for row in rows:
+        warm[(row[0], row[1])] = np.array([row[6], row[10]])
     for _ in range(ph.position_iterations):
         for i, j, *_ in rows:
             ri, rj = robots[i], robots[j]
