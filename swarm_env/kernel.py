@@ -557,7 +557,9 @@ def _coupled(w, x, coef, nbr, lam_in, lam_out, geo, P, I, scratch, body, pairs, 
             pairs[p, PR_AI], pairs[p, PR_AJ] = ai, aj
             vn, _vt = _rows_velocity(body, p, pairs, n)
             target = min(0.0, vn - gap / h)
-            if gap < 0.0 and vn < -RESTITUTION_SPEED:  # a collision within this step bounces
+            # a pair that touched at the step's start (the speculative target of the last step
+            # ends an approach touching) and closes fast bounces: Newton's restitution
+            if gap - h * vn <= slop and vn < -RESTITUTION_SPEED:
                 target = max(target, -e_rest * vn)
             pairs[p, PR_T] = target
             pairs[p, PR_K] = 1.0 / k

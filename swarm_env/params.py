@@ -632,7 +632,7 @@ class PhysicsParams:
     traction: bool = True
     mu: float = 0.8
     contact_iterations: int = 16
-    position_iterations: int = 4
+    position_iterations: int = 12
     contact_slop: float = 0.002
     arena_size: float | None = None
 

@@ -90,22 +90,97 @@ def test_kinetic_energy_of_a_gripping_robot_is_that_of_eq_26():
     assert kinetic(st) == pytest.approx(eq26, rel=1e-12)
 
 
-def test_head_on_push_conserves_momentum_without_torque_or_friction():
+@pytest.mark.parametrize("restitution", [0.0, ROBOT.restitution, 1.0])
+def test_head_on_push_conserves_momentum_and_follows_newtons_restitution(restitution):
     """μ = 0, no torque: robot 0 slides into robot 1 at rest. The pair's momentum is kept
-    through the contact, the contact is inelastic, and no frame overlaps."""
-    task, st = world(2, [[-0.3, 0.0], [0.0, 0.0]], [0.0, np.pi], mu=0.0)
+    through the contact, the separating speed is ``e`` times the closing one (so with
+    ``e = 0`` they move on together, and ``e = 1`` keeps the energy), and no frame overlaps."""
+    task, st = world(2, [[-0.3, 0.0], [0.0, 0.0]], [0.0, np.pi], mu=0.0,
+                     robot=se.RobotParams(restitution=restitution))
     set_motion(st, 0, 0.5, grip=0.0)
     m = st.coef[0, :, C_MASS][:, None]
     p0 = (m * vc(st)).sum(0)
+    e0 = kinetic(st)
     states, outs = run(task, st, 0.0, 60)
     p = np.array([(m * vc(s)).sum(0) for s in states])
     np.testing.assert_allclose(p, np.broadcast_to(p0, p.shape), rtol=0, atol=1e-12)
     end = vc(states[-1])
-    assert end[0, 0] == pytest.approx(end[1, 0], abs=1e-9)  # they move on together
-    assert end[0, 0] == pytest.approx(0.25, rel=1e-9)  # m v / 2m: equal masses
+    assert end[1, 0] - end[0, 0] == pytest.approx(restitution * 0.5, abs=1e-9)
+    assert end[0, 0] == pytest.approx(0.25 * (1 - restitution), abs=1e-9)  # equal masses
+    assert kinetic(states[-1]) <= e0 * (1 + 1e-12)
+    if restitution == 1.0:  # the bodies' energy is kept (the free wheels spin down on their own)
+        body = 0.5 * float(np.sum(m[:, 0] * (end**2).sum(-1)))
+        assert body == pytest.approx(0.5 * m[0, 0] * 0.5**2, rel=1e-9)
     assert outs[-1].world_info()["collisions"][0] == 1
     gaps = [np.linalg.norm(s.pos[0, 1] - s.pos[0, 0]) - D for s in states]
-    assert min(gaps) > -0.02 * D and abs(gaps[-1]) < 1e-3 * D
+    assert min(gaps) > -0.02 * D and gaps[-1] > -1e-3 * D
+
+
+def test_a_glancing_contact_with_shell_friction_keeps_momentum_and_angular_momentum():
+    """μ = 0 floor, no torque: robot 0 slides past robot 1 at rest, their shells overlapping by
+    a third of the diameter, robot 1 spinning. Shell friction makes robot 1 turn and drift
+    along robot 0's path, but the pair's linear momentum and its angular momentum about the
+    origin are kept to rounding, and no energy is gained; without shell friction no
+    tangential impulse acts (robot 1 keeps its spin)."""
+    for mu_s in (0.0, 0.5):
+        task, st = world(2, [[-0.3, 0.05], [0.0, 0.0]], [0.0, 1.0], mu=0.0,
+                         robot=se.RobotParams(shell_friction=mu_s, restitution=0.0))
+        set_motion(st, 0, 0.5, grip=0.0)
+        set_motion(st, 1, 0.0, om=4.0, grip=0.0)
+        c = st.coef[0]
+        m, ic = c[:, C_MASS][:, None], c[:, C_IC]
+
+        def momenta(s):
+            v = vc(s)
+            dc = (c[:, C_MD] / c[:, C_MASS])[:, None]
+            cpos = s.pos[0] + dc * np.stack([np.cos(s.x[0, :, BETA]), np.sin(s.x[0, :, BETA])], -1)
+            lin = (m * v).sum(0)
+            ang = float(np.sum(ic * s.x[0, :, OM] + c[:, C_MASS] * (cpos[:, 0] * v[:, 1] - cpos[:, 1] * v[:, 0])))
+            return lin, ang
+
+        lin0, ang0 = momenta(st)
+        e0 = kinetic(st)
+        states, outs = run(task, st, 0.0, 60)
+        for s in states:
+            lin, ang = momenta(s)
+            np.testing.assert_allclose(lin, lin0, rtol=0, atol=1e-12)
+            assert ang == pytest.approx(ang0, abs=1e-12)
+        assert kinetic(states[-1]) <= e0
+        assert outs[-1].world_info()["collisions"][0] == 1
+        spin = states[-1].x[0, 1, OM]
+        if mu_s == 0.0:
+            assert spin == pytest.approx(4.0, abs=1e-12)
+        else:
+            assert abs(spin - 4.0) > 0.1
+
+
+def test_a_free_body_spinning_while_it_slides_keeps_its_momenta():
+    """μ = 0, no torque: a robot spinning at 8 rad/s while it slides at 0.3 m/s for 10 s
+    keeps its centre of mass on the straight line at its speed and its angular momentum, to
+    rounding (the pose of a free body moves exactly; a first-order update let C stray by
+    0.55 mm/s and lose 1.5 %/s of the angular momentum about the start)."""
+    task, st = world(1, [[0.0, 0.0]], [0.4], mu=0.0, episode_seconds=10.0)
+    set_motion(st, 0, 0.3, om=8.0, grip=0.0)
+    c = st.coef[0, 0]
+    dc = c[C_MD] / c[C_MASS]
+
+    def centre(s):
+        b = s.x[0, 0, BETA]
+        return s.pos[0, 0] + dc * np.array([np.cos(b), np.sin(b)])
+
+    v0, c0 = vc(st)[0], centre(st)
+    periods = int(round(10.0 / task.config.sim.control_period))
+    states, _ = run(task, st, 0.0, periods)
+    t = np.arange(periods + 1) * task.config.sim.control_period
+    path = np.array([centre(s) for s in states])
+    np.testing.assert_allclose(path, c0 + t[:, None] * v0, rtol=0, atol=1e-9)
+    for s in states:
+        v = vc(s)[0]
+        np.testing.assert_allclose(v, v0, rtol=0, atol=1e-12)
+        assert s.x[0, 0, OM] == 8.0
+        p = centre(s)
+        ang = c[C_IC] * s.x[0, 0, OM] + c[C_MASS] * (p[0] * v[1] - p[1] * v[0])
+        assert ang == pytest.approx(c[C_IC] * 8.0 + c[C_MASS] * (c0[0] * v0[1] - c0[1] * v0[0]), rel=1e-10)
 
 
 @pytest.mark.parametrize("mu", [0.0, 0.3, 0.8])
@@ -419,21 +494,38 @@ def test_no_run_overlaps_by_more_than_two_percent():
     assert info["slip_fraction"][0] > 0.01
 
 
+def carried(st):
+    """World 0's impulses carried to the next period (``SwarmState.lam``) as
+    ``{(i, j): (normal, tangential)}``."""
+    out = {}
+    for i, rows in enumerate(st.lam[0]):
+        for j, ln, lt in rows:
+            if j < 0:
+                break
+            out[(i, int(j))] = (ln, lt)
+    return out
+
+
 def _against_oracle(task, st, periods, rng, scale=1.0):
+    """Each period of the kernel against the oracle's from the same state and warm start:
+    the worst difference of the poses and wheels [m, rad, rad/s], and of the carried
+    impulses [N·s], and the last output."""
     from oracle.contact import oracle_period
 
     st, _ = engine.reset(task, st)
     coef = task.config.coefficients()
-    x = st.x[0].copy()
-    worst = 0.0
+    worst = worst_lam = 0.0
     for _ in range(periods):
         act = rng.uniform(-scale, scale, st.x.shape[:2] + (2,))
         u = act[0] * float(coef.u_max)
+        # one period at a time: the oracle starts from the kernel's state and impulses
+        x, lam = oracle_period(task, st.x[0].copy(), coef, u, carried(st))
         st, out = engine.control_period(task, st, act)
-        x = oracle_period(task, x, coef, u)
         worst = max(worst, np.abs(st.x[0, :, :7] - x[:, :7]).max())
-        x = st.x[0].copy()  # one period at a time: the oracle starts from the kernel's state
-    return worst, out
+        got = carried(st)
+        assert set(got) <= set(lam)
+        worst_lam = max([worst_lam] + [abs(np.subtract(lam[p], got.get(p, (0.0, 0.0)))).max() for p in lam])
+    return worst, worst_lam, out
 
 
 def test_the_kernel_agrees_with_a_plain_oracle_of_the_model():
@@ -442,8 +534,8 @@ def test_the_kernel_agrees_with_a_plain_oracle_of_the_model():
     ang = np.arange(6) * np.pi / 3
     pos = np.concatenate([[[0.0, 0.0]], (D + 0.005) * np.stack([np.cos(ang), np.sin(ang)], -1)])
     task, st = world(7, pos, np.random.default_rng(1).uniform(-np.pi, np.pi, 7), mu=0.3)
-    worst, out = _against_oracle(task, st, 40, np.random.default_rng(2))
-    assert worst < 1e-9
+    worst, worst_lam, out = _against_oracle(task, st, 40, np.random.default_rng(2))
+    assert worst < 1e-9 and worst_lam < 1e-9
     info = out.world_info()
     assert info["collisions"][0] >= 3 and info["slip_fraction"][0] > 0.05
 
@@ -457,8 +549,8 @@ def test_ten_thousand_robots_agree_with_the_oracle_without_an_n_by_n_array():
     n = 10_000
     task = se.make_task(n_robots=n, init_radius=1.5 * np.sqrt(n / 21), action_level="torque", mu=0.5)
     st = engine.initial_state(task, [np.random.default_rng(0)])
-    worst, out = _against_oracle(task, st, 1, np.random.default_rng(3), scale=0.06)
-    assert worst < 1e-9
+    worst, worst_lam, out = _against_oracle(task, st, 1, np.random.default_rng(3), scale=0.06)
+    assert worst < 1e-9 and worst_lam < 1e-9
     assert 0 < out.world_info()["slip_fraction"][0] < 0.5
     assert task.engine.I[K.I_GRID] == 1  # the cell grid, not all pairs
     slots = st.nbr.shape[2] - 1

@@ -230,7 +230,7 @@ def _solve(robots, ids, pairs, st, h, ph, D, rob, warm):
         Tj[:3] = t[0], t[1], -D / 2 - rj.dc * (cj * n[0] + sj * n[1])
         kt = Ti @ (ri.minv * Ti) + Tj @ (rj.minv * Tj)
         target = min(0.0, vn - gap / h)
-        if gap < 0.0 and vn < -RESTITUTION_SPEED:
+        if gap - h * vn <= ph.contact_slop * D and vn < -RESTITUTION_SPEED:  # touching at the start
             target = max(target, -rob.restitution * vn)
         rows.append([i, j, Ji, Jj, target, k, warm[(i, j)][0], Ti, Tj, kt, warm[(i, j)][1]])
     # the warm start, scaled to the least kinetic energy along it if the whole would add energy
