@@ -134,14 +134,20 @@ def test_every_driver_and_thread_count_gives_the_same_bits(n_robots, n_worlds, m
                 results.append(outs)
     finally:
         numba.set_num_threads(threads)
+    assert any((outs[-1][..., 0, 1] > 0).any() for outs in results)  # some contact impulses carried
     for outs in results[1:]:
-        for a, b in zip(results[0][:-1], outs[:-1], strict=True):
+        for a, b in zip(results[0][:-2], outs[:-2], strict=True):
             np.testing.assert_array_equal(a, b)
         # contact candidates: the counts and the listed entries (the slots beyond are unused)
-        na, nb = results[0][-1], outs[-1]
+        na, nb = results[0][-2], outs[-2]
         np.testing.assert_array_equal(na[..., 0], nb[..., 0])
         used = np.arange(na.shape[-1] - 1) < na[..., :1]
         np.testing.assert_array_equal(np.where(used, na[..., 1:], -1), np.where(used, nb[..., 1:], -1))
+        # carried impulses: the rows up to each list's end (j = -1)
+        la, lb = results[0][-1], outs[-1]
+        live = np.cumprod(la[..., 0] >= 0, axis=-1).astype(bool)
+        np.testing.assert_array_equal(live, np.cumprod(lb[..., 0] >= 0, axis=-1).astype(bool))
+        np.testing.assert_array_equal(la[live], lb[live])
 
 
 def _digest(seconds=2.0):
