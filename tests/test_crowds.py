@@ -38,14 +38,14 @@ def block(n, arena, heading, seed=0):
     return pts - pts.mean(0), head, dict(arena_size=arena, init_radius=arena / 2 - 0.2)
 
 
-def drive(layout, seconds, seed=0, randomize=None):
+def drive(layout, seconds, seed=0, randomize=None, robot=None):
     """Every robot at full voltage on both wheels for ``seconds``. Returns the kernel's
     deepest overlap (every physics step), the deepest from the positions at the period ends
     (robot-robot and robot-wall) [m], and the share of periods with an overlap above 2 %."""
     pos, head, options = layout
     n = len(pos)
     task = se.make_task(n_robots=n, delta=0.5, allow_any_range=True, sensing_range=0.5, action_level="torque",
-                        episode_seconds=seconds, randomize=randomize, **options)
+                        episode_seconds=seconds, randomize=randomize, robot=robot, **options)
     st = engine.initial_state(task, [np.random.default_rng(seed)], positions=pos[None], headings=head[None])
     st, _ = engine.reset(task, st)
     act = np.ones((1, n, 2))
@@ -77,8 +77,12 @@ def test_a_ring_driven_into_its_centre_stays_solid(n):
     check(ring(n), 6.0)
 
 
-def test_a_hundred_robots_driven_into_a_wall_stay_solid():
-    check(block(100, 3.0, 0.0), 8.0)
+@pytest.mark.parametrize("shells", ["default", "frictionless"])
+def test_a_hundred_robots_driven_into_a_wall_stay_solid(shells):
+    """With the default shells, and with inelastic frictionless ones (the laws before shell
+    friction and restitution, for which the solver without warm start left 3.5 %)."""
+    robot = se.RobotParams() if shells == "default" else se.RobotParams(shell_friction=0.0, restitution=0.0)
+    check(block(100, 3.0, 0.0), 8.0, robot=robot)
 
 
 @pytest.mark.slow
