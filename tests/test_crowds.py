@@ -12,6 +12,7 @@ from test_contact import carried
 import swarm_env as se
 from swarm_env import engine
 from swarm_env import kernel as K
+from swarm_env.dynamics import BETA, C_MASS, C_MD, OM, U, V
 
 D = se.RobotParams().diameter
 LIMIT = 0.02 * D
@@ -127,3 +128,39 @@ def test_a_pile_carries_its_impulses_from_period_to_period():
         runs.append(s)
     np.testing.assert_array_equal(runs[0].x, runs[1].x)
     assert carried(runs[0]) == carried(runs[1])
+
+
+@pytest.mark.slow
+def test_the_jammed_aggregation_drifts_by_its_momentum():
+    """The jammed aggregation cluster drifts (docs/model.md §5), and only by its momentum:
+    between 15 s and 45 s the displacement of its centre of mass equals ``∫ P/M dt`` to
+    0.5 mm, so the position pass and the pose update move no centre of mass; the momentum
+    comes from the floor, from slipping wheels whose headings do not cancel."""
+    task = se.make_task(scenario="aggregation", episode_seconds=45.0)
+    st, _ = engine.reset(task, engine.initial_state(task, [np.random.default_rng(0)]), reference=True)
+    c = st.coef[0]
+    m = c[:, C_MASS]
+    dc = c[:, C_MD] / m
+    dt = task.config.sim.control_period
+
+    def centre_and_momentum(s):
+        b = s.x[0, :, BETA]
+        e = np.stack([np.cos(b), np.sin(b)], -1)
+        centre = (m[:, None] * (s.pos[0] + dc[:, None] * e)).sum(0) / m.sum()
+        vt = s.x[0, :, V] + s.x[0, :, OM] * dc
+        v = s.x[0, :, U, None] * e + vt[:, None] * np.stack([-e[:, 1], e[:, 0]], -1)
+        return centre, (m[:, None] * v).sum(0), np.linalg.norm(e.sum(0))
+
+    rec = []
+    for k in range(task.max_cycles):
+        st, out = engine.control_period(task, st)
+        if (k + 1) * dt >= 15.0 - 1e-9:
+            rec.append(centre_and_momentum(st))
+    centre = np.array([r[0] for r in rec])
+    momentum = np.array([r[1] for r in rec])
+    moved = centre[-1] - centre[0]
+    carried = 0.5 * (momentum[1:] + momentum[:-1]).sum(0) * dt / m.sum()
+    assert np.linalg.norm(moved) > 0.05
+    np.testing.assert_allclose(moved, carried, rtol=0, atol=5e-4)
+    assert np.mean([r[2] for r in rec]) > 0.02 * task.config.n  # the headings' unbalanced thrust
+    assert out.world_info()["slip_fraction"][0] > 0.5
