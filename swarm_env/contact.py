@@ -28,17 +28,22 @@ plus two wheels, advanced by one semi-implicit step (:func:`slip_free`: the whee
   impulse ``λ ≥ 0`` along the line of centres, equal and opposite on the two bodies; it
   passes through A, so it turns a robot only through the offset of C. The target normal
   velocity is ``min(0, v_n − gap / h)``: a pair ends the step at most touching (the
-  impulse is applied as if at the start of the step, so positions move by ``h Δv``), and
-  no target asks for separation. Robots in contact and their rows are swept by projected
-  Gauss-Seidel (sequential impulses, as in Box2D and Chipmunk) with the robots' wheel
-  blocks, so the solve never adds kinetic energy (each block and row step minimises the
-  energy along its own coordinates inside a convex set that contains the current
-  impulse).
+  impulse is applied as if at the start of the step, so positions move by ``h Δv``); a
+  pair that touched at the step's start and closes faster than :data:`RESTITUTION_SPEED`
+  bounces, its target at least ``−e v_n`` (``RobotParams.restitution``). A tangential
+  impulse at the contact point on the rim, within ``±μ_s λ`` (``RobotParams.shell_friction``),
+  is the shells' friction. Robots in contact and their rows are swept by projected
+  Gauss-Seidel (sequential impulses with accumulated impulses, as in Box2D and Chipmunk)
+  with the robots' wheel blocks, warm started from the last physics step's impulses
+  (scaled down where they would add kinetic energy), so the solve never adds kinetic
+  energy beyond a bounce's (each block and row step minimises the energy along its own
+  coordinates inside a convex set that contains the current impulse).
 
 A push along the heading reaches the wheels through the rolling constraint, i.e. through
 the Jacobian of eq. (21); a sideways push must overcome the wheels' lateral grip before
-the robot slides. A short position pass (:func:`pair_push`) then removes any overlap left
-beyond ``contact_slop`` by moving the discs apart, without touching velocities.
+the robot slides. A position pass (:func:`pair_push`) then removes overlap left beyond
+``contact_slop`` by moving the discs apart, without touching velocities. A free body's
+pose moves exactly (:func:`free_pose`).
 
 The kernel (:mod:`swarm_env.kernel`) runs robots with no contact candidate on their own
 (the fast path, all substeps in registers) and the others together, substep by
