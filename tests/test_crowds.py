@@ -39,15 +39,21 @@ def block(n, arena, heading, seed=0):
     return pts - pts.mean(0), head, dict(arena_size=arena, init_radius=arena / 2 - 0.2)
 
 
-def drive(layout, seconds, seed=0, randomize=None, robot=None):
-    """Every robot at full voltage on both wheels for ``seconds``. Returns the kernel's
-    deepest overlap (every physics step), the deepest from the positions at the period ends
-    (robot-robot and robot-wall) [m], and the share of periods with an overlap above 2 %."""
+def drive(layout, seconds, seed=0, randomize=None, robot=None, disc=None):
+    """Every robot at full voltage on both wheels for ``seconds``; ``disc`` the radius of an
+    obstacle at the origin. Returns the kernel's deepest overlap (every physics step), the
+    deepest from the positions at the period ends (robot-robot, robot-wall and
+    robot-obstacle) [m], and the share of periods with an overlap above 2 %."""
     pos, head, options = layout
     n = len(pos)
+    if disc is not None:  # the obstacle scenario's static discs: one at the origin, the rest far off
+        options = dict(options, scenario="obstacles")
     task = se.make_task(n_robots=n, delta=0.5, allow_any_range=True, sensing_range=0.5, action_level="torque",
                         episode_seconds=seconds, randomize=randomize, robot=robot, **options)
     st = engine.initial_state(task, [np.random.default_rng(seed)], positions=pos[None], headings=head[None])
+    if disc is not None:
+        st.geo[0, :, 1:] = [100.0, 0.0, 0.1, 0.0]
+        st.geo[0, 0, 1:] = [0.0, 0.0, disc, 0.0]
     st, _ = engine.reset(task, st)
     act = np.ones((1, n, 2))
     half = options.get("arena_size", np.inf) / 2 - D / 2
@@ -58,6 +64,8 @@ def drive(layout, seconds, seed=0, randomize=None, robot=None):
         p = st.pos[0]
         d, _ = cKDTree(p).query(p, k=2)
         deepest = max(D - d[:, 1].min(), (np.abs(p) - half).max())
+        if disc is not None:
+            deepest = max(deepest, (D / 2 + disc - np.linalg.norm(p, axis=1)).max())
         seen = max(seen, deepest)
         above += out.robot[0, :, K.R_OVERLAP].max() > LIMIT
     info = out.world_info()
@@ -76,6 +84,11 @@ def check(layout, seconds, **kw):
 @pytest.mark.parametrize("n", [60, 100])
 def test_a_ring_driven_into_its_centre_stays_solid(n):
     check(ring(n), 6.0)
+
+
+def test_a_ring_driven_onto_an_obstacle_stays_solid():
+    """60 robots at full voltage onto a static disc of 0.4 m radius at the ring's centre."""
+    check(ring(60), 6.0, disc=0.4)
 
 
 @pytest.mark.parametrize("shells", ["default", "frictionless"])
