@@ -4,7 +4,8 @@ This is the one implementation of a control period, used by :func:`swarm_env.sim
 (the paper's controller, ``action=None``), by :class:`swarm_env.batched.BatchedSwarm`
 (behind the ParallelEnv and the SB3 VecEnv) and by the evaluator. It is a pure function:
 the state is a frozen :class:`SwarmState` of arrays (robots, per-robot coefficients,
-running metrics, noise keys), and a new state is returned. All of it runs
+running metrics, noise keys, contact candidates and the impulses that warm start the next
+contact solve, static bodies), and a new state is returned. All of it runs
 in one compiled call (:mod:`swarm_env.kernel`).
 
 Randomness: :func:`initial_state` draws world ``w`` from ``rngs[w]``: its initial swarm,
