@@ -607,3 +607,51 @@ def test_robots_the_contact_skin_was_not_sized_for_are_refused():
         engine.initial_state(task, [np.random.default_rng(0)], coef_scale={"motor": 0.3})
     with pytest.raises(ValueError, match="inertia"):
         se.make_task(randomize={"inertia": 0.95})
+
+
+def test_the_warm_start_never_adds_kinetic_energy():
+    """``kernel._warm_start`` on two bodies and one pair carrying a normal and a tangential
+    impulse: applied whole where that lowers the kinetic energy (an approaching pair), not
+    at all for a pair at rest, and in between scaled to the least energy along it (checked
+    against a fine scan of the scale), never above the energy before."""
+    rng = np.random.default_rng(4)
+
+    def energy(body):
+        return 0.5 * float(np.sum((body[:, K.B_VX] ** 2 + body[:, K.B_VY] ** 2) / body[:, K.B_INVM]
+                                  + body[:, K.B_OM] ** 2 / body[:, K.B_INVI]))
+
+    def setup(v_closing):
+        body = np.zeros((2, K.BODY_DIM))
+        body[:, K.B_INVM], body[:, K.B_INVI], body[:, K.B_DC] = 1 / 1.1, 1 / 0.004, 0.018
+        b = rng.uniform(-np.pi, np.pi, 2)
+        body[:, K.B_CE], body[:, K.B_SE] = np.cos(b), np.sin(b)
+        body[0, K.B_VX], body[1, K.B_VX] = v_closing, -v_closing  # robot 1 lies at +x of robot 0
+        body[:, K.B_OM] = rng.uniform(-1, 1, 2)
+        for a, b0 in ((K.B_VX, K.B_VX0), (K.B_VY, K.B_VY0), (K.B_OM, K.B_OM0)):
+            body[:, b0] = body[:, a]
+        pairs = np.zeros((1, K.PAIR_DIM))
+        pairs[0, K.PR_I], pairs[0, K.PR_J], pairs[0, K.PR_NX], pairs[0, K.PR_NY] = 0, 1, 1.0, 0.0
+        pairs[0, K.PR_AI], pairs[0, K.PR_AJ] = 0.07, -0.08
+        pairs[0, K.PR_LAM], pairs[0, K.PR_TAN] = 0.05, 0.01
+        return body, pairs
+
+    members = np.array([0, 1])
+    for v, whole in ((0.5, True), (0.0, False), (0.01, None)):
+        body, pairs = setup(v)
+        e0 = energy(body)
+        K._warm_start(body, pairs, 1, members, 2, 2)
+        alpha = pairs[0, K.PR_LAM] / 0.05
+        assert pairs[0, K.PR_TAN] == pytest.approx(0.01 * alpha, rel=1e-12)
+        assert energy(body) <= e0 + 1e-15
+        if whole is True:
+            assert alpha == 1.0 and energy(body) < e0
+        elif whole is False:
+            assert alpha == pytest.approx(0.0, abs=1e-9)
+        else:
+            assert 0.0 < alpha < 1.0
+            start = body.copy()
+            for col, c0 in ((K.B_VX, K.B_VX0), (K.B_VY, K.B_VY0), (K.B_OM, K.B_OM0)):
+                start[:, col] = body[:, c0]
+            full = (body - start) / alpha  # the whole warm start's velocity change
+            scan = [energy(start + a * full) for a in np.linspace(0.0, 1.0, 2001)]
+            assert energy(body) <= min(scan) + 1e-12
