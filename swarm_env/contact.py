@@ -35,7 +35,7 @@ plus two wheels, advanced by one semi-implicit step (:func:`slip_free`: the whee
   is the shells' friction. Robots in contact and their rows are swept by projected
   Gauss-Seidel (sequential impulses with accumulated impulses, as in Box2D and Chipmunk)
   with the robots' wheel blocks, warm started from the last physics step's impulses
-  (scaled down where they would add kinetic energy), so the solve never adds kinetic
+  (scaled down per cluster where they would add kinetic energy), so the solve never adds kinetic
   energy beyond a bounce's (each block and row step minimises the energy along its own
   coordinates inside a convex set that contains the current impulse).
 

@@ -198,8 +198,8 @@ SCRATCH_DIM = 18
 
 # the coupled solve's per-robot rows (body) and per-pair rows (pairs), swarm_env.contact
 (B_VX, B_VY, B_OM, B_W1, B_W2, B_VX0, B_VY0, B_OM0, B_W10, B_W20, B_CE, B_SE, B_INVM, B_INVI, B_DC,
- B_IWINV, B_CONE, B_A1, B_A2, B_LAT, B_C1, B_C2, B_DIRTY) = range(23)
-BODY_DIM = 23
+ B_IWINV, B_CONE, B_A1, B_A2, B_LAT, B_C1, B_C2, B_DIRTY, B_ROOT, B_EB, B_EA) = range(26)
+BODY_DIM = 26
 (PR_I, PR_J, PR_NX, PR_NY, PR_T, PR_K, PR_LAM, PR_TAN, PR_KT, PR_AI, PR_AJ) = range(11)
 PAIR_DIM = 11
 #: the impulses a solve leaves for the next period (``SwarmState.lam``), per candidate slot:
@@ -473,30 +473,59 @@ def _push(body, p, pairs, n, dn, dt):
 
 
 @jit
+def _root(body, i):
+    """The representative of robot ``i``'s cluster (union-find on ``B_ROOT``, path halving)."""
+    while int(body[i, B_ROOT]) != i:
+        parent = int(body[i, B_ROOT])
+        body[i, B_ROOT] = body[parent, B_ROOT]
+        i = parent
+    return i
+
+
+@jit
 def _warm_start(body, pairs, n_pairs, members, n_mem, n):
     """Apply the impulses carried from the last physics step (Box2D's warm start), scaled
-    by the ``α ∈ [0, 1]`` that minimises the bodies' kinetic energy along them when the
-    whole of them would add energy (so the warm start never adds energy): with
-    ``Δv`` their velocity change, ``E(α) = E0 + α b + ½ α² a`` and ``α = −b/a``."""
+    per cluster (robots joined by carried impulses) by the ``α ∈ [0, 1]`` that minimises
+    the cluster's kinetic energy along them when the whole of them would add energy (a
+    cluster that has begun to separate): with ``Δv`` the velocity change,
+    ``E(α) = E0 + α b + ½ α² a`` and ``α = −b/a``. So the warm start never adds energy, and
+    no cluster's scale depends on bodies it does not touch."""
+    for m in range(n_mem):
+        i = members[m]
+        body[i, B_ROOT] = i
+        body[i, B_EB] = body[i, B_EA] = 0.0
     for p in range(n_pairs):
-        if pairs[p, PR_LAM] != 0.0 or pairs[p, PR_TAN] != 0.0:
-            _push(body, p, pairs, n, pairs[p, PR_LAM], pairs[p, PR_TAN])
-    b = a = 0.0
+        if pairs[p, PR_LAM] == 0.0 and pairs[p, PR_TAN] == 0.0:
+            continue
+        _push(body, p, pairs, n, pairs[p, PR_LAM], pairs[p, PR_TAN])
+        j = int(pairs[p, PR_J])
+        if j < n:
+            ri, rj = _root(body, int(pairs[p, PR_I])), _root(body, j)
+            if ri != rj:  # (the smaller index represents the cluster)
+                body[max(ri, rj), B_ROOT] = min(ri, rj)
     for m in range(n_mem):
         i = members[m]
         dvx, dvy = body[i, B_VX] - body[i, B_VX0], body[i, B_VY] - body[i, B_VY0]
         dom = body[i, B_OM] - body[i, B_OM0]
         mass, ic = 1.0 / body[i, B_INVM], 1.0 / body[i, B_INVI]
-        b += mass * (body[i, B_VX0] * dvx + body[i, B_VY0] * dvy) + ic * body[i, B_OM0] * dom
-        a += mass * (dvx * dvx + dvy * dvy) + ic * dom * dom
-    if a > 0.0 and b + 0.5 * a > 0.0:
-        alpha = max(min(-b / a, 1.0), 0.0)
-        for m in range(n_mem):
-            i = members[m]
+        r = _root(body, i)
+        body[r, B_EB] += mass * (body[i, B_VX0] * dvx + body[i, B_VY0] * dvy) + ic * body[i, B_OM0] * dom
+        body[r, B_EA] += mass * (dvx * dvx + dvy * dvy) + ic * dom * dom
+    for m in range(n_mem):  # each cluster's scale, kept in B_EB of its representative
+        i = members[m]
+        if int(body[i, B_ROOT]) == i:
+            b, a = body[i, B_EB], body[i, B_EA]
+            body[i, B_EB] = max(min(-b / a, 1.0), 0.0) if a > 0.0 and b + 0.5 * a > 0.0 else 1.0
+    for m in range(n_mem):
+        i = members[m]
+        alpha = body[_root(body, i), B_EB]
+        if alpha < 1.0:
             body[i, B_VX] = body[i, B_VX0] + alpha * (body[i, B_VX] - body[i, B_VX0])
             body[i, B_VY] = body[i, B_VY0] + alpha * (body[i, B_VY] - body[i, B_VY0])
             body[i, B_OM] = body[i, B_OM0] + alpha * (body[i, B_OM] - body[i, B_OM0])
-        for p in range(n_pairs):
+    for p in range(n_pairs):
+        alpha = body[_root(body, int(pairs[p, PR_I])), B_EB]
+        if alpha < 1.0:
             pairs[p, PR_LAM] *= alpha
             pairs[p, PR_TAN] *= alpha
 

@@ -610,7 +610,7 @@ def test_robots_the_contact_skin_was_not_sized_for_are_refused():
 
 
 def test_the_warm_start_never_adds_kinetic_energy():
-    """``kernel._warm_start`` on two bodies and one pair carrying a normal and a tangential
+    """``kernel._warm_start`` on two bodies (one cluster) and one pair carrying a normal and a tangential
     impulse: applied whole where that lowers the kinetic energy (an approaching pair), not
     at all for a pair at rest, and in between scaled to the least energy along it (checked
     against a fine scan of the scale), never above the energy before."""
@@ -635,11 +635,10 @@ def test_the_warm_start_never_adds_kinetic_energy():
         pairs[0, K.PR_LAM], pairs[0, K.PR_TAN] = 0.05, 0.01
         return body, pairs
 
-    members = np.array([0, 1])
     for v, whole in ((0.5, True), (0.0, False), (0.01, None)):
         body, pairs = setup(v)
         e0 = energy(body)
-        K._warm_start(body, pairs, 1, members, 2, 2)
+        K._warm_start(body, pairs, 1, np.array([0, 1]), 2, 2)
         alpha = pairs[0, K.PR_LAM] / 0.05
         assert pairs[0, K.PR_TAN] == pytest.approx(0.01 * alpha, rel=1e-12)
         assert energy(body) <= e0 + 1e-15

@@ -9,9 +9,9 @@ law (numpy least squares and scipy's ``fsolve``, not the kernel's case analysis 
 unknowns and Newton on the multipliers), and each contact is a row, swept with
 ``K = J M⁻¹ Jᵀ`` by projected Gauss-Seidel in the order the model states (the wheels of
 every robot in index order, then per pair in index order its shell friction row and its normal
-row), warm started from the impulses of the last physics step (scaled down where they would add
-kinetic energy). A free body's pose moves exactly: its centre of mass on a straight line while
-its heading turns. The grip check and the gripping step
+row), warm started from the impulses of the last physics step (scaled down per cluster of robots
+joined by them where they would add kinetic energy). A free body's pose moves exactly: its
+centre of mass on a straight line while its heading turns. The grip check and the gripping step
 use eq. (26) from :mod:`oracle.dynamics`; candidates come from a k-d tree (no N × N
 array). The kernel must agree with it to rounding.
 """
@@ -233,22 +233,33 @@ def _solve(robots, ids, pairs, st, h, ph, D, rob, warm):
         if gap - h * vn <= ph.contact_slop * D and vn < -RESTITUTION_SPEED:  # touching at the start
             target = max(target, -rob.restitution * vn)
         rows.append([i, j, Ji, Jj, target, k, warm[(i, j)][0], Ti, Tj, kt, warm[(i, j)][1]])
-    # the warm start, scaled to the least kinetic energy along it if the whole would add energy
+    # the warm start, scaled per cluster (robots joined by carried impulses) to the least
+    # kinetic energy along it where the whole would add energy
+    cluster = {i: {i} for i in ids}
     for i, j, Ji, Jj, _t, _k, lm, Ti, Tj, _kt, lt in rows:
+        if lm == 0.0 and lt == 0.0:
+            continue
         nu[i] += robots[i].minv * (Ji * lm + Ti * lt)
         nu[j] += robots[j].minv * (Jj * lm + Tj * lt)
-    if rows:
-        mass = {i: 1.0 / robots[i].minv[:3] for i in ids}
-        dv = {i: nu[i][:3] - nu0[i][:3] for i in ids}
-        b = sum(np.sum(mass[i] * nu0[i][:3] * dv[i]) for i in ids)
-        a = sum(np.sum(mass[i] * dv[i] ** 2) for i in ids)
-        if a > 0 and b + 0.5 * a > 0:
-            alpha = min(max(-b / a, 0.0), 1.0)
-            for i in ids:
-                nu[i][:3] = nu0[i][:3] + alpha * dv[i]
-            for row in rows:
-                row[6] *= alpha
-                row[10] *= alpha
+        if cluster[i] is not cluster[j]:
+            merged = cluster[i] | cluster[j]
+            for k in merged:
+                cluster[k] = merged
+    alpha = {}
+    for i in ids:
+        key = min(cluster[i])
+        if key in alpha:
+            continue
+        mass = {k: 1.0 / robots[k].minv[:3] for k in cluster[i]}
+        dv = {k: nu[k][:3] - nu0[k][:3] for k in cluster[i]}
+        b = sum(np.sum(mass[k] * nu0[k][:3] * dv[k]) for k in sorted(cluster[i]))
+        a = sum(np.sum(mass[k] * dv[k] ** 2) for k in sorted(cluster[i]))
+        alpha[key] = min(max(-b / a, 0.0), 1.0) if a > 0 and b + 0.5 * a > 0 else 1.0
+    for i in ids:
+        nu[i][:3] = nu0[i][:3] + alpha[min(cluster[i])] * (nu[i][:3] - nu0[i][:3])
+    for row in rows:
+        row[6] *= alpha[min(cluster[row[0]])]
+        row[10] *= alpha[min(cluster[row[0]])]
     for _ in range(ph.contact_iterations):
         change = largest = 0.0
         for i in ids:  # both wheels of a robot at once, exactly
