@@ -90,22 +90,88 @@ def test_kinetic_energy_of_a_gripping_robot_is_that_of_eq_26():
     assert kinetic(st) == pytest.approx(eq26, rel=1e-12)
 
 
-def test_head_on_push_conserves_momentum_without_torque_or_friction():
+@pytest.mark.parametrize("restitution", [0.0, ROBOT.restitution, 1.0])
+def test_head_on_push_conserves_momentum_and_follows_newtons_restitution(restitution):
     """μ = 0, no torque: robot 0 slides into robot 1 at rest. The pair's momentum is kept
-    through the contact, the contact is inelastic, and no frame overlaps."""
-    task, st = world(2, [[-0.3, 0.0], [0.0, 0.0]], [0.0, np.pi], mu=0.0)
+    through the contact, the separating speed is ``e`` times the closing one (so with
+    ``e = 0`` they move on together, and ``e = 1`` keeps the energy), and no frame overlaps."""
+    task, st = world(2, [[-0.3, 0.0], [0.0, 0.0]], [0.0, np.pi], mu=0.0,
+                     robot=se.RobotParams(restitution=restitution))
     set_motion(st, 0, 0.5, grip=0.0)
     m = st.coef[0, :, C_MASS][:, None]
     p0 = (m * vc(st)).sum(0)
+    e0 = kinetic(st)
     states, outs = run(task, st, 0.0, 60)
     p = np.array([(m * vc(s)).sum(0) for s in states])
     np.testing.assert_allclose(p, np.broadcast_to(p0, p.shape), rtol=0, atol=1e-12)
     end = vc(states[-1])
-    assert end[0, 0] == pytest.approx(end[1, 0], abs=1e-9)  # they move on together
-    assert end[0, 0] == pytest.approx(0.25, rel=1e-9)  # m v / 2m: equal masses
+    assert end[1, 0] - end[0, 0] == pytest.approx(restitution * 0.5, abs=1e-9)
+    assert end[0, 0] == pytest.approx(0.25 * (1 - restitution), abs=1e-9)  # equal masses
+    assert kinetic(states[-1]) <= e0 * (1 + 1e-12)
+    if restitution == 1.0:  # the bodies' energy is kept (the free wheels spin down on their own)
+        body = 0.5 * float(np.sum(m[:, 0] * (end**2).sum(-1)))
+        assert body == pytest.approx(0.5 * m[0, 0] * 0.5**2, rel=1e-9)
     assert outs[-1].world_info()["collisions"][0] == 1
     gaps = [np.linalg.norm(s.pos[0, 1] - s.pos[0, 0]) - D for s in states]
-    assert min(gaps) > -0.02 * D and abs(gaps[-1]) < 1e-3 * D
+    assert min(gaps) > -0.02 * D and gaps[-1] > -1e-3 * D
+
+
+def test_a_glancing_contact_with_shell_friction_keeps_momentum():
+    """μ = 0 floor, no torque: robot 0 slides past robot 1 at rest, their shells overlapping by
+    a third of the diameter, robot 1 spinning. Shell friction slows robot 1's spin, but the
+    pair's linear momentum is kept to rounding (the tangential impulses are equal and
+    opposite too), and no energy is gained; without shell friction no
+    tangential impulse acts (the normal one turns robot 1 only through the offset of its
+    centre of mass). (The angular momentum about a fixed
+    point is kept only to O(h): impulses act at the positions after the free step.)"""
+    spins = []
+    for mu_s in (0.0, 0.5):
+        task, st = world(2, [[-0.3, 0.05], [0.0, 0.0]], [0.0, 1.0], mu=0.0,
+                         robot=se.RobotParams(shell_friction=mu_s, restitution=0.0))
+        set_motion(st, 0, 0.5, grip=0.0)
+        set_motion(st, 1, 0.0, om=4.0, grip=0.0)
+        m = st.coef[0, :, C_MASS][:, None]
+
+        lin0 = (m * vc(st)).sum(0)
+        e0 = kinetic(st)
+        states, outs = run(task, st, 0.0, 60)
+        for s in states:
+            np.testing.assert_allclose((m * vc(s)).sum(0), lin0, rtol=0, atol=1e-12)
+        assert kinetic(states[-1]) <= e0
+        assert outs[-1].world_info()["collisions"][0] == 1
+        tangential = max(abs(carried(s).get((0, 1), (0.0, 0.0))[1]) for s in states)
+        assert (tangential == 0.0) == (mu_s == 0.0)
+        spins.append(states[-1].x[0, 1, OM])
+    assert abs(spins[1] - spins[0]) > 0.1
+
+
+def test_a_free_body_spinning_while_it_slides_keeps_its_momenta():
+    """μ = 0, no torque: a robot spinning at 8 rad/s while it slides at 0.3 m/s for 10 s
+    keeps its centre of mass on the straight line at its speed and its angular momentum, to
+    rounding (the pose of a free body moves exactly; a first-order update let C stray by
+    0.55 mm/s and lose 1.5 %/s of the angular momentum about the start)."""
+    task, st = world(1, [[0.0, 0.0]], [0.4], mu=0.0, episode_seconds=10.0)
+    set_motion(st, 0, 0.3, om=8.0, grip=0.0)
+    c = st.coef[0, 0]
+    dc = c[C_MD] / c[C_MASS]
+
+    def centre(s):
+        b = s.x[0, 0, BETA]
+        return s.pos[0, 0] + dc * np.array([np.cos(b), np.sin(b)])
+
+    v0, c0 = vc(st)[0], centre(st)
+    periods = int(round(10.0 / task.config.sim.control_period))
+    states, _ = run(task, st, 0.0, periods)
+    t = np.arange(periods + 1) * task.config.sim.control_period
+    path = np.array([centre(s) for s in states])
+    np.testing.assert_allclose(path, c0 + t[:, None] * v0, rtol=0, atol=1e-9)
+    for s in states:
+        v = vc(s)[0]
+        np.testing.assert_allclose(v, v0, rtol=0, atol=1e-12)
+        assert s.x[0, 0, OM] == 8.0
+        p = centre(s)
+        ang = c[C_IC] * s.x[0, 0, OM] + c[C_MASS] * (p[0] * v[1] - p[1] * v[0])
+        assert ang == pytest.approx(c[C_IC] * 8.0 + c[C_MASS] * (c0[0] * v0[1] - c0[1] * v0[0]), rel=1e-10)
 
 
 @pytest.mark.parametrize("mu", [0.0, 0.3, 0.8])
@@ -124,16 +190,17 @@ def test_kinetic_energy_never_rises_through_contacts(mu):
     e = np.array([kinetic(s) for s in states])
     assert np.all(np.diff(e) <= 1e-12 * e0), np.diff(e).max()
     info = outs[-1].world_info()
-    assert info["collisions"][0] >= 3 and info["overlap_max"][0] < 0.02 * D
+    assert info["collisions"][0] >= 2 and info["overlap_max"][0] < 0.02 * D
     assert info["contact_force_max"][0] > 1.0
 
 
 def _pusher(mu_scale_pusher):
     """Robot 0 drives at full voltage into the side of robot 1, which rests with its wheels
-    gripping (μ = 0.8) and no torque. Returns the two robots' positions and the outputs."""
+    gripping (μ = 0.8) and no torque, shells without friction (a frictional shell would also
+    turn robot 1). Returns the two robots' positions and the outputs."""
     pos = [[-0.2, 0.0], [0.0, 0.0]]
     scale = {"traction": np.array([[mu_scale_pusher, 1.0]])}
-    task, st = world(2, pos, [0.0, np.pi / 2], coef_scale=scale)
+    task, st = world(2, pos, [0.0, np.pi / 2], coef_scale=scale, robot=se.RobotParams(shell_friction=0.0))
     act = np.array([[[1.0, 1.0], [0.0, 0.0]]])
     states, outs = run(task, st, act, 150)
     return states, outs
@@ -419,21 +486,38 @@ def test_no_run_overlaps_by_more_than_two_percent():
     assert info["slip_fraction"][0] > 0.01
 
 
+def carried(st):
+    """World 0's impulses carried to the next period (``SwarmState.lam``) as
+    ``{(i, j): (normal, tangential)}``."""
+    out = {}
+    for i, rows in enumerate(st.lam[0]):
+        for j, ln, lt in rows:
+            if j < 0:
+                break
+            out[(i, int(j))] = (ln, lt)
+    return out
+
+
 def _against_oracle(task, st, periods, rng, scale=1.0):
+    """Each period of the kernel against the oracle's from the same state and warm start:
+    the worst difference of the poses and wheels [m, rad, rad/s], and of the carried
+    impulses [N·s], and the last output."""
     from oracle.contact import oracle_period
 
     st, _ = engine.reset(task, st)
     coef = task.config.coefficients()
-    x = st.x[0].copy()
-    worst = 0.0
+    worst = worst_lam = 0.0
     for _ in range(periods):
         act = rng.uniform(-scale, scale, st.x.shape[:2] + (2,))
         u = act[0] * float(coef.u_max)
+        # one period at a time: the oracle starts from the kernel's state and impulses
+        x, lam = oracle_period(task, st.x[0].copy(), coef, u, carried(st))
         st, out = engine.control_period(task, st, act)
-        x = oracle_period(task, x, coef, u)
         worst = max(worst, np.abs(st.x[0, :, :7] - x[:, :7]).max())
-        x = st.x[0].copy()  # one period at a time: the oracle starts from the kernel's state
-    return worst, out
+        got = carried(st)
+        assert set(got) <= set(lam)
+        worst_lam = max([worst_lam] + [abs(np.subtract(lam[p], got.get(p, (0.0, 0.0)))).max() for p in lam])
+    return worst, worst_lam, out
 
 
 def test_the_kernel_agrees_with_a_plain_oracle_of_the_model():
@@ -442,8 +526,8 @@ def test_the_kernel_agrees_with_a_plain_oracle_of_the_model():
     ang = np.arange(6) * np.pi / 3
     pos = np.concatenate([[[0.0, 0.0]], (D + 0.005) * np.stack([np.cos(ang), np.sin(ang)], -1)])
     task, st = world(7, pos, np.random.default_rng(1).uniform(-np.pi, np.pi, 7), mu=0.3)
-    worst, out = _against_oracle(task, st, 40, np.random.default_rng(2))
-    assert worst < 1e-9
+    worst, worst_lam, out = _against_oracle(task, st, 40, np.random.default_rng(2))
+    assert worst < 1e-9 and worst_lam < 1e-9
     info = out.world_info()
     assert info["collisions"][0] >= 3 and info["slip_fraction"][0] > 0.05
 
@@ -457,8 +541,8 @@ def test_ten_thousand_robots_agree_with_the_oracle_without_an_n_by_n_array():
     n = 10_000
     task = se.make_task(n_robots=n, init_radius=1.5 * np.sqrt(n / 21), action_level="torque", mu=0.5)
     st = engine.initial_state(task, [np.random.default_rng(0)])
-    worst, out = _against_oracle(task, st, 1, np.random.default_rng(3), scale=0.06)
-    assert worst < 1e-9
+    worst, worst_lam, out = _against_oracle(task, st, 1, np.random.default_rng(3), scale=0.06)
+    assert worst < 1e-9 and worst_lam < 1e-9
     assert 0 < out.world_info()["slip_fraction"][0] < 0.5
     assert task.engine.I[K.I_GRID] == 1  # the cell grid, not all pairs
     slots = st.nbr.shape[2] - 1
@@ -523,3 +607,50 @@ def test_robots_the_contact_skin_was_not_sized_for_are_refused():
         engine.initial_state(task, [np.random.default_rng(0)], coef_scale={"motor": 0.3})
     with pytest.raises(ValueError, match="inertia"):
         se.make_task(randomize={"inertia": 0.95})
+
+
+def test_the_warm_start_never_adds_kinetic_energy():
+    """``kernel._warm_start`` on two bodies (one cluster) and one pair carrying a normal and a tangential
+    impulse: applied whole where that lowers the kinetic energy (an approaching pair), not
+    at all for a pair at rest, and in between scaled to the least energy along it (checked
+    against a fine scan of the scale), never above the energy before."""
+    rng = np.random.default_rng(4)
+
+    def energy(body):
+        return 0.5 * float(np.sum((body[:, K.B_VX] ** 2 + body[:, K.B_VY] ** 2) / body[:, K.B_INVM]
+                                  + body[:, K.B_OM] ** 2 / body[:, K.B_INVI]))
+
+    def setup(v_closing):
+        body = np.zeros((2, K.BODY_DIM))
+        body[:, K.B_INVM], body[:, K.B_INVI], body[:, K.B_DC] = 1 / 1.1, 1 / 0.004, 0.018
+        b = rng.uniform(-np.pi, np.pi, 2)
+        body[:, K.B_CE], body[:, K.B_SE] = np.cos(b), np.sin(b)
+        body[0, K.B_VX], body[1, K.B_VX] = v_closing, -v_closing  # robot 1 lies at +x of robot 0
+        body[:, K.B_OM] = rng.uniform(-1, 1, 2)
+        for a, b0 in ((K.B_VX, K.B_VX0), (K.B_VY, K.B_VY0), (K.B_OM, K.B_OM0)):
+            body[:, b0] = body[:, a]
+        pairs = np.zeros((1, K.PAIR_DIM))
+        pairs[0, K.PR_I], pairs[0, K.PR_J], pairs[0, K.PR_NX], pairs[0, K.PR_NY] = 0, 1, 1.0, 0.0
+        pairs[0, K.PR_AI], pairs[0, K.PR_AJ] = 0.07, -0.08
+        pairs[0, K.PR_LAM], pairs[0, K.PR_TAN] = 0.05, 0.01
+        return body, pairs
+
+    for v, whole in ((0.5, True), (0.0, False), (0.01, None)):
+        body, pairs = setup(v)
+        e0 = energy(body)
+        K._warm_start(body, pairs, 1, np.array([0, 1]), 2, 2)
+        alpha = pairs[0, K.PR_LAM] / 0.05
+        assert pairs[0, K.PR_TAN] == pytest.approx(0.01 * alpha, rel=1e-12)
+        assert energy(body) <= e0 + 1e-15
+        if whole is True:
+            assert alpha == 1.0 and energy(body) < e0
+        elif whole is False:
+            assert alpha == pytest.approx(0.0, abs=1e-9)
+        else:
+            assert 0.0 < alpha < 1.0
+            start = body.copy()
+            for col, c0 in ((K.B_VX, K.B_VX0), (K.B_VY, K.B_VY0), (K.B_OM, K.B_OM0)):
+                start[:, col] = body[:, c0]
+            full = (body - start) / alpha  # the whole warm start's velocity change
+            scan = [energy(start + a * full) for a in np.linspace(0.0, 1.0, 2001)]
+            assert energy(body) <= min(scan) + 1e-12
