@@ -13,6 +13,11 @@ SB3's own tools only: nothing here loads it.
 
 :func:`save_model` writes to a temporary file in the same directory and renames it
 (``os.replace``), so a run killed mid-save leaves the previous file, never half of one.
+
+An SAC model's replay buffer is not in its ``.zip`` (SB3 keeps it apart, as a pickle):
+:func:`save_replay_buffer` writes its arrays beside the model as ``<name>.replay_buffer.npz``
+(plain arrays, read back with ``allow_pickle=False``), and :func:`load_replay_buffer` puts
+them back into a resumed model, so that SAC resumes with the transitions it had.
 """
 
 from __future__ import annotations
@@ -21,16 +26,22 @@ import io
 import json
 import math
 import os
+import pickle
 import re
+import warnings
 import zipfile
 from pathlib import Path
 from typing import Any
 
-__all__ = ["META_KEY", "ALGOS", "SAFE_ENTRIES", "resolve_model_path", "read_meta", "load_model",
-           "save_model", "atomic_write_text", "checkpoint_steps"]
+__all__ = ["META_KEY", "ALGOS", "SAFE_ENTRIES", "MAX_TIMESTEPS", "resolve_model_path", "read_meta",
+           "load_model", "save_model", "atomic_write_text", "checkpoint_steps", "read_progress",
+           "replay_buffer_path", "save_replay_buffer", "load_replay_buffer"]
 
 META_KEY = "swarm_env_meta"
 ALGOS = ("ppo", "sac")
+#: robot-step counts a model file may record: below 2**53, the integers a float64 holds exactly
+#: (``progress.json`` stores them as numbers) and some 280 years at a million robot-steps a second
+MAX_TIMESTEPS = 2**53
 
 #: the pickled entries of an SB3 PPO or SAC ``model.zip`` that :func:`load_model` may replace
 #: by objects of its own (built from the metadata's JSON) instead of unpickling them; which
@@ -67,20 +78,35 @@ def resolve_model_path(path: str | Path) -> Path:
         if not found:
             raise FileNotFoundError(f"{p}: a directory with no model.zip, interrupted.zip or "
                                     "checkpoints/model_<steps>_steps.zip")
-        best, best_steps = None, -1
+        best, best_steps, unreadable = None, -1, []
         for f in found:
             try:
-                steps = int(_read_data(f).get("num_timesteps", 0))
-            except (ValueError, TypeError):
-                continue  # an unreadable candidate is passed over; the others may be fine
+                steps = _num_timesteps(f, _read_data(f))
+            except ValueError as exc:  # passed over (with a warning below); the others may be fine
+                unreadable.append(str(exc))
+                continue
             if steps > best_steps:
                 best, best_steps = f, steps
         if best is None:
-            raise ValueError(f"{p}: none of its models can be read ({', '.join(f.name for f in found)})")
+            raise ValueError(f"{p}: none of its models can be read: {'; '.join(unreadable)}")
+        for reason in unreadable:
+            warnings.warn(f"passing over {reason}; using {best}", stacklevel=2)
         return best
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no such model file")
     return p
+
+
+def _num_timesteps(path: Path, data: dict[str, Any]) -> int:
+    """The model's recorded robot-steps, an integer in ``[0, MAX_TIMESTEPS)``, or a
+    ``ValueError`` naming the file."""
+    steps = data.get("num_timesteps", 0)
+    if not (isinstance(steps, int) and not isinstance(steps, bool)):
+        raise ValueError(f"{path}: corrupt model file: num_timesteps = {steps!r} is not an integer")
+    if not 0 <= steps < MAX_TIMESTEPS:
+        raise ValueError(f"{path}: corrupt model file: num_timesteps = {steps!r} is out of range: "
+                         f"allowed [0, 2**53)")
+    return steps
 
 
 def _read_data(path: Path) -> dict[str, Any]:
@@ -139,12 +165,14 @@ def read_meta(path: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:
     if ret is not None and not (isinstance(ret, dict) and all(_finite_number(ret.get(k))
                                                                 for k in ("mean", "var", "count"))):
         raise ValueError(f"{path}: wrong swarm_env metadata: ret_rms must hold finite mean, var, count")
-    for key in ("n_worlds", "timesteps", "seed"):
+    for key in ("n_worlds", "timesteps", "timesteps_done", "seed"):
         if key in meta and not (isinstance(meta[key], int) and not isinstance(meta[key], bool)):
             raise ValueError(f"{path}: wrong swarm_env metadata: {key} = {meta[key]!r} is not an integer")
-    steps = data.get("num_timesteps", 0)
-    if not (isinstance(steps, int) and not isinstance(steps, bool) and steps >= 0):
-        raise ValueError(f"{path}: corrupt model file: num_timesteps = {steps!r}")
+    for key in ("timesteps", "timesteps_done"):
+        if key in meta and not 0 <= meta[key] < MAX_TIMESTEPS:
+            raise ValueError(f"{path}: wrong swarm_env metadata: {key} = {meta[key]!r} is out of range: "
+                             "allowed [0, 2**53)")
+    _num_timesteps(path, data)
     return data, meta
 
 
@@ -231,7 +259,8 @@ def load_model(path: str | Path, env: Any = None, **kwargs: Any):
     custom = {k: ours[k] for k in pickled}
     try:
         model = _algo_class(meta["algo"]).load(path, env=env, device="cpu", custom_objects=custom, **kwargs)
-    except (ValueError, KeyError, TypeError, RuntimeError, OSError, EOFError, zipfile.BadZipFile) as exc:
+    except (ValueError, KeyError, TypeError, RuntimeError, OSError, EOFError, zipfile.BadZipFile,
+            pickle.UnpicklingError, AttributeError, IndexError) as exc:  # e.g. random bytes in policy.pth
         raise ValueError(f"{path}: cannot be loaded as a {meta['algo'].upper()} model "
                          f"({type(exc).__name__}: {exc})") from None
     return model, meta
@@ -262,3 +291,99 @@ def _atomic_write_bytes(path: Path, payload: bytes) -> None:
 def atomic_write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically (temporary file, then ``os.replace``)."""
     _atomic_write_bytes(Path(path), text.encode("utf-8"))
+
+
+def read_progress(path: Path, done: int) -> list[dict[str, Any]] | None:
+    """The learning-curve rows of a ``progress.json`` up to ``done`` robot-steps (a resumed
+    run's curve so far), or ``None`` when there is no such file.
+
+    A file that is not a JSON list of rows with a finite number ``timesteps`` and
+    ``wall_s`` in each is passed over with a warning naming it and the first bad row
+    (``[]``: the curve restarts); ``null`` values (strict JSON's NaN) are read as NaN.
+    """
+    path = Path(path)
+    try:
+        rows = json.loads(path.read_text())
+    except FileNotFoundError:
+        return None
+    except (json.JSONDecodeError, UnicodeDecodeError, OSError) as exc:
+        warnings.warn(f"{path}: not read ({type(exc).__name__}: {exc}); the learning curve restarts",
+                      stacklevel=2)
+        return []
+    problem = None if isinstance(rows, list) else f"a JSON {type(rows).__name__}, not a list of rows"
+    for i, row in enumerate(rows if problem is None else []):
+        bad = [k for k in ("timesteps", "wall_s") if not _finite_number(row.get(k) if isinstance(row, dict)
+                                                                          else None)]
+        if bad:
+            shown = row.get(bad[0]) if isinstance(row, dict) else row
+            problem = f"row {i}: {bad[0]} = {shown!r} is not a finite number"
+            break
+    if problem is not None:
+        warnings.warn(f"{path}: {problem}; the learning curve restarts", stacklevel=2)
+        return []
+    return [{k: math.nan if v is None else v for k, v in r.items()} for r in rows if r["timesteps"] <= done]
+
+
+#: the arrays of an SB3 ``ReplayBuffer`` that :func:`save_replay_buffer` keeps
+_BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def replay_buffer_path(model_path: Path) -> Path:
+    """Where the replay buffer of the model file ``model_path`` is kept:
+    ``run/model.zip`` → ``run/model.replay_buffer.npz``."""
+    model_path = Path(model_path)
+    return model_path.with_name(model_path.stem + ".replay_buffer.npz")
+
+
+def save_replay_buffer(model: Any, model_path: Path) -> Path:
+    """Write ``model.replay_buffer``'s filled rows beside ``model_path`` (atomically), with
+    the model's step count; returns the path."""
+    import numpy as np
+
+    buf = model.replay_buffer
+    n = buf.buffer_size if buf.full else buf.pos
+    arrays = {k: getattr(buf, k)[:n] for k in _BUFFER_ARRAYS if isinstance(getattr(buf, k, None), np.ndarray)}
+    out = io.BytesIO()
+    np.savez(out, pos=np.int64(buf.pos), full=np.bool_(buf.full), buffer_size=np.int64(buf.buffer_size),
+             n_envs=np.int64(buf.n_envs), num_timesteps=np.int64(model.num_timesteps), **arrays)
+    path = replay_buffer_path(model_path)
+    _atomic_write_bytes(path, out.getvalue())
+    return path
+
+
+def load_replay_buffer(model: Any, model_path: Path) -> str:
+    """Fill a freshly loaded ``model.replay_buffer`` from the file beside ``model_path``.
+
+    Returns a sentence for the user: what was loaded, or why the model resumes with an
+    empty buffer (no file, a file of another step count or shape, a corrupt file); never
+    raises for a bad buffer file, since the model itself is fine."""
+    import numpy as np
+
+    path = replay_buffer_path(model_path)
+    if not path.is_file():
+        return f"no {path.name} beside {model_path}: SAC resumes with an empty replay buffer"
+    buf = model.replay_buffer
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            got = {k: z[k] for k in z.files}
+        scalars = {k: int(got.pop(k)) for k in ("pos", "full", "buffer_size", "n_envs", "num_timesteps")}
+        if scalars["num_timesteps"] != model.num_timesteps:
+            raise ValueError(f"it is of step {scalars['num_timesteps']:,}, the model of "
+                             f"{model.num_timesteps:,}")
+        if (scalars["buffer_size"], scalars["n_envs"]) != (buf.buffer_size, buf.n_envs):
+            raise ValueError(f"{scalars['buffer_size']} x {scalars['n_envs']} rows, the model's buffer "
+                             f"{buf.buffer_size} x {buf.n_envs}")
+        n = buf.buffer_size if scalars["full"] else scalars["pos"]
+        for k, mine in ((k, getattr(buf, k, None)) for k in _BUFFER_ARRAYS):
+            if not isinstance(mine, np.ndarray):
+                continue
+            if k not in got or got[k].shape != (n, *mine.shape[1:]) or got[k].dtype != mine.dtype:
+                raise ValueError(f"its {k} has shape {got[k].shape if k in got else None}, "
+                                 f"expected {(n, *mine.shape[1:])} {mine.dtype}")
+        for k, mine in ((k, getattr(buf, k, None)) for k in _BUFFER_ARRAYS):
+            if isinstance(mine, np.ndarray):
+                mine[:n] = got[k]
+        buf.pos, buf.full = scalars["pos"] % buf.buffer_size, bool(scalars["full"])
+    except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        return f"{path}: not used ({exc}); SAC resumes with an empty replay buffer"
+    return f"replay buffer of {n * buf.n_envs:,} transitions loaded from {path}"

@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+from swarm_env import strict_json
+
 from ._cli import UsageError, report_errors
-from .compare import json_ready
 from .training import DefaultsHelp
 
 OUTCOMES = [("convergence_time", "time to settle [s]"),
@@ -116,7 +117,8 @@ def figure(rows: list[dict], stats: dict, out: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m baselines.claim", formatter_class=DefaultsHelp,
+    ap = argparse.ArgumentParser(prog="python -m baselines.claim", allow_abbrev=False,
+                                 formatter_class=DefaultsHelp,
                                  description="Outcomes against tracking error across controllers and "
                                              "conditions (the paper's claim).")
     ap.add_argument("--inputs", type=Path, nargs="+", required=True,
@@ -133,8 +135,8 @@ def main(argv: list[str] | None = None) -> int:
                for c in dict.fromkeys(r["condition"] for r in rows)}
         path = figure(rows, stats, args.out)
         side = args.out.with_suffix(".json")
-        side.write_text(json.dumps(json_ready({"correlations": stats, "per_condition": per, "points": rows}),
-                                   indent=1, allow_nan=False))
+        side.write_text(strict_json.dumps({"correlations": stats, "per_condition": per, "points": rows},
+                                          indent=1))
         for where, st in [("all", stats)] + list(per.items()):
             for key, label in OUTCOMES:
                 s = st[key]

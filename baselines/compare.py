@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env import strict_json
 from swarm_env.config import SCENARIOS, make_task
 
 from ._cli import UsageError, failure_rate, positive_float, positive_int, report_errors, robot_count
@@ -122,19 +123,6 @@ def table_rows(task) -> tuple[list[tuple[str, str, int]], list[tuple[str, str, i
     if sc.n_robots_min is not None or sc.failure_rate > 0:
         outcomes += SIZE_ROWS
     return outcomes, diagnostics
-
-
-def json_ready(value: Any) -> Any:
-    """``value`` with every non-finite float replaced by ``None`` (JSON has no NaN)."""
-    if isinstance(value, dict):
-        return {k: json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_ready(v) for v in value]
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    return value
 
 
 def ci95(values: list[float]) -> tuple[float, float, int]:
@@ -316,7 +304,7 @@ def figures(results: dict[str, EvalResult], out: Path, task=None) -> list[Path]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m baselines.compare",
+    ap = argparse.ArgumentParser(prog="python -m baselines.compare", allow_abbrev=False,
                                  description="Evaluate policies on the same seeded swarms and compare them.",
                                  formatter_class=DefaultsHelp)
     ap.add_argument("--policies", nargs="+", default=["reference"],
@@ -401,12 +389,13 @@ def _compare(args: argparse.Namespace, argv: list[str] | None) -> int:
                                      for k, v in results[n].metrics.items()}}
                      for (n, _), s in zip(policies, args.policies, strict=True)},
     }
-    (args.out / "comparison.json").write_text(json.dumps(json_ready(summary), indent=1, allow_nan=False))
+    (args.out / "comparison.json").write_text(strict_json.dumps(summary, indent=1))
     size = f"{task.n_min}–{task.config.n}" if task.n_min != task.config.n else f"{task.config.n}"
     header = [
         f"# Comparison on {len(seeds)} seeded swarms (seeds {seeds[0]}–{seeds[-1]})",
         "",
-        f"Environment options: `{json.dumps(options)}`; scenario `{options.get('scenario', 'formation')}`, "
+        f"Environment options: `{strict_json.dumps(options)}`; "
+        f"scenario `{options.get('scenario', 'formation')}`, "
         f"{size} robots, {task.episode_seconds:g} s episodes, action level `{task.action_level}`"
         + (f", {task.scenario.failure_rate:g} failures per minute" if task.scenario.failure_rate > 0 else "")
         + ".",

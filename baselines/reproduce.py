@@ -23,7 +23,6 @@ beside the paper's claims. Experiments:
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from pathlib import Path
@@ -32,6 +31,7 @@ from typing import NoReturn
 import numpy as np
 
 import swarm_env as se
+from swarm_env import strict_json
 from swarm_env.metrics import trajectory_metrics
 from swarm_env.plotting import require_matplotlib
 
@@ -75,7 +75,7 @@ def run_experiment(name: str, seeds: list[int], seconds: float, out: Path, figur
         m["robot5_reach_time"] = robot_reach_time(tr, ROBOT, m["convergence_tol"])
         m["init_radius"] = cfg.swarm.init_radius
         m["overlap_mm"] = 1e3 * m["overlap_max"]
-        (d / "metrics.json").write_text(json.dumps(m, indent=2))
+        (d / "metrics.json").write_text(strict_json.dumps(m, indent=2))
         if figures:
             from swarm_env.plotting import save_figures
 
@@ -211,7 +211,12 @@ def write_report(out: Path, results: dict, seconds: float) -> Path:
 
 class OneLineParser(argparse.ArgumentParser):
     """An ``ArgumentParser`` whose errors are one line on stderr (exit status 2), never a
-    usage block or a traceback; :meth:`fail` does the same for errors found after parsing."""
+    usage block or a traceback; :meth:`fail` does the same for errors found after parsing.
+    Flags are never abbreviated (``allow_abbrev=False``): a prefix is an unknown flag."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         self.fail(f"{message} (see --help)", status=2)

@@ -43,6 +43,8 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env import strict_json
+
 from .policies import LearnedPolicy
 
 __all__ = ["ALGO", "META_FILE", "MODULE_ID", "RLlibPolicy", "RunPlan", "is_rllib_checkpoint",
@@ -81,7 +83,7 @@ def _write_json(path: Path, data: Any) -> None:
     """Write ``data`` as JSON atomically (a temporary file, then ``os.replace``)."""
     from baselines.checkpoints import atomic_write_text
 
-    atomic_write_text(path, json.dumps(data, indent=1, default=_json_default))
+    atomic_write_text(path, strict_json.dumps(data, indent=1, default=_json_default))
 
 
 def _json_default(x: Any) -> Any:
@@ -433,13 +435,9 @@ def plan_run(args: argparse.Namespace, given: set[str], argv: list[str] | None) 
 
 
 def _rows_upto(directory: Path, done: int) -> list[dict[str, Any]]:
-    try:
-        rows = json.loads((directory / "progress.json").read_text())
-    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
-        return []
-    if not isinstance(rows, list):
-        return []
-    return [r for r in rows if isinstance(r, dict) and r.get("timesteps", math.inf) <= done]
+    from baselines.checkpoints import read_progress
+
+    return read_progress(directory / "progress.json", done) or []
 
 
 def _previous_rows(plan: RunPlan) -> list[dict[str, Any]]:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import ast
 import copy
-import json
 import math
 import os
 import signal
@@ -23,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env import strict_json
 from swarm_env.config import SCENARIOS
 from swarm_env.parallel import UNDEFINED
 
@@ -36,7 +36,18 @@ from ._cli import (
     report_errors,
     robot_count,
 )
-from .checkpoints import atomic_write_text, load_model, read_meta, resolve_model_path, save_model
+from .checkpoints import (
+    MAX_TIMESTEPS,
+    atomic_write_text,
+    load_model,
+    load_replay_buffer,
+    read_meta,
+    read_progress,
+    replay_buffer_path,
+    resolve_model_path,
+    save_model,
+    save_replay_buffer,
+)
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 # keys of a config section that are ours, not the SB3 algorithm's
@@ -177,7 +188,12 @@ def parse_policy_kwargs(expr: str) -> dict[str, Any]:
         if isinstance(node, ast.Dict):
             if any(k is None for k in node.keys):
                 refuse(node)
-            return {value(k): value(v) for k, v in zip(node.keys, node.values, strict=True)}
+            keys = [value(k) for k in node.keys]
+            for k, key in zip(node.keys, keys, strict=True):
+                if not isinstance(key, str):  # {[1]: 2} would be "unhashable type" deep inside
+                    raise ValueError(f"policy_kwargs {expr!r}: the key {ast.unparse(k)} is not a string; "
+                                     "keys name SB3 policy arguments")
+            return {key: value(v) for key, v in zip(keys, node.values, strict=True)}
         if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" \
                 and not node.args and all(k.arg is not None for k in node.keywords):
             return {k.arg: value(k.value) for k in node.keywords}
@@ -196,18 +212,22 @@ def parse_policy_kwargs(expr: str) -> dict[str, Any]:
 
 class _Checkpointer:
     """SB3 callback: every ``every`` robot-steps, ``checkpoints/model_<steps>_steps.zip`` with
-    the metadata (``attach_meta``) and ``progress.json``, both saved atomically."""
+    the metadata (``attach_meta``) and ``progress.json``, both saved atomically; with
+    ``save_buffer`` (SAC) also the checkpoint's replay buffer
+    (:func:`baselines.checkpoints.save_replay_buffer`), the previous checkpoint's removed."""
 
     def __new__(cls, *args, **kwargs):
         from stable_baselines3.common.callbacks import BaseCallback
 
         class Checkpointer(BaseCallback):
-            def __init__(self, out: Path, every: int, attach_meta, recorder):
+            def __init__(self, out: Path, every: int, attach_meta, recorder, save_buffer: bool = False):
                 super().__init__()
                 self.dir = out / "checkpoints"
                 self.every = every
                 self.attach_meta = attach_meta
                 self.recorder = recorder
+                self.save_buffer = save_buffer
+                self.last_buffer: Path | None = None
                 self.next_at = None
 
             def _on_training_start(self) -> None:
@@ -216,7 +236,12 @@ class _Checkpointer:
             def _on_step(self) -> bool:
                 if self.num_timesteps >= self.next_at:
                     self.attach_meta()
-                    save_model(self.model, self.dir / f"model_{self.num_timesteps}_steps.zip")
+                    path = save_model(self.model, self.dir / f"model_{self.num_timesteps}_steps.zip")
+                    if self.save_buffer:  # one buffer on disk: the newest checkpoint's
+                        buffer = save_replay_buffer(self.model, path)
+                        if self.last_buffer is not None and self.last_buffer != buffer:
+                            self.last_buffer.unlink(missing_ok=True)
+                        self.last_buffer = buffer
                     self.recorder.save_curve()
                     self.next_at = (self.num_timesteps // self.every + 1) * self.every
                 return True
@@ -326,7 +351,7 @@ class _Recorder:
                 return True
 
             def save_curve(self) -> None:
-                atomic_write_text(self.out / "progress.json", json.dumps(self.rows, indent=1))
+                atomic_write_text(self.out / "progress.json", strict_json.dumps(self.rows, indent=1))
 
         return Recorder(*args, **kwargs)
 
@@ -378,6 +403,7 @@ class DefaultsHelp(argparse.ArgumentDefaultsHelpFormatter):
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="python train.py",
+        allow_abbrev=False,  # --timestep 100 is an error, not --timesteps 100
         description=(
             "Train a controller shared by all robots with stable-baselines3. At action level "
             "'torque' the policy replaces the paper's PD tracking stage (it outputs both wheels' "
@@ -413,6 +439,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--tensorboard", action="store_true", help="log to OUT/tb for TensorBoard")
     ap.add_argument("--checkpoint-every", type=positive_int, default=500_000,
                     help="save a checkpoint every this many robot-steps")
+    ap.add_argument("--save-replay-buffer", action=argparse.BooleanOptionalAction, default=None,
+                    help="SAC: save the replay buffer beside the newest checkpoint and the final model "
+                         "(<name>.replay_buffer.npz, plain arrays; up to buffer_size transitions, about "
+                         "0.25 kB each at N = 21) and load it on --resume (default: on for SAC)")
     ap.add_argument("--torch-threads", type=positive_int, default=None,
                     help="torch threads (default: torch's, the cores; on a shared 2-core machine 1 thread "
                          "trained the scenarios' minibatches several times faster than 2)")
@@ -482,7 +512,7 @@ def main(argv: list[str] | None = None) -> int:
     given = explicit_flags(parser, argv)
     # a flag the chosen backend would ignore is refused, not dropped
     other = {"sb3": {"ray_address", "num_env_runners"},
-             "rllib": {"progress_bar", "torch_threads"}}[args.backend]
+             "rllib": {"progress_bar", "torch_threads", "save_replay_buffer"}}[args.backend]
     ignored = sorted(f"--{d.replace('_', '-')}" for d in given & other)
     if ignored:
         sys.stderr.write(f"train.py: error: {', '.join(ignored)} has no effect with "
@@ -493,6 +523,28 @@ def main(argv: list[str] | None = None) -> int:
 
         return rllib_main(args, argv)
     return report_errors("train.py", lambda: _train(args, given, argv), (ValueError,))
+
+
+def rounded_total(model: Any, done: int, total: int) -> tuple[int, str] | None:
+    """Where SB3 stops a run asked for ``total`` robot-steps from ``done``, when that is past
+    ``total``: ``(end, why)``, else ``None``. PPO collects whole rollouts of ``n_steps`` per
+    sub-env; SAC whole ``train_freq`` steps of every sub-env (a frequency in episodes is not
+    known in advance: ``None``)."""
+    n_envs = int(model.n_envs)
+    if hasattr(model, "n_steps"):
+        chunk, why = int(model.n_steps) * n_envs, f"PPO collects whole rollouts of n_steps {model.n_steps}"
+    else:
+        freq = getattr(model, "train_freq", None)
+        unit = getattr(getattr(freq, "unit", None), "value", "step")
+        if unit != "step":
+            return None
+        steps = int(getattr(freq, "frequency", 1))
+        chunk, why = steps * n_envs, f"SAC collects train_freq {steps} step(s) of every sub-env at a time"
+    remaining = total - done
+    if remaining % chunk == 0:
+        return None
+    end = done + -(-remaining // chunk) * chunk
+    return end, f"{why} x {n_envs:,} sub-envs = {chunk:,} robot-steps"
 
 
 def _resume_plan(args: argparse.Namespace, given: set[str]) -> dict[str, Any]:
@@ -531,15 +583,10 @@ def _shown(path: Path) -> str:
 def _previous_rows(out: Path, done: int, run_dir: Path | None = None) -> list[dict[str, float]]:
     """A resumed run's learning-curve rows up to its checkpoint (``progress.json`` in
     ``out``, else in the resumed run's own directory)."""
-    try:
-        rows = json.loads((out / "progress.json").read_text())
-    except FileNotFoundError:
+    rows = read_progress(out / "progress.json", done)
+    if rows is None:
         return _previous_rows(run_dir, done) if run_dir is not None and run_dir != out else []
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        return []
-    if not isinstance(rows, list):
-        return []
-    return [r for r in rows if isinstance(r, dict) and r.get("timesteps", math.inf) <= done]
+    return rows
 
 
 def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) -> int:
@@ -574,7 +621,12 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
         seed = args.seed
     if timesteps < 1:
         raise UsageError(f"--timesteps {args.timesteps}: less than one robot-step")
+    if timesteps >= MAX_TIMESTEPS:
+        raise UsageError(f"--timesteps {timesteps:.4g} is out of range: allowed [1, 2**53)")
     _algo_class(algo)
+    save_buffer = args.save_replay_buffer if args.save_replay_buffer is not None else algo == "sac"
+    if save_buffer and algo != "sac":
+        raise UsageError(f"--save-replay-buffer: --algo {algo} has no replay buffer")
     # a resumed run's worlds start from new swarms: world w is seeded with seed + done + w
     env_seed = seed + (plan["done"] if plan is not None else 0)
     try:
@@ -601,6 +653,8 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
         if "seed" in given:
             model.set_random_seed(args.seed)
         sys.stderr.write(f"resuming {plan['path']} at {plan['done']:,} of {timesteps:,} robot-steps\n")
+        if algo == "sac":
+            sys.stderr.write(load_replay_buffer(model, plan["path"]) + "\n")
     else:
         rollout = kw.get("n_steps", 0) * venv.num_envs
         if algo == "ppo" and kw.get("batch_size", 0) > rollout > 0:
@@ -637,7 +691,7 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
     rows = _previous_rows(out, plan["done"], run_dir_of(plan["path"])) if plan is not None else []
     headline = headline_metric(options)
     recorder = _Recorder(out, timesteps, not args.progress_bar, rows, headline)
-    checkpointer = _Checkpointer(out, args.checkpoint_every, attach_meta, recorder)
+    checkpointer = _Checkpointer(out, args.checkpoint_every, attach_meta, recorder, save_buffer)
     stopped_by: list[int] = []
 
     def on_signal(signum, frame):
@@ -647,6 +701,10 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
     old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     t0 = time.time()
     done_before = int(model.num_timesteps) if plan is not None else 0
+    rounded = rounded_total(model, done_before, timesteps)
+    if rounded is not None:
+        sys.stderr.write(f"--timesteps {timesteps:,}: {rounded[1]}, so the run trains to {rounded[0]:,} "
+                         "robot-steps\n")
     try:
         model.learn(total_timesteps=timesteps - done_before, callback=CallbackList([recorder, checkpointer]),
                     progress_bar=args.progress_bar, reset_num_timesteps=plan is None)
@@ -665,16 +723,20 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
     attach_meta()
     name = "interrupted.zip" if interrupted else "model.zip"
     save_model(model, out / name)
+    if save_buffer:
+        save_replay_buffer(model, out / name)
+    elif algo == "sac":
+        replay_buffer_path(out / name).unlink(missing_ok=True)  # an older run's, not this model's
     if isinstance(env, VecNormalize):
         env.save(str(out / ".vecnormalize.pkl.tmp"))  # for SB3's own tools; nothing here loads it
         os.replace(out / ".vecnormalize.pkl.tmp", out / "vecnormalize.pkl")
-    atomic_write_text(out / "config.json", json.dumps(resolved, indent=2, default=str))
+    atomic_write_text(out / "config.json", strict_json.dumps(resolved, indent=2, default=str))
     recorder.save_curve()
     if not interrupted:
         try:
             ref = reference_scores(options, [10_000, 10_001])
             resolved["reference_scores"] = ref
-            atomic_write_text(out / "config.json", json.dumps(resolved, indent=2, default=str))
+            atomic_write_text(out / "config.json", strict_json.dumps(resolved, indent=2, default=str))
             stage = "PD" if venv.task.action_level == "torque" else "DPD"
             nav = "" if options.get("scenario", "formation") in ("formation", "aggregation") else \
                 " with the scenario's terms"

@@ -16,7 +16,6 @@ metrics of both gain sets) and ``history.png`` (the optimisation history).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -25,10 +24,11 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env import strict_json
 from swarm_env.config import make_task
 
 from ._cli import UsageError, non_negative_int, positive_float, positive_int, report_errors
-from .compare import OUTCOMES, ci95, json_ready
+from .compare import OUTCOMES, ci95
 from .evaluation import evaluate
 from .reference import ReferencePolicy
 from .training import DefaultsHelp
@@ -77,7 +77,8 @@ def score(options: dict[str, Any], gains: dict[str, float], seeds: list[int]):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m baselines.tune", formatter_class=DefaultsHelp,
+    ap = argparse.ArgumentParser(prog="python -m baselines.tune", allow_abbrev=False,
+                                 formatter_class=DefaultsHelp,
                                  description="Tune the paper's controller gains with Optuna on training "
                                              "seeds; report the best on held-out seeds.")
     ap.add_argument("--scenario", default="formation", choices=["formation", "aggregation"], help="scenario")
@@ -169,7 +170,7 @@ def _tune(args: argparse.Namespace) -> int:
               "objective": "edge_error_mean + 0.1 settle/T + 0.02 collisions (mean over seeds)",
               "best_train_objective": study.best_value,
               "paper_train_objective": score(options, paper, args.train_seeds)[0], "held_out": report}
-    (args.out / "best_gains.json").write_text(json.dumps(json_ready(result), indent=1, allow_nan=False))
+    (args.out / "best_gains.json").write_text(strict_json.dumps(result, indent=1))
     lines = [f"# Tuned gains, {args.scenario} ({len(study.trials)} trials, Optuna TPE)", "",
              f"Objective on training seeds {args.train_seeds}: `{result['objective']}`; reported on "
              f"held-out seeds {args.test_seeds[0]}–{args.test_seeds[-1]}.", "",

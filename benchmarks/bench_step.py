@@ -303,7 +303,7 @@ def memory_probe(n_robots: int = 10_000) -> float:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
     ap.add_argument("--seconds", type=float, default=3.0, help="timed seconds per row (default 3)")
     ap.add_argument("--rounds", type=int, default=4,
                     help="rounds the targets' cases are interleaved in (default 4; --seconds in all)")

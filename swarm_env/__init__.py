@@ -26,6 +26,7 @@ from .sim import Trajectory, simulate, simulate_batch
 
 register_envs()
 
+#: the package version, and the distribution's: pyproject.toml reads it from here ([tool.setuptools.dynamic])
 __version__ = "0.2.0"
 
 __all__ = [

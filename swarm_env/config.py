@@ -577,6 +577,19 @@ def _params(owner: str, cls: type, value: Any) -> Any:
     return from_kwargs(cls, owner=owner, **value)
 
 
+def _did_you_mean(unknown: set[str]) -> str:
+    """``" (did you mean 'n_robots'?)"`` for the unknown option names that are close to a
+    known one (``difflib.get_close_matches``), else ``""``."""
+    import difflib
+
+    hints = []
+    for name in sorted(unknown):
+        close = difflib.get_close_matches(name, option_names(), n=3, cutoff=0.6)
+        if close:
+            hints.append(f"{name}: did you mean {' or '.join(repr(c) for c in close)}?")
+    return f" ({'; '.join(hints)})" if hints else ""
+
+
 def make_task(*, scenario: str = "formation", action_level: str = "torque",
               episode_seconds: float | None = None, max_cycles: int | None = None, k_nearest: int = 6,
               randomize: Any = None, reward: Any = None,
@@ -599,7 +612,8 @@ def make_task(*, scenario: str = "formation", action_level: str = "torque",
     known = _SWARM_FIELDS + _SIM_FIELDS + _NOISE_FIELDS + _PHYSICS_FIELDS + _SCENARIO_FIELDS
     unknown = set(fields) - set(known)
     if unknown:
-        raise TypeError(f"swarm_env: unknown option(s) {sorted(unknown)}; known: {list(option_names())}")
+        raise TypeError(f"swarm_env: unknown option(s) {sorted(unknown)}{_did_you_mean(unknown)}; "
+                        f"known: {list(option_names())}")
     _choice("swarm_env", "scenario", scenario, tuple(SCENARIOS))
     if episode_seconds is None:
         episode_seconds = SCENARIO_EPISODE[scenario]

@@ -26,7 +26,12 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+try:
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+except ImportError as exc:  # the train extra is missing: say which, not only the module
+    raise ImportError(f"swarm_env.vec_env needs stable-baselines3 ({exc}): pip install 'swarm_env[train]'",
+                      name=exc.name) from exc
 
 from .batched import BatchedSwarm
 from .config import TaskParams, make_task
