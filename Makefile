@@ -12,7 +12,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 
 .PHONY: setup setup-train reproduce figures train train-models compare compare-velocity train-scenarios \
-	compare-scenarios tune test test-fast test-rllib lint bench clean
+	compare-scenarios tune test test-fast test-rllib lint bench bench-docs clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -124,10 +124,18 @@ test-rllib: $(RLLIB_VENV)/.rllib
 lint: setup-train
 	$(BIN)/ruff check .
 
+# the bench into results/ (untracked); a missing peer (mpe2, VMAS) fails it with a non-zero
+# status (benchmarks/bench_step.py --allow-missing-peers measures without). The table is shown
+# once the run ends (a pipe into tee would hide the bench's exit status); progress is on stderr.
 bench: setup-train
-	$(BIN)/pip install -q mpe2 vmas
-	$(BIN)/python benchmarks/bench_step.py --seconds 4 --json docs/results/bench_step.json \
-		| tee docs/results/bench_step.txt
+	$(BIN)/pip install -q -e '.[bench]'
+	mkdir -p results
+	$(BIN)/python benchmarks/bench_step.py --seconds 4 --json results/bench_step.json \
+		> results/bench_step.txt; status=$$?; cat results/bench_step.txt; exit $$status
+
+# make bench, then its output becomes the docs' copy (docs/results/bench_step.*, tracked)
+bench-docs: bench
+	cp results/bench_step.txt results/bench_step.json docs/results/
 
 clean:
 	rm -rf $(VENV) $(RLLIB_VENV) results .pytest_cache .ruff_cache

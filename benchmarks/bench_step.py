@@ -25,13 +25,19 @@ substeps (RK4 of eq. 26), sensing and the reference controller. Measured here:
 The kernel runs on numba's default thread count (the machine's cores); torch runs on 1
 thread for the SB3 row. The table ends with the ratios the project targets. Usage::
 
-    python benchmarks/bench_step.py [--seconds 3] [--quick] [--no-peers] [--json out.json]
+    python benchmarks/bench_step.py [--seconds 3] [--quick] [--no-peers] [--allow-missing-peers] \
+        [--json out.json]
+
+A peer that is not installed (or not found under its installed version's name,
+:func:`benchmarks.peers.missing_peers`) stops the bench before anything is timed: exit
+status 1, the peer and the reason on stderr. ``--allow-missing-peers`` measures without it
+and says so in the output (the missing peer, and "not measured" for its ratios);
+``--no-peers`` leaves both peers out.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import subprocess
@@ -50,6 +56,7 @@ sys.path.insert(0, str(ROOT))
 
 import swarm_env as se  # noqa: E402
 from baselines.reference import ReferencePolicy  # noqa: E402
+from swarm_env import strict_json  # noqa: E402
 from swarm_env.batched import BatchedSwarm  # noqa: E402
 
 
@@ -309,6 +316,9 @@ def main(argv=None) -> int:
                     help="rounds the targets' cases are interleaved in (default 4; --seconds in all)")
     ap.add_argument("--quick", action="store_true", help="skip N = 10000 and E = 1024")
     ap.add_argument("--no-peers", action="store_true", help="do not run mpe2 / VMAS even if installed")
+    ap.add_argument("--allow-missing-peers", action="store_true",
+                    help="measure without the peers that are not installed (default: a missing peer is an "
+                         "error, exit status 1, before anything is timed)")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
     ap.add_argument("--memory-probe", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -319,6 +329,18 @@ def main(argv=None) -> int:
     m = machine()
     print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}, "
           f"numba {m['numba']} on {m['numba_threads']} threads")
+    # ---- the peers: found under the installed versions' names; a missing one is an error
+    pb, missing, peer_versions = None, {}, {}
+    if not args.no_peers:
+        from benchmarks import peers as pb
+
+        missing = pb.missing_peers(vmas=not args.quick)  # --quick runs no VMAS case
+        if missing and not args.allow_missing_peers:
+            pb.report_missing("bench_step.py", missing)
+            return 1
+        peer_versions = pb.installed_versions()
+        print("peers: " + ", ".join(f"{k} {v}" for k, v in peer_versions.items())
+              + "".join(f"; not measured (--allow-missing-peers): {r}" for r in missing.values()))
 
     def add(row):
         if row:
@@ -336,9 +358,6 @@ def main(argv=None) -> int:
         add(case.row())
     add(bench_sb3_rollout(args.seconds))
     # the targets: each group's cases interleaved in rounds, the peers among them
-    pb = None
-    if not args.no_peers:
-        from benchmarks import peers as pb
     groups = [[parallel_env_case(drive) for drive in DRIVES]
               + ([peer_case(pb.mpe2_stepper(21))] if pb else [])]
     if not args.quick:
@@ -391,7 +410,10 @@ def main(argv=None) -> int:
         return None
 
     def ratio(ours, peer, what, target):
-        if ours is None or peer is None:
+        if ours is None:
+            return
+        if peer is None:  # said, not dropped: --no-peers or --allow-missing-peers
+            print(f"  {what}: not measured ({'--no-peers' if args.no_peers else 'peer missing'})")
             return
         r = ours / peer
         print(f"  {what}: {np.median(r):.2f}x [{r.min():.2f}-{r.max():.2f}] (target >= {target}x)")
@@ -410,9 +432,11 @@ def main(argv=None) -> int:
     ratio(rounds_of("swarm_env core", 10000, 1), rounds_of("numpy + cKDTree", 10000, 1),
           "core N=10000 / numpy + cKDTree floor N=10000", 1.0)
     if args.json:
-        args.json.write_text(json.dumps({"machine": m, "rows": rows, "compile_s": compile_s,
-                                         "memory_mib_10000": memory,
-                                         "exponents": {k: v[:2] for k, v in fits.items()}}, indent=1))
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(strict_json.dumps({"machine": m, "peers": peer_versions,
+                                                "missing_peers": missing, "rows": rows,
+                                                "compile_s": compile_s, "memory_mib_10000": memory,
+                                                "exponents": {k: v[:2] for k, v in fits.items()}}, indent=1))
     return 0
 
 

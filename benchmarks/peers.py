@@ -7,7 +7,9 @@ against these peers, measured in the same process run on the same machine.
 
 Peers measured:
 
-* ``bench_mpe2``: MPE2's ``simple_spread_v3`` as a PettingZoo ``ParallelEnv`` with continuous actions,
+* ``bench_mpe2``: MPE2's ``simple_spread`` as a PettingZoo ``ParallelEnv`` with continuous actions
+  (under the installed version's name, :data:`MPE2_SPREAD`: ``simple_spread_v3`` up to mpe2 1.1,
+  ``simple_spread_v4`` from mpe2 1.2, the same scenario),
   stepped exactly as a user would (``env.step(actions_dict)``), with uniform random actions drawn from
   each agent's ``Box`` bounds by a seeded ``numpy.random.Generator`` (pre-generated, so that sampling is
   not timed), resetting when all agents are done.  ``max_cycles`` is set so high that resets are rare.
@@ -19,9 +21,10 @@ Peers measured:
 
 Each benchmark warms up briefly, then steps for about ``seconds`` wall-clock seconds timed with
 ``time.perf_counter``.  Rendering is off.  If a peer is not importable the function warns and returns
-``None``.  Both peers come with the ``bench`` extra::
+``None``; :func:`missing_peers` says beforehand which peers cannot run and why (``bench_step.py``
+stops on it unless ``--allow-missing-peers``).  Both peers come with the ``bench`` extra::
 
-    pip install 'swarm_env[bench]'      # bench = ["mpe2", "vmas"]; vmas needs torch
+    pip install 'swarm_env[bench]'      # mpe2 and vmas (pyproject.toml names the measured versions)
 
 Run ``python benchmarks/peers.py`` to print a table of MPE2 (E = 1) and VMAS (E = 1 and E = 1024).
 """
@@ -29,7 +32,9 @@ Run ``python benchmarks/peers.py`` to print a table of MPE2 (E = 1) and VMAS (E 
 from __future__ import annotations
 
 import argparse
+import importlib
 import importlib.metadata
+import sys
 import time
 import warnings
 from collections.abc import Callable
@@ -39,6 +44,8 @@ import numpy as np
 
 # VMAS scenarios tried in this order; each must accept an ``n_agents`` keyword.
 VMAS_SCENARIOS: tuple[str, ...] = ("dispersion", "navigation", "flocking", "simple_spread")
+#: the module names of mpe2's simple_spread, tried in this order (mpe2 1.2 renamed v3 to v4)
+MPE2_SPREAD: tuple[str, ...] = ("simple_spread_v4", "simple_spread_v3")
 
 _ACTION_BLOCK = 64  # pre-generated random action steps, cycled through while timing
 _VMAS_BUFFER_FLOATS = 1 << 22  # cap on the pre-generated VMAS action buffer (16 MiB of float32)
@@ -73,16 +80,66 @@ def _timed_loop(step: Callable[[int], None], seconds: float) -> tuple[int, float
 Stepper = tuple[Callable[[int], None], Callable[[], Any], dict]
 
 
-def mpe2_stepper(n_agents: int = 21, seed: int = 0) -> Stepper | None:
-    """MPE2 ``simple_spread_v3`` ready to step: ``(step(i), close(), meta)``, or ``None``
-    (with a warning) when mpe2 is not importable."""
+class PeerMissing(ImportError):
+    """A peer that cannot run here; the message names it and says why."""
+
+
+def mpe2_spread() -> tuple[Any, str]:
+    """``(module, name)``: mpe2's simple_spread under the first of :data:`MPE2_SPREAD` that the
+    installed mpe2 has. Raises :class:`PeerMissing` naming mpe2 (and its version and the
+    names tried) when mpe2 is not importable or has none of them."""
     try:
-        from mpe2 import simple_spread_v3
+        import mpe2  # noqa: F401
     except ImportError as exc:
-        warnings.warn(f"mpe2 benchmark skipped: cannot import mpe2 ({exc})", stacklevel=2)
+        raise PeerMissing(f"mpe2: cannot import mpe2 ({exc}); pip install 'swarm_env[bench]'") from None
+    for name in MPE2_SPREAD:
+        try:
+            return importlib.import_module(f"mpe2.{name}"), name
+        except ModuleNotFoundError as exc:
+            if exc.name != f"mpe2.{name}":  # the module is there but cannot be imported
+                raise PeerMissing(f"mpe2 {_version('mpe2')}: mpe2.{name} does not import ({exc})") from None
+    raise PeerMissing(f"mpe2 {_version('mpe2')}: has none of {', '.join(f'mpe2.{n}' for n in MPE2_SPREAD)}")
+
+
+def missing_peers(vmas: bool = True) -> dict[str, str]:
+    """The peers that cannot run here, each with why (``{}`` when all can): ``"mpe2"``
+    (:func:`mpe2_spread`) and, with ``vmas``, ``"vmas"`` (vmas and torch importable)."""
+    missing = {}
+    try:
+        mpe2_spread()
+    except PeerMissing as exc:
+        missing["mpe2"] = str(exc)
+    if vmas:
+        try:
+            import torch  # noqa: F401
+            import vmas as vmas_module  # noqa: F401
+        except ImportError as exc:
+            missing["vmas"] = f"vmas: cannot import vmas/torch ({exc}); pip install 'swarm_env[bench]'"
+    return missing
+
+
+def installed_versions() -> dict[str, str]:
+    """The versions of the peers' distributions found here (``mpe2``, ``vmas``, ``torch``)
+    and, with mpe2, ``mpe2_scenario``: the simple_spread name it has."""
+    found = {dist: _version(dist) for dist in ("mpe2", "vmas", "torch") if _version(dist) != "unknown"}
+    if "mpe2" in found:
+        try:
+            found["mpe2_scenario"] = mpe2_spread()[1]
+        except PeerMissing:
+            pass
+    return found
+
+
+def mpe2_stepper(n_agents: int = 21, seed: int = 0) -> Stepper | None:
+    """MPE2's simple_spread (:func:`mpe2_spread`) ready to step: ``(step(i), close(), meta)``,
+    or ``None`` (with a warning) when it cannot be found."""
+    try:
+        spread, spread_name = mpe2_spread()
+    except PeerMissing as exc:
+        warnings.warn(f"mpe2 benchmark skipped: {exc}", stacklevel=2)
         return None
 
-    env = simple_spread_v3.parallel_env(N=n_agents, continuous_actions=True, max_cycles=100_000)
+    env = spread.parallel_env(N=n_agents, continuous_actions=True, max_cycles=100_000)
     env.reset(seed=seed)
     agents = list(env.possible_agents)
     rng = np.random.default_rng(seed)
@@ -92,7 +149,7 @@ def mpe2_stepper(n_agents: int = 21, seed: int = 0) -> Stepper | None:
         draws = rng.uniform(space.low, space.high, size=(_ACTION_BLOCK, *space.shape))
         per_agent[agent] = draws.astype(space.dtype)
     blocks = [{agent: per_agent[agent][k] for agent in agents} for k in range(_ACTION_BLOCK)]
-    meta = {"name": "mpe2 simple_spread_v3", "n_agents": n_agents, "n_envs": 1, "version": _version("mpe2"),
+    meta = {"name": f"mpe2 {spread_name}", "n_agents": n_agents, "n_envs": 1, "version": _version("mpe2"),
             "resets": 0}
 
     def step(i: int) -> None:
@@ -105,7 +162,7 @@ def mpe2_stepper(n_agents: int = 21, seed: int = 0) -> Stepper | None:
 
 
 def bench_mpe2(n_agents: int = 21, seconds: float = 5.0, seed: int = 0) -> dict | None:
-    """Agent-steps/s of MPE2 ``simple_spread_v3`` (ParallelEnv, continuous actions) with ``n_agents``."""
+    """Agent-steps/s of MPE2's simple_spread (ParallelEnv, continuous actions) with ``n_agents``."""
     made = mpe2_stepper(n_agents, seed)
     if made is None:
         return None
@@ -215,7 +272,7 @@ def bench_vmas(
             "seconds": elapsed}
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
     parser.add_argument("--n-agents", type=int, default=21)
     parser.add_argument("--seconds", type=float, default=5.0)
@@ -223,7 +280,14 @@ def main() -> None:
     parser.add_argument(
         "--torch-threads", type=int, default=None, help="torch threads for VMAS (default: torch's)"
     )
-    args = parser.parse_args()
+    parser.add_argument("--allow-missing-peers", action="store_true",
+                        help="measure the peers that are installed (default: a missing peer is an error, "
+                             "exit status 1)")
+    args = parser.parse_args(argv)
+    missing = missing_peers()
+    if missing and not args.allow_missing_peers:
+        report_missing("peers.py", missing)
+        return 1
 
     results = [
         bench_mpe2(args.n_agents, args.seconds, args.seed),
@@ -248,7 +312,18 @@ def main() -> None:
             continue
         cells = [format(r[key], fmt) if key in r else "-" for _, key, _, fmt in columns]
         print(" ".join(f"{cell:{width}}" for cell, (_, _, width, _) in zip(cells, columns, strict=True)))
+    for reason in missing.values():
+        print(f"not measured (--allow-missing-peers): {reason}")
+    return 0
+
+
+def report_missing(prog: str, missing: dict[str, str]) -> None:
+    """One line on stderr per missing peer, naming it and why, and how to go on."""
+    for reason in missing.values():
+        sys.stderr.write(f"{prog}: error: missing peer {reason}\n")
+    sys.stderr.write(f"{prog}: install the peers (pip install 'swarm_env[bench]') or pass "
+                     "--allow-missing-peers to measure without them\n")
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
