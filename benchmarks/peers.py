@@ -121,12 +121,11 @@ def missing_peers(vmas: bool = True) -> dict[str, str]:
 def installed_versions() -> dict[str, str]:
     """The versions of the peers' distributions found here (``mpe2``, ``vmas``, ``torch``)
     and, with mpe2, ``mpe2_scenario``: the simple_spread name it has."""
-    found = {dist: _version(dist) for dist in ("mpe2", "vmas", "torch") if _version(dist) != "unknown"}
-    if "mpe2" in found:
-        try:
-            found["mpe2_scenario"] = mpe2_spread()[1]
-        except PeerMissing:
-            pass
+    found = {dist: version for dist in ("mpe2", "vmas", "torch") if (version := _version(dist)) != "unknown"}
+    try:
+        found["mpe2_scenario"] = mpe2_spread()[1]
+    except PeerMissing:
+        pass
     return found
 
 
