@@ -262,8 +262,19 @@ def load_model(path: str | Path, env: Any = None, **kwargs: Any):
     except (ValueError, KeyError, TypeError, RuntimeError, OSError, EOFError, zipfile.BadZipFile,
             pickle.UnpicklingError, AttributeError, IndexError) as exc:  # e.g. random bytes in policy.pth
         raise ValueError(f"{path}: cannot be loaded as a {meta['algo'].upper()} model "
-                         f"({type(exc).__name__}: {exc})") from None
+                         f"({_one_line(exc)})") from None
     return model, meta
+
+
+def _one_line(exc: BaseException) -> str:
+    """``exc`` as one line. torch's refusal of weights that are not plain tensors is cut to
+    its reason: its advice to retry with ``weights_only=False`` would run the file's code."""
+    text = " ".join(str(exc).split())
+    if isinstance(exc, pickle.UnpicklingError):
+        m = re.search(r"WeightsUnpickler error: (.*?)(?: Check the documentation|$)", text)
+        return ("the network weights (policy.pth, ...) are corrupt or hold more than tensors: "
+                f"{m.group(1) if m else text}")
+    return f"{type(exc).__name__}: {text}"
 
 
 def save_model(model: Any, path: Path) -> Path:
@@ -337,7 +348,9 @@ def replay_buffer_path(model_path: Path) -> Path:
 
 def save_replay_buffer(model: Any, model_path: Path) -> Path:
     """Write ``model.replay_buffer``'s filled rows beside ``model_path`` (atomically), with
-    the model's step count; returns the path."""
+    the model's step count; returns the path. Saved from a callback (a checkpoint), the buffer
+    lacks the transitions of the step being taken: SB3 counts a step before the callback and
+    stores it after, so a resumed SAC misses those ``n_envs`` transitions."""
     import numpy as np
 
     buf = model.replay_buffer

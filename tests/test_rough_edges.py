@@ -357,10 +357,10 @@ def test_an_unreadable_newest_checkpoint_is_passed_over_by_name_and_none_says_wh
 @pytest.fixture(scope="module")
 def sac_run(tmp_path_factory):
     """A tiny SAC run (learning_starts 5000 > its 600 robot-steps: no gradient step) with
-    checkpoints every 200 robot-steps."""
+    checkpoints every 256 robot-steps (at 256 and 512)."""
     pytest.importorskip("stable_baselines3")
     out = tmp_path_factory.mktemp("sac") / "run"
-    code, err = _train(["--algo", "sac", "--timesteps", "600", *TINY, "--checkpoint-every", "200",
+    code, err = _train(["--algo", "sac", "--timesteps", "600", *TINY, "--checkpoint-every", "256",
                         "--out", str(out)])
     assert code == 0, err
     return out
@@ -376,6 +376,8 @@ def test_sac_saves_its_replay_buffer_beside_the_newest_checkpoint_and_the_model(
     assert len(ckpts) >= 2
     buffers = sorted(out.glob("checkpoints/*.replay_buffer.npz"))
     assert buffers == [replay_buffer_path(ckpts[-1])]  # only the newest checkpoint's is kept
+    with np.load(buffers[0], allow_pickle=False) as z:  # saved in the callback of step 512, before
+        assert int(z["num_timesteps"]) == 512 and int(z["pos"]) == 512 // 4 - 1  # SB3 stores that step
     data, _ = read_meta(out / "model.zip")
     with np.load(out / "model.replay_buffer.npz", allow_pickle=False) as z:
         n_envs = int(z["n_envs"])
