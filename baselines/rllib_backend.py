@@ -111,6 +111,12 @@ def read_meta(path: str | Path) -> dict[str, Any]:
     if not isinstance(meta, dict) or meta.get("algo") != ALGO:
         raise ValueError(f"{f}: algo {meta.get('algo') if isinstance(meta, dict) else None!r}, "
                          f"expected {ALGO!r}")
+    from baselines.checkpoints import MAX_TIMESTEPS
+
+    for key in ("timesteps", "timesteps_done"):
+        v = meta.get(key, 0)
+        if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v < MAX_TIMESTEPS):
+            raise ValueError(f"{f}: {key} = {v!r} is out of range: allowed integers in [0, 2**53)")
     return meta
 
 

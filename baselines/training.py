@@ -442,7 +442,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--save-replay-buffer", action=argparse.BooleanOptionalAction, default=None,
                     help="SAC: save the replay buffer beside the newest checkpoint and the final model "
                          "(<name>.replay_buffer.npz, plain arrays; up to buffer_size transitions, about "
-                         "0.25 kB each at N = 21) and load it on --resume (default: on for SAC)")
+                         "0.25 kB each) and load it on --resume (default: on for SAC)")
     ap.add_argument("--torch-threads", type=positive_int, default=None,
                     help="torch threads (default: torch's, the cores; on a shared 2-core machine 1 thread "
                          "trained the scenarios' minibatches several times faster than 2)")

@@ -353,6 +353,20 @@ def test_an_unreadable_newest_checkpoint_is_passed_over_by_name_and_none_says_wh
     assert read_meta(out / "model.zip")  # the source is untouched
 
 
+@pytest.mark.parametrize("steps", [10**30, 1e30, -5, {"a": 1}, True])
+def test_an_rllib_checkpoint_with_a_step_count_out_of_range_is_refused(tmp_path, steps):
+    from baselines.rllib_backend import META_FILE, read_meta
+
+    ckpt = tmp_path / "checkpoint"
+    ckpt.mkdir()
+    (ckpt / META_FILE).write_text(json.dumps({"algo": "rllib_ppo", "timesteps_done": steps}))
+    with pytest.raises(ValueError, match=r"timesteps_done = .* is out of range") as exc:
+        read_meta(ckpt)
+    assert str(ckpt / META_FILE) in str(exc.value)
+    (ckpt / META_FILE).write_text(json.dumps({"algo": "rllib_ppo", "timesteps_done": 4096}))
+    assert read_meta(ckpt)["timesteps_done"] == 4096
+
+
 # ------------------------------------------------------------------------ SAC buffers
 @pytest.fixture(scope="module")
 def sac_run(tmp_path_factory):
