@@ -273,6 +273,21 @@ def test_a_rounded_total_is_announced_and_is_what_sb3_trains(tiny_run):
     assert strict_loads((out / "config.json").read_text())["timesteps_done"] == 768  # SB3's own count
 
 
+@pytest.mark.slow
+def test_a_resume_over_a_bad_progress_file_warns_and_restarts_the_curve(tiny_run, tmp_path):
+    import shutil
+
+    out, _ = tiny_run
+    run = tmp_path / "run"
+    shutil.copytree(out, run)
+    (run / "progress.json").write_text('[{"timesteps": {"a": 1}, "wall_s": 1.0}]')
+    with pytest.warns(UserWarning, match=re.escape(f"{run / 'progress.json'}: row 0: timesteps")):
+        code, err = _train(["--resume", str(run), "--timesteps", "1024"])
+    assert code == 0, err
+    rows = strict_loads((run / "progress.json").read_text())
+    assert rows and all(768 < r["timesteps"] <= 1024 for r in rows)  # only the resumed part
+
+
 def _rewrite_data(src: Path, dst: Path, edit=None, members=None) -> None:
     """Copy a model file, editing its ``data`` JSON and replacing members' bytes."""
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
