@@ -131,7 +131,8 @@ def test_the_version_has_one_source():
 
 
 def test_vec_env_without_the_train_extra_names_the_extra(monkeypatch):
-    monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # as if not installed
+    for name in [m for m in sys.modules if m.split(".")[0] == "stable_baselines3"] + ["stable_baselines3"]:
+        monkeypatch.setitem(sys.modules, name, None)  # as if not installed, even if imported before
     monkeypatch.delitem(sys.modules, "swarm_env.vec_env", raising=False)
     with pytest.raises(ImportError) as exc:
         importlib.import_module("swarm_env.vec_env")
