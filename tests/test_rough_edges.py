@@ -102,6 +102,7 @@ def test_every_shipped_json_file_is_strict():
     ("baselines.figures", ["--se", "1"]),
     ("benchmarks.bench_step", ["--second", "1"]),
     ("benchmarks.peers", ["--second", "1"]),
+    ("benchmarks.contended", ["--second", "1"]),
 ])
 def test_a_prefix_of_a_flag_is_refused_not_expanded(module, argv, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
