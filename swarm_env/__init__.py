@@ -5,7 +5,8 @@ controller parameters) → ``dynamics``, ``contact``, ``sensing``, ``controllers
 ``rewards`` (the compiled equations) → ``kernel`` (the fused control period) → ``engine`` (the pure
 ``control_period``) → ``batched`` → ``parallel`` (PettingZoo) and ``vec_env`` (SB3);
 ``config`` holds every option, ``observation`` the observation layout, ``sim`` the
-simulator and its trajectories, ``metrics`` the metrics of ``docs/model.md``.
+simulator and its trajectories, ``metrics`` the metrics of ``docs/model.md``, ``strict_json``
+the one JSON encoder of every file written (``null``, never ``NaN``).
 """
 
 from .config import (
