@@ -227,7 +227,6 @@ class _Checkpointer:
                 self.attach_meta = attach_meta
                 self.recorder = recorder
                 self.save_buffer = save_buffer
-                self.last_buffer: Path | None = None
                 self.next_at = None
 
             def _on_training_start(self) -> None:
@@ -239,9 +238,9 @@ class _Checkpointer:
                     path = save_model(self.model, self.dir / f"model_{self.num_timesteps}_steps.zip")
                     if self.save_buffer:  # one buffer on disk: the newest checkpoint's
                         buffer = save_replay_buffer(self.model, path)
-                        if self.last_buffer is not None and self.last_buffer != buffer:
-                            self.last_buffer.unlink(missing_ok=True)
-                        self.last_buffer = buffer
+                        for old in self.dir.glob("*.replay_buffer.npz"):  # a resumed run's too
+                            if old != buffer:
+                                old.unlink(missing_ok=True)
                     self.recorder.save_curve()
                     self.next_at = (self.num_timesteps // self.every + 1) * self.every
                 return True

@@ -443,10 +443,18 @@ def test_sac_resumes_with_its_replay_buffer(sac_run, tmp_path):
     assert "not used (it is of step" in message and model.replay_buffer.pos == 0
     (tmp_path / "model.replay_buffer.npz").unlink()
     assert "no model.replay_buffer.npz beside" in load_replay_buffer(model, other)
-    # through train.py --resume
-    code, err = _train(["--resume", str(out), "--timesteps", "700", "--out", str(tmp_path / "more")])
+    # through train.py --resume, in a copy of the run: the new checkpoint's buffer replaces the old one
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(out, run)
+    code, err = _train(["--resume", str(run), "--timesteps", "700", "--checkpoint-every", "128"])
     assert code == 0, err
     assert "replay buffer of 600 transitions loaded" in err
+    assert sorted(p.name for p in (run / "checkpoints").glob("*.replay_buffer.npz")) == \
+        ["model_640_steps.replay_buffer.npz"]
+    with np.load(run / "model.replay_buffer.npz", allow_pickle=False) as z:
+        assert int(z["num_timesteps"]) == 700 and int(z["pos"]) == 700 // 4
 
 
 def meta_options(out: Path) -> dict:
