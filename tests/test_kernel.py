@@ -167,7 +167,8 @@ def test_results_are_identical_across_processes_and_thread_counts():
 def test_contacts_are_credited_to_their_own_world(n_robots):
     """Of 256 worlds only world 200 has two robots touching: only it counts a collision
     (all pairs and grid)."""
-    task = se.make_task(n_robots=n_robots, init_radius=1.0, delta=0.5,
+    # positions are given; the start disc only has to be one a random draw could fill
+    task = se.make_task(n_robots=n_robots, init_radius=1.2, delta=0.5,
                         sensing_method="all_pairs" if n_robots == 3 else "grid")
     E = 256 if n_robots == 3 else 8
     hit = 200 if n_robots == 3 else 5
@@ -219,9 +220,16 @@ def test_compiled_code_is_cached_in_numba_cache_dir(tmp_path):
     """A fresh process with NUMBA_CACHE_DIR compiles into that directory."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
     code = "import swarm_env as se; se.simulate(se.SwarmConfig.scenario('formation'), 0.05, 0)"
-    subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=600, capture_output=True)
+    cold = subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=600, capture_output=True,
+                          text=True)
     cached = [p.name for p in tmp_path.rglob("*.nbi")]
     assert any("kernel" in name for name in cached), cached
+    # the cold compile says so on stderr, once; a run that loads the cache says nothing
+    assert cold.stderr.count("swarm_env: compiling the simulation kernel (run_serial)") == 1, cold.stderr
+    assert str(tmp_path) in cold.stderr
+    warm = subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=600, capture_output=True,
+                          text=True)
+    assert "compiling" not in warm.stderr, warm.stderr
     # a stamp of other sources marks the cache stale: this package's files are dropped
     (tmp_path / "swarm_env_sources.sha256").write_text("an older version")
     stale = next(tmp_path.rglob("kernel.*.nbi"))
