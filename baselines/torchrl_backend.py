@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from baselines.policies import LearnedPolicy, check_compatible, layout_of
+from swarm_env import strict_json
 
 __all__ = ["ALGOS", "TorchRLConfig", "build", "train", "TorchRLPolicy", "load_torchrl_policy",
            "is_torchrl_run"]
@@ -232,9 +233,9 @@ def train(algo: str, options: dict[str, Any], total_frames: int, out: Path, *, s
                              f"reward per robot-step {reward:.4f}\n")
     collector.shutdown()
     torch.save({"actor": actor.state_dict(), "critic": critic.state_dict()}, out / "model.pt")
-    (out / "meta.json").write_text(json.dumps({**meta, "robot_steps": frames * n, "seed": seed,
-                                               "config": cfg.__dict__}, indent=1, allow_nan=False))
-    (out / "progress.json").write_text(json.dumps(rows, indent=1, allow_nan=False))
+    (out / "meta.json").write_text(strict_json.dumps({**meta, "robot_steps": frames * n, "seed": seed,
+                                                      "config": cfg.__dict__}, indent=1))
+    (out / "progress.json").write_text(strict_json.dumps(rows, indent=1))
     return rows[-1]
 
 

@@ -16,22 +16,28 @@ substeps (RK4 of eq. 26), sensing and the reference controller. Measured here:
 * ``SwarmVecEnv``: the SB3 VecEnv, E = 1024 × N = 21, driven the same three ways;
 * ``sb3 rollout``: PPO's ``collect_rollouts`` through the VecEnv, E × N = 64 × 21;
 * ``numpy + cKDTree``: :mod:`benchmarks.numpy_reference`, the floor for one large world;
-* peers, when the ``bench`` extra is installed: mpe2's ``simple_spread_v3`` (N = 21,
-  continuous actions) and VMAS on the CPU (``dispersion`` and ``flocking``, N = 21, E = 1024,
-  the best of 1 and 2 torch threads), in the same process run;
+* peers, when the ``bench`` extra is installed: mpe2's ``simple_spread_v4`` (``_v3``
+  before mpe2 1.2; N = 21, continuous actions) and VMAS on the CPU (``dispersion`` and
+  ``flocking``, N = 21, E = 1024, the best of 1 and 2 torch threads), in the same process run;
 * the cold compile time (a fresh numba cache) and the cached first step, each in a fresh
   process, and the peak resident memory that a world of 10,000 robots adds.
 
 The kernel runs on numba's default thread count (the machine's cores); torch runs on 1
 thread for the SB3 row. The table ends with the ratios the project targets. Usage::
 
-    python benchmarks/bench_step.py [--seconds 3] [--quick] [--no-peers] [--json out.json]
+    python benchmarks/bench_step.py [--seconds 3] [--quick] [--no-peers] [--allow-missing-peers] \
+        [--json out.json]
+
+A peer that is not installed (or not found under its installed version's name,
+:func:`benchmarks.peers.missing_peers`) stops the bench before anything is timed: exit
+status 1, the peer and the reason on stderr. ``--allow-missing-peers`` measures without it
+and says so in the output (the missing peer, and "not measured" for its ratios);
+``--no-peers`` leaves both peers out.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import subprocess
@@ -50,6 +56,7 @@ sys.path.insert(0, str(ROOT))
 
 import swarm_env as se  # noqa: E402
 from baselines.reference import ReferencePolicy  # noqa: E402
+from swarm_env import strict_json  # noqa: E402
 from swarm_env.batched import BatchedSwarm  # noqa: E402
 
 
@@ -303,12 +310,15 @@ def memory_probe(n_robots: int = 10_000) -> float:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
     ap.add_argument("--seconds", type=float, default=3.0, help="timed seconds per row (default 3)")
     ap.add_argument("--rounds", type=int, default=4,
                     help="rounds the targets' cases are interleaved in (default 4; --seconds in all)")
     ap.add_argument("--quick", action="store_true", help="skip N = 10000 and E = 1024")
     ap.add_argument("--no-peers", action="store_true", help="do not run mpe2 / VMAS even if installed")
+    ap.add_argument("--allow-missing-peers", action="store_true",
+                    help="measure without the peers that are not installed (default: a missing peer is an "
+                         "error, exit status 1, before anything is timed)")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON")
     ap.add_argument("--no-contended", action="store_true",
                     help="skip the thread modes, quiet and beside CPU-bound processes "
@@ -325,6 +335,18 @@ def main(argv=None) -> int:
     m = machine()
     print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}, "
           f"numba {m['numba']} on {m['numba_threads']} threads")
+    # ---- the peers: found under the installed versions' names; a missing one is an error
+    pb, missing, peer_versions = None, {}, {}
+    if not args.no_peers:
+        from benchmarks import peers as pb
+
+        missing = pb.missing_peers(vmas=not args.quick)  # --quick runs no VMAS case
+        if missing and not args.allow_missing_peers:
+            pb.report_missing("bench_step.py", missing)
+            return 1
+        peer_versions = pb.installed_versions()
+        print("peers: " + ", ".join(f"{k} {v}" for k, v in peer_versions.items())
+              + "".join(f"; not measured (--allow-missing-peers): {r}" for r in missing.values()))
 
     def add(row):
         if row:
@@ -342,9 +364,6 @@ def main(argv=None) -> int:
         add(case.row())
     add(bench_sb3_rollout(args.seconds))
     # the targets: each group's cases interleaved in rounds, the peers among them
-    pb = None
-    if not args.no_peers:
-        from benchmarks import peers as pb
     groups = [[parallel_env_case(drive) for drive in DRIVES]
               + ([peer_case(pb.mpe2_stepper(21))] if pb else [])]
     if not args.quick:
@@ -417,7 +436,10 @@ def main(argv=None) -> int:
         return None
 
     def ratio(ours, peer, what, target):
-        if ours is None or peer is None:
+        if ours is None:
+            return
+        if peer is None:  # said, not dropped: --no-peers or --allow-missing-peers
+            print(f"  {what}: not measured ({'--no-peers' if args.no_peers else 'peer missing'})")
             return
         r = ours / peer
         print(f"  {what}: {np.median(r):.2f}x [{r.min():.2f}-{r.max():.2f}] (target >= {target}x)")
@@ -452,10 +474,12 @@ def main(argv=None) -> int:
               f"{os.cpu_count()} CPU-bound processes {train_load['loaded']:.1f} s: "
               f"{train_load['ratio']:.2f}x (target <= 2.5x)")
     if args.json:
-        args.json.write_text(json.dumps({"machine": m, "rows": rows, "compile_s": compile_s,
-                                         "threads": threads_rows, "train_under_load": train_load,
-                                         "memory_mib_10000": memory,
-                                         "exponents": {k: v[:2] for k, v in fits.items()}}, indent=1))
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(strict_json.dumps({"machine": m, "peers": peer_versions,
+                                                "missing_peers": missing, "rows": rows,
+                                                "compile_s": compile_s, "threads": threads_rows,
+                                                "train_under_load": train_load, "memory_mib_10000": memory,
+                                                "exponents": {k: v[:2] for k, v in fits.items()}}, indent=1))
     return 0
 
 

@@ -5,7 +5,8 @@ controller parameters) → ``dynamics``, ``contact``, ``sensing``, ``controllers
 ``rewards`` (the compiled equations) → ``kernel`` (the fused control period) → ``engine`` (the pure
 ``control_period``) → ``batched`` → ``parallel`` (PettingZoo) and ``vec_env`` (SB3);
 ``config`` holds every option, ``observation`` the observation layout, ``sim`` the
-simulator and its trajectories, ``metrics`` the metrics of ``docs/model.md``.
+simulator and its trajectories, ``metrics`` the metrics of ``docs/model.md``, ``strict_json``
+the one JSON encoder of every file written (``null``, never ``NaN``).
 """
 
 from .config import (
@@ -26,6 +27,7 @@ from .sim import Trajectory, simulate, simulate_batch
 
 register_envs()
 
+#: the package version, and the distribution's: pyproject.toml reads it from here ([tool.setuptools.dynamic])
 __version__ = "0.2.0"
 
 __all__ = [
