@@ -128,12 +128,19 @@ class Case:
                 "rounds": [float(r) for r in self.rates]}
 
 
-def interleaved(cases: list[Case], seconds: float, rounds: int) -> None:
+def interleaved(cases: list[Case], seconds: float, rounds: int, warm_s: float = 0.0) -> None:
     """Time ``cases`` in ``rounds`` rounds of ``seconds / rounds`` each, one case after the
     other within a round, so that the machine's drift (a shared VM: ±25 % over minutes)
-    affects the cases of a round alike; each case's row is the median of its rounds."""
+    affects the cases of a round alike; each case's row is the median of its rounds. Each
+    case first runs one step, or ``warm_s`` seconds untimed (its steady state, as a long run
+    is: the measured thread counts time every count once at their start)."""
     for case in cases:
-        case.step()  # warm-up
+        undo = case.enter() if case.enter else None
+        try:
+            _timed(case.step, warm_s, min_steps=0) if warm_s > 0 else case.step()
+        finally:
+            if undo:
+                undo()
     for _ in range(rounds):
         for case in cases:
             case.time(seconds / rounds)
@@ -391,7 +398,7 @@ def main(argv=None) -> int:
             cases = contended.thread_cases(Case, sizes)
             sys.stderr.write(f"  threads, {load}: interleaving {len(cases)} cases in {args.rounds} rounds\n")
             with contended.Load(procs):
-                interleaved(cases, args.seconds, args.rounds)
+                interleaved(cases, args.seconds, args.rounds, warm_s=contended.WARM_S)
             for case in cases:
                 add(dict(case.row(), name=f"{case.name} ({load})"))
             threads_rows += contended.ratios(cases, load)

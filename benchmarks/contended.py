@@ -12,6 +12,7 @@ N = 21 E = 64, N = 21 E = 1,024 and N = 10,000 E = 1, each three ways:
   ``SWARM_ENV_THREADS=fixed``);
 * ``1 thread`` — ``numba.set_num_threads(1)``;
 
+each first run for ``WARM_S`` seconds untimed (the steady state of a long run), then
 interleaved in rounds, first on the machine as it is (*quiet*, if nothing else runs),
 then beside K busy-looping processes (*contended*; K = the number of cores). The targets:
 contended, the default ≥ 0.9× one thread; quiet, the default ≥ 0.95× fixed.
@@ -39,6 +40,9 @@ ROOT = Path(__file__).resolve().parents[1]
 #: (N, E) of the group
 SIZES = [(21, 1), (1000, 1), (21, 64), (21, 1024), (10_000, 1)]
 MODES = ("measured", "fixed", "1 thread")
+#: untimed seconds of each case before the rounds (every mode alike): the steady state of a
+#: long run, past the measured mode's first probes
+WARM_S = 2.0
 
 
 def _spin(stop) -> None:  # a CPU-bound process: the load
@@ -153,7 +157,7 @@ def main(argv=None) -> int:
     for load, procs in (("quiet", 0), (f"beside {k} CPU-bound processes", k)):
         cases = thread_cases(Case)
         with Load(procs):
-            interleaved(cases, args.seconds, args.rounds)
+            interleaved(cases, args.seconds, args.rounds, warm_s=WARM_S)
         for c in cases:
             print(f"  {load:32s} N={c.n_robots:5d} E={c.n_worlds:4d} {c.name:44s} "
                   f"{np.median(c.rates):12,.0f} agent-steps/s")
