@@ -13,6 +13,7 @@ import swarm_env as se
 from swarm_env import engine
 from swarm_env import kernel as K
 from swarm_env.dynamics import BETA, C_MASS, C_MD, OM, U, V
+from swarm_env.params import START_DENSITY_MAX
 
 D = se.RobotParams().diameter
 LIMIT = 0.02 * D
@@ -36,7 +37,10 @@ def block(n, arena, heading, seed=0):
     rows = [((i + 0.5 * (j % 2)) * step, j * step * 0.87) for j in range(side) for i in range(side)]
     pts = np.array(rows[:n])
     head = heading + np.random.default_rng(seed).uniform(-0.3, 0.3, n)
-    return pts - pts.mean(0), head, dict(arena_size=arena, init_radius=arena / 2 - 0.2)
+    # the positions are given; the start disc only has to admit a random draw of n robots
+    # (params.check_start_disc), which a dense block in a small arena is not
+    radius = max(arena / 2 - 0.2, 0.5 * D * np.sqrt(n / START_DENSITY_MAX) + 0.01)
+    return pts - pts.mean(0), head, dict(arena_size=arena, init_radius=radius)
 
 
 def drive(layout, seconds, seed=0, randomize=None, robot=None, disc=None):
@@ -103,11 +107,12 @@ def test_a_hundred_robots_driven_into_a_wall_stay_solid(shells):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_crowds_of_up_to_300_randomised_robots_stay_solid_in_walls_and_corners(seed):
     """Randomised dynamics (mass, motors, traction) and another jitter per seed: 100 robots
-    into a corner of the 3 m arena, 200 into a wall and 300 into a corner of a 4 m one, and a
-    ring of 300."""
+    into a corner of the 3 m arena, 200 into a wall of a 3.6 m one and 300 into a corner of a
+    4.4 m one (the smallest arenas whose start disc admits a random draw of that many robots,
+    which construction checks although the positions are given), and a ring of 300."""
     check(block(100, 3.0, np.pi / 4, seed), 8.0, seed=seed, randomize=RANDOM)
-    check(block(200, 3.0, 0.0, seed), 8.0, seed=seed, randomize=RANDOM)
-    check(block(300, 4.0, np.pi / 4, seed), 10.0, seed=seed, randomize=RANDOM)
+    check(block(200, 3.6, 0.0, seed), 8.0, seed=seed, randomize=RANDOM)
+    check(block(300, 4.4, np.pi / 4, seed), 10.0, seed=seed, randomize=RANDOM)
     check(ring(300, seed), 8.0, seed=seed, randomize=RANDOM)
 
 
