@@ -14,10 +14,8 @@ So each call's thread count is chosen by timing the calls themselves
 robot, and now and then times one call at another count (a *probe*). A probe that
 confirms the choice doubles the time to the next probe (up to :data:`PROBE_MAX_S`, or
 longer where a probe lost so much time that probes would cost more than
-:data:`MAX_OVERHEAD` of the run); one that wins is repeated after fresh timings of the
-current count, and only a second win switches (one fast pair of calls on a drifting
-machine is luck). A probe's first call is not timed: a count's first call after others
-wakes or rebuilds threads (58 ms against 28 ms for the next at E = 1,024). The results are
+:data:`MAX_OVERHEAD` of the run); one that wins is repeated at once, and a second win
+switches the count (one fast pair of calls on a drifting machine is luck). The results are
 bit-identical for any thread count (every robot is computed by one thread in a fixed
 order, the sums over a world run serially), so the choice changes the speed and never the numbers.
 
@@ -80,8 +78,6 @@ class ThreadChooser:
         self.switches = 0
         self._rotation = 0
         self._confirming: int | None = None  # a count that won one probe, timed again before a switch
-        self._confirm_after = 0  # calls of the current count still to time before that
-        self._warming = 0
 
     @staticmethod
     def candidates(max_threads: int) -> list[int]:
@@ -111,20 +107,12 @@ class ThreadChooser:
     def _start(self, threads: int) -> None:
         self.probing = threads
         self.recent[threads] = []
-        self._warming = 1  # a count's first call after others may wake or rebuild threads: untimed
 
     def record(self, threads: int, seconds: float) -> None:
         """Take the wall time [s] of a call made at ``threads``."""
         if threads not in self.seen:  # a compile or a cold start: not a timing
             self.seen.add(threads)
             return
-        if threads == self.probing and self._warming:
-            self._warming -= 1
-            return
-        if threads != self.probing and self._confirm_after:  # fresh timings of the current count
-            self._confirm_after -= 1
-            if not self._confirm_after:
-                self._start(self._confirming)
         r = self.recent.setdefault(threads, [])
         r.append(seconds)
         del r[:-PROBE_CALLS]
@@ -134,10 +122,9 @@ class ThreadChooser:
         self.probes += 1
         mine = self.seconds(self.current)
         if mine is not None and min(r) < (1.0 - SWITCH_MARGIN) * mine:
-            if self._confirming != threads:
-                # one fast probe may be luck: time the current count afresh, then this one again
+            if self._confirming != threads:  # one fast probe may be luck: time it again at once
                 self._confirming = threads
-                self._confirm_after = PROBE_CALLS + 1
+                self._start(threads)
                 return
             self._confirming = None
             self.current = threads

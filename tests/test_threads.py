@@ -51,8 +51,8 @@ def test_a_quiet_machine_keeps_every_thread():
     assert m.chooser.current == 2
     m.spent.clear()
     m.run(30.0)
-    # probes of one thread: an untimed call and PROBE_CALLS timed ones every PROBE_MAX_S at most
-    assert m.spent.get(1, 0.0) <= (30.0 / PROBE_MAX_S + 1) * (PROBE_CALLS + 1) * 1.5e-3
+    # probes of one thread: PROBE_CALLS calls every PROBE_MAX_S at most
+    assert m.spent.get(1, 0.0) <= (30.0 / PROBE_MAX_S + 1) * PROBE_CALLS * 1.5e-3
 
 
 def test_a_change_of_load_is_followed_within_the_longest_wait():
@@ -198,4 +198,3 @@ def test_one_lucky_probe_does_not_switch():
         m.t += dt
         m.chooser.record(n, dt)
     assert m.chooser.current == 2 and m.chooser.switches == 0
-
