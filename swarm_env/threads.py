@@ -14,8 +14,7 @@ So each call's thread count is chosen by timing the calls themselves
 robot, and now and then times one call at another count (a *probe*). A probe that
 confirms the choice doubles the time to the next probe (up to :data:`PROBE_MAX_S`, or
 longer where a probe lost so much time that probes would cost more than
-:data:`MAX_OVERHEAD` of the run); one that wins is repeated at once, and a second win
-switches the count (one fast pair of calls on a drifting machine is luck). The results are
+:data:`MAX_OVERHEAD` of the run); one that wins switches the count. The results are
 bit-identical for any thread count (every robot is computed by one thread in a fixed
 order, the sums over a world run serially), so the choice changes the speed and never the numbers.
 
@@ -77,7 +76,6 @@ class ThreadChooser:
         self.probes = 0
         self.switches = 0
         self._rotation = 0
-        self._confirming: int | None = None  # a count that won one probe, timed again before a switch
 
     @staticmethod
     def candidates(max_threads: int) -> list[int]:
@@ -122,16 +120,10 @@ class ThreadChooser:
         self.probes += 1
         mine = self.seconds(self.current)
         if mine is not None and min(r) < (1.0 - SWITCH_MARGIN) * mine:
-            if self._confirming != threads:  # one fast probe may be luck: time it again at once
-                self._confirming = threads
-                self._start(threads)
-                return
-            self._confirming = None
             self.current = threads
             self.switches += 1
             self.wait = PROBE_MIN_S
         else:
-            self._confirming = None
             # a losing probe costs time: wait so long that probes stay under MAX_OVERHEAD
             lost = sum(r) - PROBE_CALLS * mine if mine is not None else 0.0
             self.wait = max(min(2.0 * self.wait, PROBE_MAX_S), lost / MAX_OVERHEAD)

@@ -184,17 +184,3 @@ def test_keep_freed_memory_is_set_once_on_glibc_and_can_be_refused():
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                              env={**__import__("os").environ, **env}, timeout=300)
         assert out.stdout.split() == [str(expect), "True"]
-
-
-def test_one_lucky_probe_does_not_switch():
-    """A probe at one thread that is fast once (a drifting machine) is timed again at once;
-    only a second win would switch."""
-    m = FakeMachine({1: 1.5e-3, 2: 1e-3})
-    m.run(5.0)
-    lucky = iter([5e-4, 5e-4] + [1.5e-3] * 100_000)  # one fast pair of probe calls, then as usual
-    for _ in range(20_000):
-        n = m.chooser.count(2)
-        dt = next(lucky) if n == 1 else m.cost[2]
-        m.t += dt
-        m.chooser.record(n, dt)
-    assert m.chooser.current == 2 and m.chooser.switches == 0
