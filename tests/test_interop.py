@@ -32,12 +32,11 @@ def test_state_space_is_declared_and_holds_state():
     np.testing.assert_allclose(s[:, :2], e.world.state.pos[0], atol=1e-6)  # rows begin with x, y
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
-@pytest.mark.parametrize("level", ["torque", "velocity"])
-@pytest.mark.parametrize("infos", ["full", "robot"])
+# every scenario and level with the full infos; the default infos once (the same specs code)
+@pytest.mark.parametrize("scenario, level, infos",
+                         [(s, lv, "full") for s in SCENARIOS for lv in ("torque", "velocity")]
+                         + [("formation", "torque", "robot")])
 def test_torchrl_pettingzoo_wrapper_checks_specs_and_rolls_out_with_state(scenario, level, infos):
-    if infos == "robot" and (scenario, level) != ("formation", "torque"):
-        pytest.skip("the default infos: one scenario and level suffice")
     raw = small(scenario, level, infos=infos)
     env = PettingZooWrapper(env=raw, return_state=True, categorical_actions=False, seed=0)
     check_env_specs(env)  # reset and step agree with the specs built from the reset's infos
