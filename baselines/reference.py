@@ -12,6 +12,8 @@ The control laws are the compiled ones the simulator runs
 
 from __future__ import annotations
 
+import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -20,11 +22,18 @@ from swarm_env import controllers as ctl
 from swarm_env.config import TaskParams
 from swarm_env.observation import ObsLayout
 
-__all__ = ["ANALYTIC", "ReferencePolicy", "TrackerPolicy", "ZeroPolicy", "analytic_policy",
-           "reference_policy"]
+__all__ = ["ANALYTIC", "TRACKERS", "TRACKER_GAINS", "ReferencePolicy", "TrackerPolicy", "ZeroPolicy",
+           "analytic_policy", "reference_policy", "tuned_gains"]
 
 #: the analytic policies by name, as ``baselines.compare --policies`` takes them
-ANALYTIC = ("reference", "pd_ff", "computed_torque", "zero")
+ANALYTIC = ("reference", "pd_ff", "computed_torque", "sliding_mode", "zero")
+#: the torque-level trackers of :class:`TrackerPolicy` and their laws
+TRACKERS = {"pd_ff": ctl.LAW_PD_FF, "computed_torque": ctl.LAW_COMPUTED_TORQUE,
+            "sliding_mode": ctl.LAW_SLIDING_MODE}
+#: the gains each tracker takes (``TrackerPolicy(task, kind, **gains)``); unset ones default
+#: to :meth:`TrackerPolicy.default_gains`
+TRACKER_GAINS = {"pd_ff": ("k_p", "k_d"), "computed_torque": ("k_p", "k_d"),
+                 "sliding_mode": ("lam", "k_s", "phi")}
 
 
 class ReferencePolicy:
@@ -36,6 +45,8 @@ class ReferencePolicy:
 
     name = "reference"
     law = ctl.LAW_PD  # the tracking law at the torque level
+    k_p = k_d = None  # the tracking law's gains: the task's PD gains unless a tracker sets them
+    extra = np.zeros(3)  # the extra parameters of :func:`swarm_env.controllers.policy_torque`
 
     def __init__(self, task: TaskParams):
         self.task = task
@@ -76,10 +87,14 @@ class ReferencePolicy:
         law = self.law if law is None else law
         if self.action_level == "torque":  # eq. (27), or a stronger law of a subclass
             c = self.coef
+            own = law == self.law
+            k_p = self.k_p if own and self.k_p is not None else self.pd.k_p
+            k_d = self.k_d if own and self.k_d is not None else self.pd.k_d
             return ctl.policy_torque(flat, L.start("e_t"), float(L.scales["e_t"]), L.start("q_dot"),
                                      float(L.scales["q_dot"]), L.start("q_dot_d"), float(L.scales["q_dot_d"]),
-                                     law, self.pd.k_p, self.pd.k_d, float(c.m11), float(c.m12),
-                                     float(c.a4), float(c.b), float(c.f), float(c.eps_f), self.u_max)
+                                     law, float(k_p), float(k_d), float(c.m11), float(c.m12),
+                                     float(c.a4), float(c.b), float(c.f), float(c.eps_f), self.u_max,
+                                     self.extra)
         # eqs. (5), (14), (16); the error vector is observed in the robot frame
         d = self.dpd
         eps = d.zone(self.task.config.swarm.delta)
@@ -114,17 +129,46 @@ class TrackerPolicy(ReferencePolicy):
     ``u = k_P e_t + k_D (q̇_d − q̇)`` (:func:`swarm_env.controllers.pd_ff`).
     ``"computed_torque"``: inverse dynamics of eq. (26) with the nominal robot's
     coefficients plus that PD per unit inertia (:func:`swarm_env.controllers.computed_torque`).
+    ``"sliding_mode"``: the nominal inverse dynamics with a sliding surface
+    ``s = ė + λ e`` and a boundary-layer switching term ``K sat(s/φ)``, robust to payloads
+    and friction the model does not know (:func:`swarm_env.controllers.sliding_mode`).
+
+    Every constant it uses is nominal (the task's robot, not a randomised robot's).
+    ``gains`` override :meth:`default_gains` (the names of :data:`TRACKER_GAINS`);
+    ``python -m baselines.regimes tune`` picks them on validation seeds.
     """
 
-    def __init__(self, task: TaskParams, kind: str = "pd_ff"):
-        if kind not in ("pd_ff", "computed_torque"):
-            raise ValueError(f"kind = {kind!r}; allowed 'pd_ff', 'computed_torque'")
+    def __init__(self, task: TaskParams, kind: str = "pd_ff", **gains: float):
+        if kind not in TRACKERS:
+            raise ValueError(f"kind = {kind!r}; allowed {sorted(TRACKERS)}")
         if task.action_level != "torque":
             raise ValueError(f"{kind} is a tracking stage: it acts at action_level 'torque', "
                              f"not {task.action_level!r}")
+        unknown = sorted(set(gains) - set(TRACKER_GAINS[kind]))
+        if unknown:
+            raise ValueError(f"{kind} takes the gains {list(TRACKER_GAINS[kind])}, not {unknown}")
         super().__init__(task)
         self.name = kind
-        self.law = ctl.LAW_COMPUTED_TORQUE if kind == "computed_torque" else ctl.LAW_PD_FF
+        self.law = TRACKERS[kind]
+        g = dict(self.default_gains(task, kind), **gains)
+        for k, v in g.items():
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
+                raise ValueError(f"{kind}: gain {k} = {v!r} must be a finite number > 0")
+        self.gains = {k: float(v) for k, v in g.items()}
+        self.k_p, self.k_d = self.gains.get("k_p"), self.gains.get("k_d")
+        if kind == "sliding_mode":
+            self.extra = np.array([g["lam"], g["k_s"], g["phi"]], dtype=np.float64)
+
+    @staticmethod
+    def default_gains(task: TaskParams, kind: str) -> dict[str, float]:
+        """The untuned gains: the paper's ``k_P``, ``k_D``; for the sliding mode
+        ``λ = k_P / k_D`` [1/s], ``K`` = a tenth of the voltage limit's torque [N·m] and
+        ``φ = 2`` rad/s."""
+        pd = task.config.pd
+        if kind == "sliding_mode":
+            return {"lam": pd.k_p / max(pd.k_d, 1e-9), "k_s": 0.1 * float(task.config.robot.motor.u_max),
+                    "phi": 2.0}
+        return {"k_p": pd.k_p, "k_d": pd.k_d}
 
 
 class ZeroPolicy(ReferencePolicy):
@@ -136,11 +180,35 @@ class ZeroPolicy(ReferencePolicy):
         return np.zeros((flat.shape[0], 2), dtype=np.float32)
 
 
+def tuned_gains(path: str | Path, kind: str) -> dict[str, float]:
+    """The gains of tracker ``kind`` in a ``tracker_gains.json`` written by
+    ``python -m baselines.regimes tune``. Raises ``ValueError`` naming the file."""
+    from swarm_env import strict_json
+
+    path = Path(path)
+    try:
+        data = strict_json.loads(path.read_text())
+        gains = data["trackers"][kind]["gains"]
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such gains file") from None
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{path}: not a tracker_gains.json with gains for {kind!r} ({e})") from None
+    return {k: float(v) for k, v in gains.items()}
+
+
 def analytic_policy(name: str, task: TaskParams) -> ReferencePolicy:
-    """The analytic policy ``name`` (one of :data:`ANALYTIC`) for ``task``."""
+    """The analytic policy ``name`` (one of :data:`ANALYTIC`) for ``task``; a tracker with
+    tuned gains is ``KIND@FILE`` (``computed_torque@results/regimes/tracker_gains.json``)."""
+    if "@" in name:
+        kind, file = name.split("@", 1)
+        if kind not in TRACKERS:
+            raise ValueError(f"policy {name!r}: tuned gains are for the trackers {sorted(TRACKERS)}")
+        pol = TrackerPolicy(task, kind, **tuned_gains(file, kind))
+        pol.name = f"{kind} (tuned)"
+        return pol
     if name == "reference":
         return ReferencePolicy(task)
-    if name in ("pd_ff", "computed_torque"):
+    if name in TRACKERS:
         return TrackerPolicy(task, name)
     if name == "zero":
         return ZeroPolicy(task)

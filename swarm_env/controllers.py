@@ -35,7 +35,8 @@ __all__ = [
     "polar", "dpd", "shape", "advance", "pd", "lyapunov",
     "polar_error", "dpd_command", "shape_command", "advance_desired", "pd_torque",
     "beta_dot_max", "lyapunov_dpd", "lyapunov_pd", "policy_torque", "policy_velocity",
-    "pd_ff", "computed_torque", "LAW_PD", "LAW_PD_FF", "LAW_COMPUTED_TORQUE",
+    "pd_ff", "computed_torque", "sliding_mode", "inverse_dynamics", "LAW_PD", "LAW_PD_FF",
+    "LAW_COMPUTED_TORQUE", "LAW_SLIDING_MODE",
     "leader_term", "goal_term", "obstacle_term", "path_point", "leader_command", "PATH_LEMNISCATE",
     "PATH_CIRCLE", "NAV_P", "NAV_I", "nav_arrays",
 ]
@@ -120,6 +121,17 @@ def pd_ff(e1, e2, w1, w2, wd1, wd2, k_p, k_d):
 
 
 @jit
+def inverse_dynamics(r1, r2, w1, w2, m11, m12, a4, b, f, eps_f):
+    """The wheel torques of eq. (26) that give wheel accelerations ``(r1, r2)`` at speeds
+    ``q̇ = (w1, w2)`` on the model with the coefficients given:
+    ``u = [M+J] r + C(q̇) q̇ + B q̇ + F(q̇)`` [N·m]."""
+    c = coriolis(w1, w2, a4)
+    u1 = m11 * r1 + m12 * r2 + c * w2 + b * w1 + f * tanh(w1 / eps_f)
+    u2 = m12 * r1 + m11 * r2 - c * w1 + b * w2 + f * tanh(w2 / eps_f)
+    return u1, u2
+
+
+@jit
 def computed_torque(e1, e2, w1, w2, wd1, wd2, k_p, k_d, m11, m12, a4, b, f, eps_f):
     """Inverse dynamics of eq. (26) plus PD on the errors [N·m]:
 
@@ -131,9 +143,24 @@ def computed_torque(e1, e2, w1, w2, wd1, wd2, k_p, k_d, m11, m12, a4, b, f, eps_
     """
     r1 = (k_p * e1 + k_d * (wd1 - w1)) / m11
     r2 = (k_p * e2 + k_d * (wd2 - w2)) / m11
-    c = coriolis(w1, w2, a4)
-    u1 = m11 * r1 + m12 * r2 + c * w2 + b * w1 + f * tanh(w1 / eps_f)
-    u2 = m12 * r1 + m11 * r2 - c * w1 + b * w2 + f * tanh(w2 / eps_f)
+    return inverse_dynamics(r1, r2, w1, w2, m11, m12, a4, b, f, eps_f)
+
+
+@jit
+def sliding_mode(e1, e2, w1, w2, wd1, wd2, lam, k_s, phi, m11, m12, a4, b, f, eps_f):
+    """Sliding-mode tracking with a boundary layer (Slotine and Li, *Applied Nonlinear
+    Control*, 1991, §7.1-7.2) on the nominal model of eq. (26) [N·m]:
+
+        s = ė + λ e,   u = [M+J] (λ ė) + C(q̇) q̇ + B q̇ + F(q̇) + K sat(s / φ)
+
+    with ``e = e_t = q_d − q``, ``ė = q̇_d − q̇`` and ``q̈_d`` taken as 0. The switching term
+    ``K sat(s/φ)`` [N·m] drives ``s`` into the layer ``|s| ≤ φ`` [rad/s] against model
+    errors up to ``K`` (a heavier payload, other friction): robust where computed torque's
+    exact cancellation fails."""
+    de1, de2 = wd1 - w1, wd2 - w2
+    u1, u2 = inverse_dynamics(lam * de1, lam * de2, w1, w2, m11, m12, a4, b, f, eps_f)
+    u1 += k_s * _clip((de1 + lam * e1) / phi, -1.0, 1.0)
+    u2 += k_s * _clip((de2 + lam * e2) / phi, -1.0, 1.0)
     return u1, u2
 
 
@@ -236,17 +263,20 @@ def leader_command(px, py, beta, t, kind, a, omega, kx, ky, kth):
 
 # ----------------------------------------------------------------- the reference policy
 #: the tracking laws of :func:`policy_torque`
-LAW_PD, LAW_PD_FF, LAW_COMPUTED_TORQUE = 0, 1, 2
+LAW_PD, LAW_PD_FF, LAW_COMPUTED_TORQUE, LAW_SLIDING_MODE = 0, 1, 2, 3
 
 
 @jit
-def policy_torque(obs, o_et, s_et, o_w, s_w, o_wd, s_wd, law, k_p, k_d, m11, m12, a4, b, f, eps_f, u_max):
+def policy_torque(obs, o_et, s_et, o_w, s_w, o_wd, s_wd, law, k_p, k_d, m11, m12, a4, b, f, eps_f, u_max,
+                  extra):
     """A tracking stage on observations ``(M, D)``: normalised voltages ``(M, 2)`` float32.
 
     ``law``: :data:`LAW_PD` the PD of eq. (27); :data:`LAW_PD_FF` :func:`pd_ff`;
     :data:`LAW_COMPUTED_TORQUE` :func:`computed_torque` with the coefficients given (the
-    nominal robot's: the policy does not know a randomised robot's). ``o_*`` are the slice
-    starts of ``e_t``, ``q̇`` and ``q̇_d`` in the layout, ``s_*`` their scales.
+    nominal robot's: the policy does not know a randomised robot's);
+    :data:`LAW_SLIDING_MODE` :func:`sliding_mode` with ``extra = (λ, K, φ)``.
+    ``o_*`` are the slice starts of ``e_t``, ``q̇`` and ``q̇_d`` in the layout, ``s_*`` their
+    scales.
     """
     out = np.empty((obs.shape[0], 2), dtype=np.float32)
     for k in range(obs.shape[0]):
@@ -258,6 +288,9 @@ def policy_torque(obs, o_et, s_et, o_w, s_w, o_wd, s_wd, law, k_p, k_d, m11, m12
         wd2 = np.float64(obs[k, o_wd + 1]) * s_wd
         if law == LAW_COMPUTED_TORQUE:
             u1, u2 = computed_torque(e1, e2, w1, w2, wd1, wd2, k_p, k_d, m11, m12, a4, b, f, eps_f)
+        elif law == LAW_SLIDING_MODE:
+            u1, u2 = sliding_mode(e1, e2, w1, w2, wd1, wd2, extra[0], extra[1], extra[2], m11, m12, a4, b, f,
+                                  eps_f)
         elif law == LAW_PD_FF:
             u1, u2 = pd_ff(e1, e2, w1, w2, wd1, wd2, k_p, k_d)
         else:

@@ -165,6 +165,27 @@ def test_computed_torque_inverts_eq_26():
         np.testing.assert_allclose(acc, (3.0 * e + 0.2 * (wd - w)) / float(c.m11), rtol=1e-9, atol=1e-9)
 
 
+def test_sliding_mode_is_inverse_dynamics_on_the_surface_plus_a_saturated_switch():
+    """Outside the boundary layer the switching term is exactly ``±K``; with ``K = 0`` the law
+    is computed torque with ``k_P = 0`` and ``k_D = λ m11`` (both from eq. 26's inverse)."""
+    from swarm_env.controllers import computed_torque, sliding_mode
+
+    c = se.RobotParams().coefficients()
+    k = (float(c.m11), float(c.m12), float(c.a4), float(c.b), float(c.f), float(c.eps_f))
+    lam, ks, phi = 15.0, 0.7, 2.0
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        e, w, wd = rng.normal(size=2), rng.uniform(-30, 30, size=2), rng.uniform(-30, 30, size=2)
+        base = computed_torque(e[0], e[1], w[0], w[1], wd[0], wd[1], 0.0, lam * k[0], *k)
+        u0 = sliding_mode(e[0], e[1], w[0], w[1], wd[0], wd[1], lam, 0.0, phi, *k)
+        np.testing.assert_allclose(u0, base,
+                                   rtol=1e-12, atol=1e-12)
+        s = (wd - w) + lam * e
+        u = np.array(sliding_mode(e[0], e[1], w[0], w[1], wd[0], wd[1], lam, ks, phi, *k))
+        np.testing.assert_allclose(u - np.array(base), ks * np.clip(s / phi, -1.0, 1.0), rtol=1e-9,
+                                   atol=1e-12)
+
+
 def test_stronger_trackers_track_better_and_zero_does_nothing():
     from baselines.evaluation import evaluate
     from baselines.reference import ANALYTIC, analytic_policy
@@ -173,6 +194,7 @@ def test_stronger_trackers_track_better_and_zero_does_nothing():
     rmse = {n: float(np.mean(evaluate(analytic_policy(n, task), task, [5, 6]).metrics["tracking_rmse_speed"]))
             for n in ANALYTIC}
     assert rmse["computed_torque"] < rmse["pd_ff"] < rmse["reference"] < rmse["zero"]
+    assert rmse["sliding_mode"] < rmse["reference"]
     obs = np.ones((4, analytic_policy("zero", task).layout.size), np.float32)
     assert not analytic_policy("zero", task).predict(obs)[0].any()
     with pytest.raises(ValueError, match="action_level 'torque'"):
