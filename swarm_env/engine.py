@@ -52,7 +52,7 @@ from .metrics import EDGE_BAND, convergence_tolerance
 from .observation import ObsLayout
 from .params import check_start_disc
 from .sensing import sensing_params, uses_grid
-from .threads import ThreadChooser, adaptive_enabled, keep_freed_memory, max_threads
+from .threads import ThreadChooser, adaptive_enabled, keep_freed_memory, max_threads, numba_threads
 
 __all__ = [
     "Engine", "SwarmState", "PeriodOutput", "sample_positions", "initial_state", "reset",
@@ -300,7 +300,7 @@ class Engine:
         args = (mode, advance, state.x, state.coef, action, state.acc, state.keys, state.nbr, state.lam,
                 state.geo, self.P, self._I[observe, info], L.entry_scale, L.entry_low, L.entry_high, x_out,
                 acc_out, obs, core, robot, world, nbr_out, lam_out)
-        allowed, top = numba.get_num_threads(), max_threads()
+        allowed, top = numba_threads(), max_threads()
         if E * N >= LARGE_CALL_AGENTS:
             keep_freed_memory()
         if E * N <= SERIAL_MAX_AGENTS or top == 1:

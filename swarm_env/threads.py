@@ -156,10 +156,45 @@ def limit_threads(n: int | None) -> None:
     _limit = n
 
 
+_launched = False
+
+
+def numba_threads() -> int:
+    """``numba.get_num_threads()``, launching numba's thread pool on the first call without
+    changing OpenMP's thread count for the rest of the process.
+
+    numba's OpenMP layer sets OpenMP's ``nthreads`` to its own count when it launches its
+    threads; torch shares that OpenMP runtime (``libgomp.so.1``) and reads its intra-op
+    thread count from it, so a ``torch.set_num_threads(1)`` made before the first threaded
+    kernel call was silently undone (``train.py --torch-threads 1`` ran torch on 2 threads).
+    The count OpenMP had before the launch is put back; numba passes its own count to each
+    parallel region, so its calls are unaffected."""
+    global _launched
+    if _launched:
+        return numba.get_num_threads()
+    omp = _loaded_libgomp()
+    before = omp.omp_get_max_threads() if omp is not None else None
+    n = numba.get_num_threads()  # launches the pool
+    _launched = True
+    if omp is not None and before is not None and omp.omp_get_max_threads() != before:
+        omp.omp_set_num_threads(before)
+    return n
+
+
+def _loaded_libgomp():
+    """The process's GNU OpenMP runtime if one is loaded already (``ctypes``), else ``None``."""
+    import ctypes
+
+    try:
+        return ctypes.CDLL("libgomp.so.1", mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
+    except (OSError, AttributeError):  # not loaded, or not Linux
+        return None
+
+
 def max_threads() -> int:
     """The most threads a call may use: numba's current count (``NUMBA_NUM_THREADS``,
     ``numba.set_num_threads``) within the cap of :func:`limit_threads`."""
-    top = numba.get_num_threads()
+    top = numba_threads()
     return top if _limit is None else min(top, _limit)
 
 

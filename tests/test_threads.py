@@ -184,3 +184,22 @@ def test_keep_freed_memory_is_set_once_on_glibc_and_can_be_refused():
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                              env={**__import__("os").environ, **env}, timeout=300)
         assert out.stdout.split() == [str(expect), "True"]
+
+
+@pytest.mark.slow
+def test_train_py_runs_torch_on_the_threads_it_was_given(tmp_path):
+    """numba's OpenMP layer sets OpenMP's thread count when it launches its pool, and torch
+    reads its own from the same runtime (libgomp): ``train.py --torch-threads 1`` ran torch
+    on 2 threads until the engine put OpenMP's count back (``threads.numba_threads``)."""
+    import os
+    import subprocess
+    import sys
+
+    pytest.importorskip("stable_baselines3")
+    if (os.cpu_count() or 1) < 2:
+        pytest.skip("needs two cores for a threaded kernel call")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, NUMBA_NUM_THREADS="2")
+    cmd = [sys.executable, "train.py", "--timesteps", "20000", "--torch-threads", "1", "--out", str(tmp_path)]
+    out = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, timeout=900, check=True)
+    assert "threads: torch 1," in out.stderr, out.stderr[-2000:]
