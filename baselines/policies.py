@@ -83,6 +83,13 @@ class SB3Policy(LearnedPolicy):
         self.meta = meta
         self.name = name
         self.action_level = meta["action_level"]
+        self.base = None
+        if meta.get("residual_over"):
+            from swarm_env.config import make_task
+
+            from .residual import base_policy
+
+            self.base = base_policy(meta["residual_over"], make_task(**meta["env_options"]))
         rms = meta.get("obs_rms")
         if rms is not None:
             self._mean = np.asarray(rms["mean"], dtype=np.float64)
@@ -97,7 +104,12 @@ class SB3Policy(LearnedPolicy):
         return np.clip((obs - self._mean) / self._std, -self._clip, self._clip).astype(np.float32)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        a, _ = self.model.predict(self.normalise(np.asarray(obs)), deterministic=True)
+        obs = np.asarray(obs)
+        a, _ = self.model.predict(self.normalise(obs), deterministic=True)
+        if self.base is not None:  # corrections to an analytic policy (baselines.residual)
+            from .residual import combine
+
+            return combine(self.base.act(obs), a)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 

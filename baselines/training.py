@@ -51,7 +51,7 @@ from .checkpoints import (
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 # keys of a config section that are ours, not the SB3 algorithm's
-SWARM_KEYS = ("n_timesteps", "n_worlds", "env", "normalize", "normalize_reward", "policy")
+SWARM_KEYS = ("n_timesteps", "n_worlds", "env", "normalize", "normalize_reward", "policy", "residual_over")
 
 
 def default_config(algo: str, action_level: str, scenario: str | None = None) -> Path:
@@ -657,8 +657,15 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
     except TypeError as exc:  # an unknown option name in a file's env section
         raise UsageError(f"{args.resume or args.config or 'env options'}: {exc}") from None
     env = venv
+    residual_over = None
+    if cfg.get("residual_over") is not None:  # learn corrections to an analytic policy (baselines.residual)
+        from baselines.residual import base_meta, base_policy, residual_vec_env
+
+        residual_over = (plan["meta"]["residual_over"] if plan is not None
+                         else base_meta(cfg["residual_over"], venv.task))
+        env = residual_vec_env(venv, base_policy(residual_over, venv.task))
     if cfg.get("normalize", False) or cfg.get("normalize_reward", False):
-        env = VecNormalize(venv, norm_obs=bool(cfg.get("normalize", False)),
+        env = VecNormalize(env, norm_obs=bool(cfg.get("normalize", False)),
                            norm_reward=bool(cfg.get("normalize_reward", False)),
                            gamma=float(cfg.get("gamma", 0.99)))
     tb = str(out / "tb") if args.tensorboard else None
@@ -698,6 +705,7 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
         "timesteps": timesteps,
         "layout": layout_of(venv.task),
         "action_level": venv.task.action_level,
+        "residual_over": residual_over,
         "config_file": plan["meta"].get("config_file") if plan is not None else _shown(config_file),
         "command": command,
         "commands": (plan["meta"].get("commands", [plan["meta"].get("command")]) if plan else []) + [command],
