@@ -19,10 +19,11 @@ swarms (:mod:`baselines.protocol` splits) and reports:
   ("never" counts as later than any time), edges within 10 %, collisions, slip fraction
   and effort (bootstrap intervals, :mod:`baselines.stats`);
 * across trackers and seeds: Spearman's rank correlation of the tracking error with each
-  outcome and its p-value ("never settled" ranks after every settle time).
+  outcome and its p-value ("never settled" ranks after every settle time), pooled over all
+  (tracker, seed) pairs and within seeds (:func:`rank_correlations`).
 
 A regime *where tracking matters* is one where those correlations are significant on
-the test split. The torque level's primary outcome there is fixed here, before any
+the test split, within seeds too. The torque level's primary outcome there is fixed here, before any
 learned result: :data:`PRIMARY` (the restricted mean settle time, lower is better).
 """
 
@@ -192,18 +193,36 @@ def _summaries(per: dict[str, dict[str, np.ndarray]], horizon: float) -> dict[st
 
 
 def rank_correlations(per: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, float]]:
-    """Spearman's ρ of the tracking error with every other outcome over all (tracker, seed)
-    pairs, with its two-sided p-value; a settle time of "never" ranks last."""
-    err = np.concatenate([o["tracking_rmse_speed"] for o in per.values()])
+    """How the tracking error ranks with every other outcome, two ways:
+
+    * pooled: Spearman's ρ over all (tracker, seed) pairs, with its two-sided p-value;
+    * within seeds: Spearman's ρ across the trackers on each seed, averaged over the seeds,
+      with the two-sided Wilcoxon signed-rank p-value of the per-seed ρ against 0. This one
+      is not fooled by seeds that are hard for every tracker (a swarm that starts spread
+      out both tracks worse and settles later whatever tracks it).
+
+    A settle time of "never" is the horizon (:data:`PRIMARY`, restricted)."""
+    names = list(per)
+    E = np.array([per[k]["tracking_rmse_speed"] for k in names])  # (trackers, seeds)
     out = {}
     for k in OUTCOMES[1:]:
-        v = np.concatenate([o[k] for o in per.values()])
-        ok = np.isfinite(err) & np.isfinite(v)
-        if ok.sum() < 3 or np.all(v[ok] == v[ok][0]):
-            out[k] = {"rho": float("nan"), "p": float("nan"), "n": int(ok.sum())}
-            continue
-        r = sps.spearmanr(err[ok], v[ok])
-        out[k] = {"rho": float(r.statistic), "p": float(r.pvalue), "n": int(ok.sum())}
+        V = np.array([per[t][k] for t in names])
+        ok = np.isfinite(E) & np.isfinite(V)
+        row: dict[str, float] = {"rho": float("nan"), "p": float("nan"), "n": int(ok.sum()),
+                                 "rho_within": float("nan"), "p_within": float("nan"), "n_within": 0}
+        if ok.sum() >= 3 and not np.all(V[ok] == V[ok][0]):
+            r = sps.spearmanr(E[ok], V[ok])
+            row["rho"], row["p"] = float(r.statistic), float(r.pvalue)
+        rhos = []
+        for s_ in range(E.shape[1]):
+            e, v = E[ok[:, s_], s_], V[ok[:, s_], s_]
+            if e.size >= 3 and not np.all(v == v[0]) and not np.all(e == e[0]):
+                rhos.append(float(sps.spearmanr(e, v).statistic))
+        if rhos:
+            row["rho_within"], row["n_within"] = float(np.mean(rhos)), len(rhos)
+            if len(rhos) >= 6 and np.any(np.asarray(rhos) != 0.0):
+                row["p_within"] = float(sps.wilcoxon(rhos).pvalue)
+        out[k] = row
     return out
 
 
@@ -231,8 +250,10 @@ def markdown(report: dict[str, Any]) -> str:
                          f"{e['edge_fraction_within_10pct'].fmt(2)} | {e['collisions'].fmt(2)} | "
                          f"{e['slip_fraction'].fmt(2)} | {e['effort'].fmt()} |")
         rc = r["rank_correlation"]
-        lines += ["", "ρ with the tracking error: " + "; ".join(
-            f"{k} {v['rho']:+.2f} (p = {v['p']:.2g})" for k, v in rc.items()), ""]
+        lines += ["", "ρ of the tracking error with each outcome, pooled over (tracker, seed) pairs and "
+                  "(in brackets) within seeds, across trackers, averaged (Wilcoxon p over the seeds): "
+                  + "; ".join(f"{k} {v['rho']:+.2f} (p = {v['p']:.2g}) [{v['rho_within']:+.2f}, "
+                              f"p = {v['p_within']:.2g}]" for k, v in rc.items()), ""]
     return "\n".join(lines) + "\n"
 
 

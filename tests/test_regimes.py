@@ -43,6 +43,23 @@ def test_rank_correlation_is_spearman_over_trackers_and_seeds(report):
     assert "| computed_torque |" in regimes.markdown(report)
 
 
+def test_within_seed_correlation_averages_per_seed_spearman_and_ignores_seed_difficulty():
+    rng = np.random.default_rng(0)
+    hard = rng.uniform(0, 10, 12)  # seeds differ a lot; within a seed the tracker order is random
+    per = {f"t{k}": {"tracking_rmse_speed": hard + rng.normal(0, 0.1, 12),
+                     "settle_time_restricted": hard + rng.normal(0, 0.1, 12)} for k in range(4)}
+    for o in per.values():
+        for name in regimes.OUTCOMES[2:]:
+            o[name] = rng.normal(size=12)
+    rc = regimes.rank_correlations(per)["settle_time_restricted"]
+    assert rc["rho"] > 0.9 and rc["p"] < 1e-6  # pooled: fooled by the seeds
+    E = np.array([per[k]["tracking_rmse_speed"] for k in per])
+    V = np.array([per[k]["settle_time_restricted"] for k in per])
+    want = np.mean([sps.spearmanr(E[:, s], V[:, s]).statistic for s in range(12)])
+    assert rc["rho_within"] == pytest.approx(want) and rc["n_within"] == 12
+    assert abs(rc["rho_within"]) < 0.5 and rc["p_within"] > 0.01
+
+
 def test_tune_starts_at_the_defaults_and_writes_gains_the_policies_load(tmp_path):
     out = regimes.tune("slippery", ["sliding_mode"], SEEDS[:2], trials=1, episode_seconds=T)
     r = out["trackers"]["sliding_mode"]
