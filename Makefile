@@ -12,7 +12,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 
 .PHONY: setup setup-train reproduce figures train train-models compare compare-velocity train-scenarios \
-	compare-scenarios tune test test-fast test-rllib lint bench bench-docs clean
+	compare-scenarios tune regimes train-regime test test-fast test-rllib lint bench bench-docs clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -99,6 +99,22 @@ compare-scenarios: setup-train
 tune: setup-train
 	rm -rf docs/results/tune_formation
 	$(BIN)/python -m baselines.tune --scenario formation --trials 40 --out docs/results/tune_formation
+
+# a regime where tracking matters (docs/training.md): the trackers' gains tuned on 8
+# validation seeds (about 10 min), then every tracker on 16 test seeds in three regimes
+REGIME_GAINS := docs/results/regimes/tracker_gains.json
+regimes: setup-train
+	$(BIN)/python -m baselines.regimes tune --regime slippery --seeds 8 --trials 30 --out docs/results/regimes
+	$(BIN)/python -m baselines.regimes study --regimes nominal slippery slippery_payload --split test \
+		--seeds 16 --trackers reference pd_ff computed_torque sliding_mode pd_ff@$(REGIME_GAINS) \
+		computed_torque@$(REGIME_GAINS) sliding_mode@$(REGIME_GAINS) --out docs/results/regimes
+
+# the learned tracker there: residual PPO over the tuned computed torque, three seeds
+# (10 M robot-steps each, about 10 min each on 2 cores), torch on one thread
+train-regime: setup-train
+	for s in 0 1 2; do $(BIN)/python train.py --config baselines/configs/ppo_torque_residual_slippery.yaml \
+		--timesteps 10000000 --seed $$s --torch-threads 1 --out models/ppo_torque_residual_slippery/seed_$$s \
+		|| exit 1; done
 
 test: setup-train
 	$(BIN)/ruff check .
