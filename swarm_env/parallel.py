@@ -19,7 +19,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from .batched import STATE_COLUMNS, BatchedSwarm
-from .config import make_task
+from .config import _flag, make_task
 
 __all__ = ["SwarmParallelEnv", "UNDEFINED", "INFO_MODES", "info_keys", "parallel_env", "env", "raw_env",
            "register_envs"]
@@ -51,7 +51,10 @@ class SwarmParallelEnv(ParallelEnv):
     0 is the scripted leader and not an agent. With ``n_robots = (lo, hi)``,
     ``possible_agents`` holds ``hi`` robots and each reset draws the ``agents``; with
     ``failure_rate`` a robot that fails is terminated, leaves ``agents`` and stays in the
-    world as an obstacle (PettingZoo's semantics).
+    world as an obstacle (PettingZoo's semantics). With ``black_death=True`` every possible
+    agent stays in ``agents`` for the whole episode instead, and those that are not acting
+    are masked (below): the one way to train on changing sizes with wrappers that need a
+    fixed set of agents (TorchRL, SuperSuit's vector envs).
 
     Keyword options (units SI; defaults in brackets):
 
@@ -112,6 +115,16 @@ class SwarmParallelEnv(ParallelEnv):
       (``env.info_keys``); "full" adds the swarm's running metrics as
       ``swarm_<metric>`` (the same in every agent's dict), which :meth:`swarm_metrics` also
       gives once per step.
+    - ``black_death`` [False]: keep every possible agent in ``agents`` from reset to the
+      episode's end (PettingZoo's "black death", done inside the env): a robot absent from
+      the draw (``n_robots = (lo, hi)``) or failed (``failure_rate``) observes zeros, earns
+      0, is not terminated (the episode ends for all agents at once: truncated at the time
+      limit, or terminated when no robot is left acting), and its action, still required,
+      is ignored; each agent's info holds ``active`` (1.0 while the robot
+      acts, 0.0 from the step at which it failed or for a whole episode it is absent), the
+      mask a learner uses. The present robots observe and earn bit for bit what they do
+      without the option; a failing robot's last observation (of the step it failed) is
+      its real one, as without the option.
 
     ``reset(seed, options)``: ``options`` may hold ``positions`` ``(N, 2)`` and
     ``headings`` ``(N,)`` to start every policy from the same swarm.
@@ -124,10 +137,14 @@ class SwarmParallelEnv(ParallelEnv):
         "is_parallelizable": True,
     }
 
-    def __init__(self, render_mode: str | None = None, infos: str = "robot", **options: Any):
+    def __init__(self, render_mode: str | None = None, infos: str = "robot", black_death: bool = False,
+                 **options: Any):
         if not isinstance(infos, str) or infos not in INFO_MODES:
             raise ValueError(f"infos = {infos!r}; allowed {list(INFO_MODES)}")
+        _flag("swarm_env", "black_death", black_death)
         self.task = make_task(**options)
+        #: every possible agent stays an agent all episode; absent and failed robots masked
+        self.black_death = black_death
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode = {render_mode!r}; allowed {self.metadata['render_modes']}")
         #: "robot": each agent's info holds its own quantities; "full": and the swarm's
@@ -140,17 +157,18 @@ class SwarmParallelEnv(ParallelEnv):
         self.world = BatchedSwarm(self.task, 1)
 
         #: the keys of every agent's info dict, the same at reset and at every step: the
-        #: robot's own quantities, then the swarm's running metrics prefixed ``swarm_``
-        self.info_keys: tuple[str, ...] = (info_keys(self.world.info_keys) if infos == "full"
-                                           else tuple(self.world.info_keys))
+        #: robot's own quantities (with ``black_death``, ``active`` last), then the swarm's
+        #: running metrics prefixed ``swarm_``
+        own_keys = tuple(self.world.info_keys) + (("active",) if black_death else ())
+        self.info_keys: tuple[str, ...] = info_keys(own_keys) if infos == "full" else own_keys
         # the hot path builds each agent's dict as a copy of one dict that already holds the
         # swarm's part (a copy of a dict is one C-level clone), then stores the robot's own
         # values under constant keys: about half the time of a dict display and an update
-        n_own = len(self.world.info_keys)
-        stores = "".join(f"        d[{k!r}] = row[{c}]\n" for c, k in enumerate(self.world.info_keys))
+        n_own = len(own_keys)
+        stores = "".join(f"        d[{k!r}] = row[{c}]\n" for c, k in enumerate(own_keys))
         base = ", ".join([f"{k!r}: None" for k in self.info_keys[:n_own]]
                          + [f"{k!r}: s[{c}]" for c, k in enumerate(self.info_keys[n_own:])])
-        own = ", ".join(f"{k!r}: row[{c}]" for c, k in enumerate(self.world.info_keys))
+        own = ", ".join(f"{k!r}: row[{c}]" for c, k in enumerate(own_keys))
         code = (f"def fill(s, rows):\n    base = {{{base}}}\n    out = []\n    for row in rows:\n"
                 f"        d = base.copy()\n{stores}        out.append(d)\n    return out\n"
                 if infos == "full" else  # the robot's own keys alone: one dict display each
@@ -169,6 +187,7 @@ class SwarmParallelEnv(ParallelEnv):
         self._agent_set = frozenset(self.possible_agents)
         self._all = False  # whether every possible agent is an agent now (the fast path)
         self._finished: set[str] = set()
+        self._masked = np.zeros(0, dtype=bool)  # black death: the possible agents' rows not acting now
         self._obs_space = spaces.Box(self.layout.low, self.layout.high, dtype=np.float32)
         self._act_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.state_space = spaces.Box(-np.inf, np.inf, shape=(n, len(STATE_COLUMNS)), dtype=np.float32)
@@ -211,7 +230,11 @@ class SwarmParallelEnv(ParallelEnv):
             headings = np.asarray(options["headings"], dtype=float)[None]
         obs = self.world.reset([self.np_random], positions, headings)
         members = self.world.members()[0]
-        self.agents = [a for a, i in zip(self.possible_agents, self._rows, strict=True) if members[i]]
+        if self.black_death:
+            self.agents = list(self.possible_agents)
+            self._masked = ~members
+        else:
+            self.agents = [a for a, i in zip(self.possible_agents, self._rows, strict=True) if members[i]]
         self._all = len(self.agents) == len(self.possible_agents)
         self._finished: set[str] = set()  # agents terminated this episode: their actions are ignored
         if self._renderer is not None:
@@ -235,6 +258,8 @@ class SwarmParallelEnv(ParallelEnv):
                 raise ValueError(f"actions: missing agents {missing}, unknown agents or agents not in this "
                                  f"episode {extra}")
         a = self._action_array(agents, [actions[agent] for agent in agents])
+        if self.black_death and self._masked.any():  # ignored, as a non-agent's is without the option
+            a = np.where(self._masked[:, None], 0.0, a)
         res = self.world.step(a[None])
         obs = self._obs_dict(res.obs[0])
         rewards = self._values(res.reward[0])
@@ -246,10 +271,15 @@ class SwarmParallelEnv(ParallelEnv):
             if stopped[self._index[agent]]:
                 terminations[agent] = True
         truncations = dict.fromkeys(agents, trunc)
+        if self.black_death:  # a failed robot stays an agent, masked, until every robot has failed
+            if any_stopped:
+                self._masked = self._masked | stopped
+            ended = any_stopped and self._masked[self._rows].all()
+            terminations = dict.fromkeys(agents, bool(ended and not trunc))
         infos = self._info_dict()
-        if trunc:
+        if trunc or (self.black_death and any(terminations.values())):
             self.agents = []
-        elif any_stopped:
+        elif any_stopped and not self.black_death:
             self.agents = [agent for agent in agents if not terminations[agent]]
             self._finished.update(a for a, t in terminations.items() if t)
             self._all = False
@@ -346,6 +376,8 @@ class SwarmParallelEnv(ParallelEnv):
         # one tolist() for all robots and quantities, then per agent a copy of one dict that
         # holds the swarm's part and the stores of its own values (the robot's keys first)
         robot = w.out.robot[0, :, :w.info_width]
+        if self.black_death:  # the mask as the last of the robot's own columns
+            robot = np.concatenate([robot, (~self._masked)[:, None].astype(robot.dtype)], axis=1)
         rows = robot[self._rows[0]:] if self._all else robot[[self._index[a] for a in self.agents]]
         return dict(zip(self.agents, self._fill_infos(world.tolist(), rows.tolist()), strict=True))
 

@@ -340,3 +340,44 @@ def test_env_runners_fit_their_threads_to_their_cpu_share():
             algo.stop()
     finally:
         ray.shutdown()
+
+
+def test_black_death_keeps_every_robot_an_agent_of_rllib_and_trains():
+    """``black_death=True`` through RLlib's wrapper (the env option travels in ``env_config``):
+    every possible agent observes at every step, masked robots observe zeros and earn 0 (their
+    ``active`` info is 0), episodes end for all at once, and PPO trains on it."""
+    options = {"n_robots": [3, 6], "failure_rate": 600.0, "episode_seconds": 0.2, "black_death": True}
+    env = rb.make_env(options)
+    obs, infos = env.reset(seed=1)
+    agents = [f"robot_{i}" for i in range(6)]
+    masked_seen, ends = 0, []
+    for t in range(45):
+        before = {a: infos[a]["active"] == 0.0 for a in agents}
+        obs, rew, term, trunc, infos = env.step({a: np.zeros(2, np.float32) for a in agents})
+        assert set(obs) == set(rew) == set(agents)
+        for a in agents:
+            if before[a]:
+                masked_seen += 1
+                assert rew[a] == 0.0
+            if infos[a]["active"] == 0.0 and not before[a]:
+                continue  # failed in this step: its last observation is its real one
+            assert (infos[a]["active"] == 1.0) or not obs[a].any()
+        if trunc["__all__"] or term["__all__"]:
+            ends.append(t)
+            obs, infos = env.reset()
+    assert ends == [19, 39] and masked_seen > 0
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=1, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
+    try:
+        cfg = rb.load_rllib_config(None)
+        cfg["training"] = {**cfg["training"], "train_batch_size_per_learner": 240, "minibatch_size": 120,
+                           "num_epochs": 1}
+        algo = rb.build_ppo_config(cfg, options, seed=0, num_env_runners=0,
+                                   num_envs_per_env_runner=1).build_algo()
+        try:
+            er = algo.train()["env_runners"]
+            assert er["num_env_steps_sampled"] * 6 >= 240 and er["num_episodes"] >= 1
+        finally:
+            algo.stop()
+    finally:
+        ray.shutdown()
