@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 from collections.abc import Callable
+from typing import Any
 
 __all__ = ["UsageError", "positive_int", "non_negative_int", "positive_float", "non_negative_float",
-           "robot_count", "failure_rate", "report_errors"]
+           "robot_count", "failure_rate", "report_errors", "StopRequest"]
 
 
 class UsageError(Exception):
@@ -83,3 +85,31 @@ def report_errors(prog: str, fn: Callable[[], int], errors: tuple[type[BaseExcep
     except (UsageError, FileNotFoundError, *errors) as exc:
         sys.stderr.write(f"{prog}: error: {exc}\n")
         return 2
+
+
+class StopRequest:
+    """``with StopRequest("iteration") as stop:`` a training loop that checks ``stop.signum``
+    between its units of work. SIGINT or SIGTERM (a scheduler's stop) asks it to stop after the
+    current ``unit`` (an update is not interrupted half-way); a second one raises
+    ``KeyboardInterrupt`` at once. The handlers in force before are restored on exit."""
+
+    def __init__(self, unit: str = "iteration") -> None:
+        self.unit = unit
+        self.signum: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> StopRequest:
+        for s in (signal.SIGINT, signal.SIGTERM):
+            self._old[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+        sys.stderr.write(f"\n[train] {signal.Signals(signum).name}: saving a checkpoint after this "
+                         f"{self.unit} (send it again to stop at once)\n")

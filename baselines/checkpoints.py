@@ -30,11 +30,13 @@ import pickle
 import re
 import warnings
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 __all__ = ["META_KEY", "ALGOS", "SAFE_ENTRIES", "MAX_TIMESTEPS", "resolve_model_path", "read_meta",
-           "load_model", "save_model", "atomic_write_text", "checkpoint_steps", "read_progress",
+           "load_model", "save_model", "atomic_write_text", "atomic_write_bytes", "checkpoint_steps",
+           "newest_readable", "read_progress",
            "replay_buffer_path", "save_replay_buffer", "load_replay_buffer"]
 
 META_KEY = "swarm_env_meta"
@@ -54,15 +56,46 @@ SAFE_ENTRIES = frozenset({
     "replay_buffer_kwargs", "rollout_buffer_kwargs", "train_freq", "policy_kwargs",
 })
 
-_CHECKPOINT = re.compile(r"model_(\d+)_steps\.zip$")
+_CHECKPOINT = re.compile(r"model_(\d+)_steps\.(?:zip|pt)$")
 
 
 def checkpoint_steps(path: Path) -> int:
-    """The step count in a checkpoint's name ``model_<steps>_steps.zip``."""
+    """The step count in a checkpoint's name ``model_<steps>_steps.zip`` (SB3) or
+    ``model_<steps>_steps.pt`` (TorchRL)."""
     m = _CHECKPOINT.search(Path(path).name)
     if m is None:
-        raise ValueError(f"{path}: not a checkpoint name (model_<steps>_steps.zip)")
+        raise ValueError(f"{path}: not a checkpoint name (model_<steps>_steps.zip or .pt)")
     return int(m.group(1))
+
+
+def newest_readable(path: Path, names: tuple[str, ...], suffix: str, steps_of: Callable[[Path], int],
+                    what: str = "models") -> Path:
+    """Of a run directory's ``names`` (its final and interrupted files) and
+    ``checkpoints/model_<steps>_steps<suffix>``, the file trained furthest by the step count
+    that ``steps_of`` reads from it (on a tie, in that order). A file ``steps_of`` refuses
+    (``ValueError``) is passed over with a warning naming it and why; when none can be read,
+    the ``ValueError`` gives each file's reason. Shared by the backends' ``--resume``."""
+    p = Path(path)
+    base = p.parent if p.name == "checkpoints" else p
+    found = [base / n for n in names if (base / n).is_file()]
+    found += sorted(base.glob(f"checkpoints/model_*_steps{suffix}"), key=checkpoint_steps, reverse=True)
+    if not found:
+        raise FileNotFoundError(f"{p}: a directory with no {', '.join(names)} or "
+                                f"checkpoints/model_<steps>_steps{suffix}")
+    best, best_steps, unreadable = None, -1, []
+    for f in found:
+        try:
+            steps = steps_of(f)
+        except ValueError as exc:  # passed over (with a warning below); the others may be fine
+            unreadable.append(str(exc))
+            continue
+        if steps > best_steps:
+            best, best_steps = f, steps
+    if best is None:
+        raise ValueError(f"{p}: none of its {what} can be read: {'; '.join(unreadable)}")
+    for reason in unreadable:
+        warnings.warn(f"passing over {reason}; using {best}", stacklevel=3)
+    return best
 
 
 def resolve_model_path(path: str | Path) -> Path:
@@ -72,26 +105,8 @@ def resolve_model_path(path: str | Path) -> Path:
     again resumes from its newest checkpoint, not from an older ``interrupted.zip``."""
     p = Path(path)
     if p.is_dir():
-        base = p.parent if p.name == "checkpoints" else p
-        found = [base / n for n in ("model.zip", "interrupted.zip") if (base / n).is_file()]
-        found += sorted(base.glob("checkpoints/model_*_steps.zip"), key=checkpoint_steps, reverse=True)
-        if not found:
-            raise FileNotFoundError(f"{p}: a directory with no model.zip, interrupted.zip or "
-                                    "checkpoints/model_<steps>_steps.zip")
-        best, best_steps, unreadable = None, -1, []
-        for f in found:
-            try:
-                steps = _num_timesteps(f, _read_data(f))
-            except ValueError as exc:  # passed over (with a warning below); the others may be fine
-                unreadable.append(str(exc))
-                continue
-            if steps > best_steps:
-                best, best_steps = f, steps
-        if best is None:
-            raise ValueError(f"{p}: none of its models can be read: {'; '.join(unreadable)}")
-        for reason in unreadable:
-            warnings.warn(f"passing over {reason}; using {best}", stacklevel=2)
-        return best
+        return newest_readable(p, ("model.zip", "interrupted.zip"), ".zip",
+                               lambda f: _num_timesteps(f, _read_data(f)))
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no such model file")
     return p
@@ -281,11 +296,12 @@ def save_model(model: Any, path: Path) -> Path:
     """Save ``model`` to ``path`` atomically: write a temporary file beside it, then rename."""
     buf = io.BytesIO()
     model.save(buf)
-    _atomic_write_bytes(Path(path), buf.getvalue())
+    atomic_write_bytes(Path(path), buf.getvalue())
     return Path(path)
 
 
-def _atomic_write_bytes(path: Path, payload: bytes) -> None:
+def atomic_write_bytes(path: Path, payload: bytes) -> None:
+    """Write ``payload`` to ``path`` atomically (temporary file beside it, then ``os.replace``)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
@@ -301,7 +317,7 @@ def _atomic_write_bytes(path: Path, payload: bytes) -> None:
 
 def atomic_write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically (temporary file, then ``os.replace``)."""
-    _atomic_write_bytes(Path(path), text.encode("utf-8"))
+    atomic_write_bytes(Path(path), text.encode("utf-8"))
 
 
 def read_progress(path: Path, done: int) -> list[dict[str, Any]] | None:
@@ -360,7 +376,7 @@ def save_replay_buffer(model: Any, model_path: Path) -> Path:
     np.savez(out, pos=np.int64(buf.pos), full=np.bool_(buf.full), buffer_size=np.int64(buf.buffer_size),
              n_envs=np.int64(buf.n_envs), num_timesteps=np.int64(model.num_timesteps), **arrays)
     path = replay_buffer_path(model_path)
-    _atomic_write_bytes(path, out.getvalue())
+    atomic_write_bytes(path, out.getvalue())
     return path
 
 

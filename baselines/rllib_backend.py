@@ -45,6 +45,7 @@ import numpy as np
 
 from swarm_env import strict_json
 
+from ._cli import StopRequest
 from .policies import LearnedPolicy
 
 __all__ = ["ALGO", "META_FILE", "MODULE_ID", "RLlibPolicy", "RunPlan", "is_rllib_checkpoint",
@@ -395,31 +396,6 @@ class RunPlan:
     previous: dict[str, Any] = dataclasses.field(default_factory=dict)  # its metadata
 
 
-class _StopRequest:
-    """SIGINT/SIGTERM: the first asks the loop to stop after this iteration (an RLlib update is
-    not interrupted half-way); a second one interrupts at once."""
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self._old: dict[int, Any] = {}
-
-    def __enter__(self) -> _StopRequest:
-        for s in (signal.SIGINT, signal.SIGTERM):
-            self._old[s] = signal.signal(s, self._handle)
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        for s, h in self._old.items():
-            signal.signal(s, h)
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        if self.signum is not None:
-            raise KeyboardInterrupt
-        self.signum = signum
-        sys.stderr.write(f"\n[train] {signal.Signals(signum).name}: saving a checkpoint after this "
-                         "iteration (send it again to stop at once)\n")
-
-
 def main(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     """``train.py --backend rllib``: train, or continue, RLlib PPO. Returns 0, 2 after a one-line
     error, or 128 + the signal (130, 143) when stopped by SIGINT or SIGTERM."""
@@ -436,7 +412,7 @@ def plan_run(args: argparse.Namespace, given: set[str], argv: list[str] | None) 
     With ``--resume`` the checkpoint's options, hyperparameters and seed are used and every
     flag it fixes is refused (``UsageError``), as the sb3 backend does."""
     from baselines._cli import UsageError
-    from baselines.training import RESUME_FIXED, env_options_from_args
+    from baselines.training import RESUME_FIXED, env_options_from_args, resume_total
     from swarm_env.config import make_task
 
     if args.algo != "ppo":
@@ -450,15 +426,9 @@ def plan_run(args: argparse.Namespace, given: set[str], argv: list[str] | None) 
     if args.resume is not None:
         path = resolve_checkpoint(args.resume).resolve()
         meta = read_meta(path)
-        fixed = sorted(f"--{d.replace('_', '-')}" for d in given & (set(RESUME_FIXED) - {"backend"}))
-        if fixed:
-            raise UsageError(f"--resume {path}: {', '.join(fixed)} cannot change in a resumed run (its "
-                             "checkpoint fixes them); leave them out")
         done = int(meta["timesteps_done"])
-        total = int(args.timesteps if args.timesteps is not None else meta.get("timesteps", done))
-        if total <= done:
-            raise UsageError(f"--resume {path}: the checkpoint has {done:,} robot-steps of a run of "
-                             f"{total:,}; pass a larger --timesteps (the whole run's total)")
+        total = resume_total(path, given, done, args.timesteps, meta.get("timesteps", done),
+                             tuple(f for f in RESUME_FIXED if f != "backend"))
         cfg, options = meta["hyperparameters"], meta["env_options"]
         seed = args.seed if "seed" in given else int(meta["seed"])
         out = args.out if args.out is not None else run_dir_of(path)
@@ -565,7 +535,7 @@ def _loop(algo: Any, ray: Any, plan: RunPlan, args: argparse.Namespace, run_seed
     iteration = int(rows[-1].get("iteration", 0)) if rows else 0
     every = int(args.checkpoint_every)
     next_ckpt = (done // every + 1) * every
-    stop = _StopRequest()
+    stop = StopRequest("iteration")
     t0 = time.time()
     sys.stderr.write(f"[train] RLlib PPO, {n_robots} robots, {plan.num_env_runners} env runner(s) x "
                      f"{plan.n_worlds} world(s), to {plan.total:,} robot-steps, out {out}\n")

@@ -524,7 +524,7 @@ def main(argv: list[str] | None = None) -> int:
         from baselines.torchrl_backend import main as torchrl_main
 
         args.algo = args.algo or "mappo"
-        return torchrl_main(args, given)
+        return torchrl_main(args, given, argv)
     args.algo = args.algo or "ppo"
     if args.algo in ("mappo", "ippo"):
         sys.stderr.write(f"train.py: error: --algo {args.algo} trains on --backend torchrl\n")
@@ -563,10 +563,6 @@ def _resume_plan(args: argparse.Namespace, given: set[str]) -> dict[str, Any]:
     Refuses (``UsageError``) every flag that the checkpoint fixes."""
     path = resolve_model_path(args.resume)
     data, meta = read_meta(path)
-    fixed = sorted(f"--{d.replace('_', '-')}" for d in given & set(RESUME_FIXED))
-    if fixed:
-        raise UsageError(f"--resume {path}: {', '.join(fixed)} cannot change in a resumed run (its "
-                         "checkpoint fixes them); leave them out")
     if "algo" in given and args.algo != meta["algo"]:
         raise UsageError(f"--resume {path}: the checkpoint was trained with --algo {meta['algo']}, "
                          f"not {args.algo}")
@@ -575,11 +571,25 @@ def _resume_plan(args: argparse.Namespace, given: set[str]) -> dict[str, Any]:
         raise UsageError(f"--resume {path}: --n-worlds {args.n_worlds} differs from the checkpoint's "
                          f"{n_worlds} (the algorithm's buffers are sized by it)")
     done = int(data.get("num_timesteps", 0))
-    total = int(args.timesteps if args.timesteps is not None else meta.get("timesteps", done))
+    total = resume_total(path, given, done, args.timesteps, meta.get("timesteps", done))
+    return {"path": path, "meta": meta, "done": done, "total": total, "n_worlds": n_worlds}
+
+
+def resume_total(path: Path, given: set[str], done: int, timesteps: float | None, planned: int,
+                 fixed: tuple[str, ...] = RESUME_FIXED) -> int:
+    """The whole run's robot-steps for ``--resume path`` from ``done``: ``--timesteps`` or the
+    run's ``planned`` total. Refuses (``UsageError``, one line) a flag of ``fixed`` given on
+    the command line (the checkpoint fixes it) and a total not past ``done``; the backends
+    share it."""
+    flags = sorted(f"--{d.replace('_', '-')}" for d in given & set(fixed))
+    if flags:
+        raise UsageError(f"--resume {path}: {', '.join(flags)} cannot change in a resumed run (its "
+                         "checkpoint fixes them); leave them out")
+    total = int(timesteps if timesteps is not None else planned)
     if total <= done:
         raise UsageError(f"--resume {path}: the checkpoint has {done:,} robot-steps of a run of "
                          f"{total:,}; pass a larger --timesteps (the whole run's total)")
-    return {"path": path, "meta": meta, "done": done, "total": total, "n_worlds": n_worlds}
+    return total
 
 
 def _shown(path: Path) -> str:
