@@ -106,7 +106,8 @@ def load_policy(path: str | Path, task: TaskParams | None = None):
 
     ``path`` is a ``model.zip`` (SB3), a run directory (its ``model.zip``, else its newest
     checkpoint), an RLlib checkpoint directory written by ``train.py --backend rllib``, or a
-    TorchRL run directory (its ``model.pt`` and ``meta.json``) of ``--backend torchrl``.
+    TorchRL checkpoint (``.pt``) or run directory (its newest readable checkpoint) of
+    ``--backend torchrl``.
     Nothing is unpickled (:func:`baselines.checkpoints.load_model`). Raises
     ``FileNotFoundError`` or ``ValueError`` naming the file.
     """
@@ -120,11 +121,12 @@ def load_policy(path: str | Path, task: TaskParams | None = None):
             from .rllib_backend import load_rllib_policy
 
             return load_rllib_policy(path, task)
-    if (path / "meta.json" if path.is_dir() else path.with_name("meta.json")).exists():
-        from .torchrl_backend import is_torchrl_run, load_torchrl_policy
+    from .torchrl_backend import is_torchrl_run  # imports torch only when it loads one
 
-        if is_torchrl_run(path):
-            return load_torchrl_policy(path, task)
+    if is_torchrl_run(path):
+        from .torchrl_backend import load_torchrl_policy
+
+        return load_torchrl_policy(path, task)
     file = resolve_model_path(path)
     model, meta = load_model(file)
     name = file.parent.name if file.name in ("model.zip", "interrupted.zip") else file.stem

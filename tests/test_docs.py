@@ -11,7 +11,7 @@ RUN = [b for b in BLOCKS if not b.startswith("# not run")]
 
 
 def test_the_page_has_its_snippets():
-    assert len(BLOCKS) == 5 and len(RUN) == 3
+    assert len(BLOCKS) == 8 and len(RUN) == 6
 
 
 @pytest.mark.parametrize("code", RUN, ids=[f"block{i}" for i in range(len(RUN))])
@@ -20,6 +20,6 @@ def test_snippet_runs(code, capsys):
         pytest.importorskip(module)
     exec(compile(code, str(DOC), "exec"), {"__name__": "__snippet__"})  # noqa: S102
     out = capsys.readouterr().out
-    if "rollout" in code:  # the shapes the page says it prints
+    if "swarm_edge_error_mean" in code:  # the shapes the page says it prints
         printed = out.replace("torch.Size([", "(").replace("])", ")").split("\n")
         assert printed[:2] == ["(50, 6)", "(50, 6, 14)"], out
