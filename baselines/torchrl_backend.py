@@ -179,16 +179,35 @@ def _critic_net(algo: str, obs_dim: int, state_rows: int, state_dim: int, n_agen
             [(GROUP, "observation")])
 
 
+def _active_infos(raw):
+    """``raw`` with each agent's info cut to its ``active`` mask: TorchRL's wrapper converts
+    every entry of every agent's info to a tensor at every step (24 robot keys: about a
+    quarter of its step time here), and training reads only the mask."""
+    from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+    class ActiveInfos(BaseParallelWrapper):
+        def reset(self, seed=None, options=None):
+            obs, infos = self.env.reset(seed=seed, options=options)
+            return obs, {a: {"active": i["active"]} for a, i in infos.items()}
+
+        def step(self, actions):
+            obs, rewards, terminated, truncated, infos = self.env.step(actions)
+            return obs, rewards, terminated, truncated, {a: {"active": i["active"]} for a, i in infos.items()}
+
+    return ActiveInfos(raw)
+
+
 def make_torchrl_env(options: dict[str, Any], seed: int):
     """The swarm env as a TorchRL env (``PettingZooWrapper``, the global state returned,
-    ``black_death=True``: every possible agent in the group, the mask in
+    ``black_death=True``: every possible agent in the group; the infos cut to the mask,
     ``("robot", "info", "active")``) and the task behind it."""
     from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
     import swarm_env
 
     raw = swarm_env.parallel_env(black_death=True, **dict(options))
-    return PettingZooWrapper(env=raw, return_state=True, categorical_actions=False, seed=seed), raw.task
+    env = PettingZooWrapper(env=_active_infos(raw), return_state=True, categorical_actions=False, seed=seed)
+    return env, raw.task
 
 
 def _policy_module(net, spec_low, spec_high):

@@ -422,19 +422,21 @@ def build_parser() -> argparse.ArgumentParser:
                          "default: the config's n_timesteps, or the resumed run's)")
     ap.add_argument("--n-worlds", type=positive_int, default=None,
                     help="worlds simulated in parallel (default: the config's n_worlds; rllib: worlds "
-                         "per env runner)")
+                         "per env runner; torchrl: one world, the flag is refused)")
     ap.add_argument("--n-robots", type=robot_count, default=None, metavar="N|LO:HI",
                     help="robots per world, or a range LO:HI drawn at each reset (absent robots observe "
                          "zeros and earn 0) (default: the scenario's: 21, 12 in obstacles)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the algorithm and of world w (seed + w)")
     ap.add_argument("--config", default=None,
-                    help="YAML of hyperparameters, rl-zoo3 style (default: baselines/configs/<algo>.yaml)")
+                    help="YAML of hyperparameters, rl-zoo3 style (default: baselines/configs/<algo>.yaml; "
+                         "rllib: rllib_ppo.yaml; torchrl: torchrl_<algo>.yaml)")
     ap.add_argument("--out", type=Path, default=None,
                     help="output directory (default: results/train; with --resume: the resumed run's)")
     ap.add_argument("--resume", type=Path, default=None,
                     help="continue a run: a model.zip, a checkpoint, or a run directory (its model.zip, "
-                         "interrupted.zip or newest checkpoint). Its env options, config and algorithm are "
-                         "used, and flags that would change them are refused")
+                         "interrupted.zip or newest checkpoint; torchrl: model.pt, interrupted.pt, "
+                         "checkpoints/*.pt). Its env options, config and algorithm are used, and flags that "
+                         "would change them are refused")
     ap.add_argument("--progress-bar", action="store_true", help="show SB3's progress bar (tqdm + rich)")
     ap.add_argument("--tensorboard", action="store_true", help="log to OUT/tb for TensorBoard")
     ap.add_argument("--checkpoint-every", type=positive_int, default=500_000,
@@ -444,8 +446,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "(<name>.replay_buffer.npz, plain arrays; up to buffer_size transitions, about "
                          "0.25 kB each) and load it on --resume (default: on for SAC)")
     ap.add_argument("--torch-threads", type=positive_int, default=None,
-                    help="torch threads (default: torch's, the cores; on a shared 2-core machine 1 thread "
-                         "trained the scenarios' minibatches several times faster than 2)")
+                    help="torch threads (default: torch's, the cores; torchrl: 1; on a shared 2-core machine "
+                         "1 thread trained the scenarios' minibatches several times faster than 2)")
     ray = ap.add_argument_group("Ray RLlib (--backend rllib)")
     ray.add_argument("--ray-address", default=None,
                      help="address of a running Ray cluster, e.g. auto or HEAD_IP:6379, with train.py "
