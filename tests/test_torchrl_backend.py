@@ -227,6 +227,7 @@ def _tiny_config(tmp_path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_sigterm_saves_and_resume_continues_the_step_count_weights_and_optimiser(tmp_path):
     out = tmp_path / "run"
     flags = ["--n-robots", "4", "--episode-seconds", "0.2", "--config", str(_tiny_config(tmp_path))]
