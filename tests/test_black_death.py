@@ -6,7 +6,7 @@ SuperSuit's vector env with SB3. RLlib's case is in ``tests_rllib/test_rllib.py`
 import numpy as np
 import pytest
 import torch
-from pettingzoo.test import parallel_api_test
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 from torchrl.envs.utils import check_env_specs
 
@@ -74,8 +74,10 @@ def test_masked_robots_observe_zeros_earn_zero_and_the_others_are_bit_identical(
     assert min(sizes) < max(sizes) and failures >= 2, (sizes, failures)
 
 
-def test_black_death_passes_pettingzoo_api_test_and_refuses_non_bools():
+def test_black_death_passes_pettingzoo_tests_and_refuses_non_bools():
     parallel_api_test(se.parallel_env(black_death=True, **CHANGING), num_cycles=60)
+    api_test(se.env(black_death=True, **CHANGING), num_cycles=60)  # the AEC view
+    parallel_seed_test(lambda: se.parallel_env(black_death=True, **CHANGING))
     for bad in (1, "yes", None):
         with pytest.raises(OptionTypeError, match=r"swarm_env.black_death = .* is not a bool"):
             se.parallel_env(black_death=bad)
