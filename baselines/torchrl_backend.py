@@ -668,6 +668,9 @@ def main(args: Any, given: set[str], argv: list[str] | None = None) -> int:
         section = load_config(name, args.action_level, file)
         cfg = TorchRLConfig.from_section(section, f"--config {file}")
         options = env_options_from_args(args, section.get("env") or {})
+        if options.pop("black_death", True) is not True:  # the backend's env always has it
+            raise UsageError(f"--config {file}: env.black_death must be true (or left out) with --backend "
+                             "torchrl: every robot that can be drawn is an agent, the idle ones masked")
         try:
             import swarm_env
 

@@ -321,3 +321,6 @@ def test_train_py_runs_the_torchrl_backend_and_refuses_what_it_cannot(tmp_path, 
     assert training.main(["--backend", "torchrl", "--config", str(bad), "--out", str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err
     assert f"--config {bad}: frames_per_batch = 0" in err and not (tmp_path / "b").exists()
+    bad.write_text("torque:\n  n_timesteps: 400\n  env: {black_death: false}\n")
+    assert training.main(["--backend", "torchrl", "--config", str(bad), "--out", str(tmp_path / "b")]) == 2
+    assert "env.black_death must be true" in capsys.readouterr().err and not (tmp_path / "b").exists()
