@@ -422,19 +422,21 @@ def build_parser() -> argparse.ArgumentParser:
                          "default: the config's n_timesteps, or the resumed run's)")
     ap.add_argument("--n-worlds", type=positive_int, default=None,
                     help="worlds simulated in parallel (default: the config's n_worlds; rllib: worlds "
-                         "per env runner)")
+                         "per env runner; torchrl: one world, the flag is refused)")
     ap.add_argument("--n-robots", type=robot_count, default=None, metavar="N|LO:HI",
                     help="robots per world, or a range LO:HI drawn at each reset (absent robots observe "
                          "zeros and earn 0) (default: the scenario's: 21, 12 in obstacles)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the algorithm and of world w (seed + w)")
     ap.add_argument("--config", default=None,
-                    help="YAML of hyperparameters, rl-zoo3 style (default: baselines/configs/<algo>.yaml)")
+                    help="YAML of hyperparameters, rl-zoo3 style (default: baselines/configs/<algo>.yaml; "
+                         "rllib: rllib_ppo.yaml; torchrl: torchrl_<algo>.yaml)")
     ap.add_argument("--out", type=Path, default=None,
                     help="output directory (default: results/train; with --resume: the resumed run's)")
     ap.add_argument("--resume", type=Path, default=None,
                     help="continue a run: a model.zip, a checkpoint, or a run directory (its model.zip, "
-                         "interrupted.zip or newest checkpoint). Its env options, config and algorithm are "
-                         "used, and flags that would change them are refused")
+                         "interrupted.zip or newest checkpoint; torchrl: model.pt, interrupted.pt, "
+                         "checkpoints/*.pt). Its env options, config and algorithm are used, and flags that "
+                         "would change them are refused")
     ap.add_argument("--progress-bar", action="store_true", help="show SB3's progress bar (tqdm + rich)")
     ap.add_argument("--tensorboard", action="store_true", help="log to OUT/tb for TensorBoard")
     ap.add_argument("--checkpoint-every", type=positive_int, default=500_000,
@@ -444,8 +446,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "(<name>.replay_buffer.npz, plain arrays; up to buffer_size transitions, about "
                          "0.25 kB each) and load it on --resume (default: on for SAC)")
     ap.add_argument("--torch-threads", type=positive_int, default=None,
-                    help="torch threads (default: torch's, the cores; on a shared 2-core machine 1 thread "
-                         "trained the scenarios' minibatches several times faster than 2)")
+                    help="torch threads (default: torch's, the cores; torchrl: 1; on a shared 2-core machine "
+                         "1 thread trained the scenarios' minibatches several times faster than 2)")
     ray = ap.add_argument_group("Ray RLlib (--backend rllib)")
     ray.add_argument("--ray-address", default=None,
                      help="address of a running Ray cluster, e.g. auto or HEAD_IP:6379, with train.py "
@@ -524,7 +526,7 @@ def main(argv: list[str] | None = None) -> int:
         from baselines.torchrl_backend import main as torchrl_main
 
         args.algo = args.algo or "mappo"
-        return torchrl_main(args, given)
+        return torchrl_main(args, given, argv)
     args.algo = args.algo or "ppo"
     if args.algo in ("mappo", "ippo"):
         sys.stderr.write(f"train.py: error: --algo {args.algo} trains on --backend torchrl\n")
@@ -563,10 +565,6 @@ def _resume_plan(args: argparse.Namespace, given: set[str]) -> dict[str, Any]:
     Refuses (``UsageError``) every flag that the checkpoint fixes."""
     path = resolve_model_path(args.resume)
     data, meta = read_meta(path)
-    fixed = sorted(f"--{d.replace('_', '-')}" for d in given & set(RESUME_FIXED))
-    if fixed:
-        raise UsageError(f"--resume {path}: {', '.join(fixed)} cannot change in a resumed run (its "
-                         "checkpoint fixes them); leave them out")
     if "algo" in given and args.algo != meta["algo"]:
         raise UsageError(f"--resume {path}: the checkpoint was trained with --algo {meta['algo']}, "
                          f"not {args.algo}")
@@ -575,11 +573,25 @@ def _resume_plan(args: argparse.Namespace, given: set[str]) -> dict[str, Any]:
         raise UsageError(f"--resume {path}: --n-worlds {args.n_worlds} differs from the checkpoint's "
                          f"{n_worlds} (the algorithm's buffers are sized by it)")
     done = int(data.get("num_timesteps", 0))
-    total = int(args.timesteps if args.timesteps is not None else meta.get("timesteps", done))
+    total = resume_total(path, given, done, args.timesteps, meta.get("timesteps", done))
+    return {"path": path, "meta": meta, "done": done, "total": total, "n_worlds": n_worlds}
+
+
+def resume_total(path: Path, given: set[str], done: int, timesteps: float | None, planned: int,
+                 fixed: tuple[str, ...] = RESUME_FIXED) -> int:
+    """The whole run's robot-steps for ``--resume path`` from ``done``: ``--timesteps`` or the
+    run's ``planned`` total. Refuses (``UsageError``, one line) a flag of ``fixed`` given on
+    the command line (the checkpoint fixes it) and a total not past ``done``; the backends
+    share it."""
+    flags = sorted(f"--{d.replace('_', '-')}" for d in given & set(fixed))
+    if flags:
+        raise UsageError(f"--resume {path}: {', '.join(flags)} cannot change in a resumed run (its "
+                         "checkpoint fixes them); leave them out")
+    total = int(timesteps if timesteps is not None else planned)
     if total <= done:
         raise UsageError(f"--resume {path}: the checkpoint has {done:,} robot-steps of a run of "
                          f"{total:,}; pass a larger --timesteps (the whole run's total)")
-    return {"path": path, "meta": meta, "done": done, "total": total, "n_worlds": n_worlds}
+    return total
 
 
 def _shown(path: Path) -> str:
