@@ -33,8 +33,11 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+from .run_log import read_progress  # noqa: F401  (its old home: kept importable from here)
+
 __all__ = ["META_KEY", "ALGOS", "SAFE_ENTRIES", "MAX_TIMESTEPS", "resolve_model_path", "read_meta",
-           "load_model", "save_model", "atomic_write_text", "checkpoint_steps", "read_progress",
+           "load_model", "save_model", "atomic_write_bytes", "atomic_write_text", "checkpoint_steps",
+           "read_progress",
            "replay_buffer_path", "save_replay_buffer", "load_replay_buffer"]
 
 META_KEY = "swarm_env_meta"
@@ -299,40 +302,14 @@ def _atomic_write_bytes(path: Path, payload: bytes) -> None:
             tmp.unlink()
 
 
+def atomic_write_bytes(path: Path, payload: bytes) -> None:
+    """Write ``payload`` to ``path`` atomically (temporary file, then ``os.replace``)."""
+    _atomic_write_bytes(Path(path), payload)
+
+
 def atomic_write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically (temporary file, then ``os.replace``)."""
     _atomic_write_bytes(Path(path), text.encode("utf-8"))
-
-
-def read_progress(path: Path, done: int) -> list[dict[str, Any]] | None:
-    """The learning-curve rows of a ``progress.json`` up to ``done`` robot-steps (a resumed
-    run's curve so far), or ``None`` when there is no such file.
-
-    A file that is not a JSON list of rows with a finite number ``timesteps`` and
-    ``wall_s`` in each is passed over with a warning naming it and the first bad row
-    (``[]``: the curve restarts); ``null`` values (strict JSON's NaN) are read as NaN.
-    """
-    path = Path(path)
-    try:
-        rows = json.loads(path.read_text())
-    except FileNotFoundError:
-        return None
-    except (json.JSONDecodeError, UnicodeDecodeError, OSError) as exc:
-        warnings.warn(f"{path}: not read ({type(exc).__name__}: {exc}); the learning curve restarts",
-                      stacklevel=2)
-        return []
-    problem = None if isinstance(rows, list) else f"a JSON {type(rows).__name__}, not a list of rows"
-    for i, row in enumerate(rows if problem is None else []):
-        bad = [k for k in ("timesteps", "wall_s") if not _finite_number(row.get(k) if isinstance(row, dict)
-                                                                          else None)]
-        if bad:
-            shown = row.get(bad[0]) if isinstance(row, dict) else row
-            problem = f"row {i}: {bad[0]} = {shown!r} is not a finite number"
-            break
-    if problem is not None:
-        warnings.warn(f"{path}: {problem}; the learning curve restarts", stacklevel=2)
-        return []
-    return [{k: math.nan if v is None else v for k, v in r.items()} for r in rows if r["timesteps"] <= done]
 
 
 #: the arrays of an SB3 ``ReplayBuffer`` that :func:`save_replay_buffer` keeps

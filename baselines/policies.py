@@ -101,18 +101,29 @@ class SB3Policy(LearnedPolicy):
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 
-def load_policy(path: str | Path, task: TaskParams | None = None):
+def load_policy(path: str | Path, task: TaskParams | None = None, which: str = "last"):
     """Load a policy trained by ``train.py``; check it against ``task`` if given.
 
     ``path`` is a ``model.zip`` (SB3), a run directory (its ``model.zip``, else its newest
     checkpoint), an RLlib checkpoint directory written by ``train.py --backend rllib``, or a
     TorchRL run directory (its ``model.pt`` and ``meta.json``) of ``--backend torchrl``.
+    ``which="best"`` takes an SB3 run directory's ``best_model.zip`` instead, the model that
+    did best on the validation seeds while training (``docs/training.md``).
     Nothing is unpickled (:func:`baselines.checkpoints.load_model`). Raises
     ``FileNotFoundError`` or ``ValueError`` naming the file.
     """
     from .checkpoints import load_model, resolve_model_path
 
+    if which not in ("last", "best"):
+        raise ValueError(f"which must be 'last' or 'best', got {which!r}")
     path = Path(path)
+    if which == "best":
+        if not path.is_dir():
+            raise ValueError(f"{path}: which='best' takes a run directory (its best_model.zip)")
+        if not (path / "best_model.zip").is_file():
+            raise FileNotFoundError(f"{path}: no best_model.zip (a run trained with --eval-every 0, by "
+                                    "another backend, or before evaluation while training)")
+        path = path / "best_model.zip"
     if path.is_dir():
         from .rllib_backend import is_rllib_checkpoint
 
@@ -127,7 +138,8 @@ def load_policy(path: str | Path, task: TaskParams | None = None):
             return load_torchrl_policy(path, task)
     file = resolve_model_path(path)
     model, meta = load_model(file)
-    name = file.parent.name if file.name in ("model.zip", "interrupted.zip") else file.stem
+    name = file.parent.name if file.name in ("model.zip", "interrupted.zip") else \
+        f"{file.parent.name} (best)" if file.name == "best_model.zip" else file.stem
     if task is not None:
         check_compatible(meta, task, str(file))
     return SB3Policy(model, meta, name=name)

@@ -38,7 +38,9 @@ from ._cli import (
 )
 from .checkpoints import (
     MAX_TIMESTEPS,
+    atomic_write_bytes,
     atomic_write_text,
+    checkpoint_steps,
     load_model,
     load_replay_buffer,
     read_meta,
@@ -48,6 +50,8 @@ from .checkpoints import (
     save_model,
     save_replay_buffer,
 )
+from .run_log import RunLog, read_validation
+from .validation import default_eval_every
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 # keys of a config section that are ours, not the SB3 algorithm's
@@ -278,19 +282,20 @@ class _Recorder:
         from stable_baselines3.common.callbacks import BaseCallback
 
         class Recorder(BaseCallback):
-            def __init__(self, out: Path, total: int, verbose_lines: bool,
-                         rows: list[dict[str, float]] | None = None,
-                         headline: tuple[str, str, bool] = ("tracking_rmse_speed", "tracking RMSE q̇", True)):
+            def __init__(self, log: RunLog, total: int, verbose_lines: bool, t0: float,
+                         headline: tuple[str, str, bool] = ("tracking_rmse_speed", "tracking RMSE q̇", True),
+                         prefix: str = ""):
                 super().__init__()
-                self.out = out
+                self.log = log
                 self.total = total  # of the whole run, resumed parts included
                 self.verbose_lines = verbose_lines
                 self.headline = headline
-                self.rows: list[dict[str, float]] = list(rows or [])  # a resumed run's rows so far
+                self.prefix = f"{prefix}: " if prefix else ""
+                self.rows: list[dict[str, float]] = log.training  # a resumed run's rows so far, appended to
                 self.returns: np.ndarray | None = None
                 self.members: np.ndarray | None = None
                 self.swarm = None
-                self.t0 = time.time() - (self.rows[-1]["wall_s"] if self.rows else 0.0)
+                self.t0 = t0  # the run's start on time.time(), earlier parts of a resumed run included
 
             def _on_training_start(self) -> None:
                 self.returns = np.zeros(self.training_env.num_envs)
@@ -339,10 +344,10 @@ class _Recorder:
                     if self.verbose_lines:  # progress without the optional progress bar
                         value = row.get(key, float("nan"))
                         sys.stderr.write(
-                            f"[train] {self.num_timesteps:>11,d}/{self.total:,d} robot-steps "
+                            f"[train] {self.prefix}{self.num_timesteps:>11,d}/{self.total:,d} robot-steps "
                             f"({100 * self.num_timesteps / max(self.total, 1):5.1f} %), "
                             f"{row['wall_s']:6.0f} s, episode return {row['episode_return']:10.2f}, "
-                            f"{label.split(' [')[0].split(',')[0]} {value:.3f}\n")
+                            f"{label.split(' [')[0].split(',')[0]} {value:.3f} (training episodes)\n")
                     self.logger.record("swarm/episode_return", row["episode_return"])
                     if key in row:
                         self.logger.record(f"swarm/{key}", row[key])
@@ -350,9 +355,117 @@ class _Recorder:
                 return True
 
             def save_curve(self) -> None:
-                atomic_write_text(self.out / "progress.json", strict_json.dumps(self.rows, indent=1))
+                self.log.save()
 
         return Recorder(*args, **kwargs)
+
+
+class _Evaluator:
+    """SB3 callback: the evaluation while training and the progress lines.
+
+    Every ``every`` robot-steps (and before the first step of a fresh run) the current
+    policy, with the current observation statistics (:class:`baselines.policies.SB3Policy`,
+    the path of every evaluation), is scored by ``validator`` on its own environment; the
+    row goes into ``log.validation["rows"]``, and a new best (by the validator's primary
+    outcome) is saved as ``best/model_<steps>_steps.zip`` and copied to ``best_model.zip``.
+    Nothing here draws from a generator of the training run. ``lines``
+    (:class:`baselines.validation.ProgressLines`) writes a line at least every ``every_s``
+    seconds and after each evaluation."""
+
+    def __new__(cls, *args, **kwargs):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class Evaluator(BaseCallback):
+            def __init__(self, validator, every: int, log: RunLog, lines, out: Path, attach_meta,
+                         t0: float, lines_on: bool = True):
+                super().__init__()
+                self.validator, self.every, self.log, self.lines = validator, every, log, lines
+                self.out, self.attach_meta, self.t0, self.lines_on = out, attach_meta, t0, lines_on
+                self.next_at = None
+
+            def _on_training_start(self) -> None:
+                if self.validator is not None and self.every > 0:
+                    self.next_at = (self.num_timesteps // self.every + 1) * self.every
+                    if not self.log.validation["rows"]:  # a fresh run: where training starts from
+                        self.evaluate("training starts")
+                        return
+                if self.lines_on:
+                    self.lines.line(self.num_timesteps, "training starts")
+
+            def _on_step(self) -> bool:
+                if self.next_at is not None and self.num_timesteps >= self.next_at:
+                    self.evaluate()
+                    self.next_at = (self.num_timesteps // self.every + 1) * self.every
+                if self.lines_on:
+                    self.lines.tick(self.num_timesteps)
+                return True
+
+            def evaluate(self, note: str | None = None) -> None:
+                evaluate_now(self.model, self.validator, self.log, self.out, self.attach_meta, self.t0,
+                             self.lines if self.lines_on else None, note)
+
+        return Evaluator(*args, **kwargs)
+
+
+def evaluate_now(model: Any, validator: Any, log: RunLog, out: Path, attach_meta, t0: float,
+                 lines: Any = None, note: str | None = None) -> dict[str, Any]:
+    """Score ``model`` (SB3, its current weights and observation statistics) on the
+    validation seeds, append the row to ``log``, keep a new best and save ``log``."""
+    from baselines.policies import META_KEY, SB3Policy
+
+    attach_meta()
+    meta = getattr(model, META_KEY)
+    steps = int(model.num_timesteps)
+    row = validator.row(SB3Policy(model, meta), steps, time.time() - t0)
+    val = log.validation
+    val["rows"].append(row)
+    best = val.get("best")
+    if validator.improves(row, None if best is None else best["value"]):
+        val["best"] = {"timesteps": steps, "value": validator.value(row)}
+        setattr(model, META_KEY, dict(meta, best_on_validation={
+            "metric": validator.metric, "better": validator.better, "value": validator.value(row),
+            "timesteps": steps, "seeds": list(validator.seeds),
+            "episode_seconds": validator.episode_seconds}))
+        path = save_model(model, out / "best" / f"model_{steps}_steps.zip")
+        atomic_write_bytes(out / "best_model.zip", path.read_bytes())
+        attach_meta()
+    if lines is not None:
+        lines.last_eval = f"{validator.summary(row)} at {steps:,}"
+        notes = [n for n in (note, "new best" if val["best"] and val["best"]["timesteps"] == steps else None)
+                 if n]
+        lines.line(steps, ", ".join(notes) or None)
+    log.save()
+    return row
+
+
+def _restore_best(out: Path, run_dir: Path, validation: dict[str, Any], validator: Any, done: int) -> None:
+    """A resumed run's best so far: the best of the validation rows it keeps (those up to its
+    checkpoint), whose model is ``best/model_<steps>_steps.zip`` (in ``out`` or the resumed
+    run's directory), copied back to ``best_model.zip``; the best models of the abandoned
+    part after the checkpoint are removed."""
+    best = None
+    for row in validation["rows"]:
+        if validator.improves(row, None if best is None else best["value"]):
+            best = {"timesteps": int(row["timesteps"]), "value": validator.value(row)}
+    validation["best"] = best
+    for d in {out, run_dir}:
+        for f in (d / "best").glob("model_*_steps.zip"):
+            if checkpoint_steps(f) > done:
+                f.unlink(missing_ok=True)
+    if best is None:
+        (out / "best_model.zip").unlink(missing_ok=True)
+        return
+    name = f"model_{best['timesteps']}_steps.zip"
+    src = next((d / "best" / name for d in (out, run_dir) if (d / "best" / name).is_file()), None)
+    if src is None:
+        validation["best"] = None
+        (out / "best_model.zip").unlink(missing_ok=True)
+        sys.stderr.write(f"no best/{name} for the best validation row at {best['timesteps']:,}: the best "
+                         "model restarts from the evaluations after the checkpoint\n")
+        return
+    if src.parent.parent != out:
+        atomic_write_bytes(out / "best" / name, src.read_bytes())
+    atomic_write_bytes(out / "best_model.zip", src.read_bytes())
 
 
 def plot_learning_curve(rows: list[dict[str, float]], path: Path, reference: dict[str, float] | None = None,
@@ -426,7 +539,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--n-robots", type=robot_count, default=None, metavar="N|LO:HI",
                     help="robots per world, or a range LO:HI drawn at each reset (absent robots observe "
                          "zeros and earn 0) (default: the scenario's: 21, 12 in obstacles)")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the algorithm and of world w (seed + w)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the algorithm and of world w (seed + w); "
+                    "the run is written into OUT itself")
+    ap.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
+                    help="train one run per seed, one after the other, each into OUT/seed_<S>/ (a complete "
+                         "run directory, as --seed writes into OUT), with OUT/seeds.json naming them and, at "
+                         "the end, OUT/validation_curves.png: every seed's validation curve and the band "
+                         "across seeds. --resume OUT then resumes the unfinished seeds and skips the "
+                         "finished ones (sb3 backend)")
     ap.add_argument("--config", default=None,
                     help="YAML of hyperparameters, rl-zoo3 style (default: baselines/configs/<algo>.yaml)")
     ap.add_argument("--out", type=Path, default=None,
@@ -439,6 +559,21 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--tensorboard", action="store_true", help="log to OUT/tb for TensorBoard")
     ap.add_argument("--checkpoint-every", type=positive_int, default=500_000,
                     help="save a checkpoint every this many robot-steps")
+    ap.add_argument("--progress-every", type=non_negative_float, default=30.0, metavar="SECONDS",
+                    help="a progress line on stderr at least every this many seconds (robot-steps, steps/s, "
+                         "ETA, the last validation against the reference), besides one at the start, after "
+                         "each evaluation and at each training episode's end; 0: only those")
+    val = ap.add_argument_group("evaluation while training (sb3 backend; docs/training.md)")
+    val.add_argument("--eval-every", type=non_negative_int, default=None, metavar="STEPS",
+                     help="evaluate the current policy deterministically every this many robot-steps "
+                          "(and before the first step, and at the end) on the validation seeds, beside the "
+                          "paper's controller on the same seeds, into progress.json; keep the best as "
+                          "best_model.zip; 0: never (default: a tenth of the run's total)")
+    val.add_argument("--eval-seeds", type=positive_int, default=8, metavar="K",
+                     help="validation seeds per evaluation: baselines.protocol.seeds('validation', K), "
+                          "20000..20000+K-1")
+    val.add_argument("--eval-seconds", type=positive_float, default=None, metavar="T",
+                     help="length of the evaluation episodes [s] (default: the training episodes')")
     ap.add_argument("--save-replay-buffer", action=argparse.BooleanOptionalAction, default=None,
                     help="SAC: save the replay buffer beside the newest checkpoint and the final model "
                          "(<name>.replay_buffer.npz, plain arrays; up to buffer_size transitions, about "
@@ -474,7 +609,8 @@ def build_parser() -> argparse.ArgumentParser:
 #: flags a resumed run cannot honour: the checkpoint fixes them
 RESUME_FIXED = ("backend", "action_level", "config", "scenario", "n_robots", "episode_seconds",
                 "failure_rate", "range_noise", "bearing_noise", "dropout", "randomize_mass",
-                "randomize_inertia", "randomize_friction", "randomize_motor")
+                "randomize_inertia", "randomize_friction", "randomize_motor", "eval_seeds", "eval_seconds",
+                "seeds")
 
 
 def explicit_flags(parser: argparse.ArgumentParser, argv: list[str] | None) -> set[str]:
@@ -511,10 +647,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     given = explicit_flags(parser, argv)
     # a flag the chosen backend would ignore is refused, not dropped
+    sb3_only = {"seeds", "eval_every", "eval_seeds", "eval_seconds", "progress_every"}
     other = {"sb3": {"ray_address", "num_env_runners"},
-             "rllib": {"progress_bar", "torch_threads", "save_replay_buffer"},
+             "rllib": {"progress_bar", "torch_threads", "save_replay_buffer"} | sb3_only,
              "torchrl": {"ray_address", "num_env_runners", "progress_bar", "tensorboard",
-                         "save_replay_buffer"}}[args.backend]
+                         "save_replay_buffer"} | sb3_only}[args.backend]
     ignored = sorted(f"--{d.replace('_', '-')}" for d in given & other)
     if ignored:
         sys.stderr.write(f"train.py: error: {', '.join(ignored)} has no effect with "
@@ -533,6 +670,10 @@ def main(argv: list[str] | None = None) -> int:
         from baselines.rllib_backend import main as rllib_main
 
         return rllib_main(args, argv)
+    from .multiseed import is_multiseed
+
+    if args.seeds is not None or (args.resume is not None and is_multiseed(args.resume)):
+        return report_errors("train.py", lambda: _train_seeds(parser, args, given, argv), (ValueError,))
     return report_errors("train.py", lambda: _train(args, given, argv), (ValueError,))
 
 
@@ -612,7 +753,7 @@ def _say_threads() -> None:
                      f"{os.environ.get('OMP_WAIT_POLICY', 'unset (spin)')}\n")
 
 
-def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) -> int:
+def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None, prefix: str = "") -> int:
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -686,6 +827,28 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
             kw["batch_size"] = rollout
         model = _algo_class(algo)(cfg.get("policy", "MlpPolicy"), env, seed=args.seed, device="cpu",
                                   tensorboard_log=tb, verbose=0, **kw)
+    # evaluation while training: its settings are the checkpoint's in a resumed run
+    val_meta = plan["meta"].get("validation") if plan is not None else None
+    if args.eval_every is not None:
+        eval_every = args.eval_every
+    elif plan is not None:
+        eval_every = int(val_meta["every"]) if val_meta else 0
+    else:
+        eval_every = default_eval_every(timesteps)
+    validator, previous_val = None, None
+    if eval_every > 0:
+        from baselines.validation import Validator
+
+        run_dir = run_dir_of(plan["path"]) if plan is not None else out
+        if plan is not None:
+            previous_val = read_validation(out / "progress.json", plan["done"]) or \
+                read_validation(run_dir / "progress.json", plan["done"])
+        n_eval = len(val_meta["seeds"]) if val_meta else args.eval_seeds
+        eval_seconds = val_meta["episode_seconds"] if val_meta else args.eval_seconds
+        same = previous_val is not None and val_meta is not None and \
+            previous_val.get("seeds") == val_meta["seeds"] and \
+            previous_val.get("episode_seconds") == val_meta["episode_seconds"]
+        validator = Validator(options, n_eval, eval_seconds, previous_val["reference"] if same else None)
     _say_threads()
     out.mkdir(parents=True, exist_ok=True)
     command = " ".join(["python train.py"] + (argv if argv is not None else sys.argv[1:]))
@@ -701,6 +864,12 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
         "config_file": plan["meta"].get("config_file") if plan is not None else _shown(config_file),
         "command": command,
         "commands": (plan["meta"].get("commands", [plan["meta"].get("command")]) if plan else []) + [command],
+        # the horizons, so that a table can say when a model is judged on a longer one than it trained on
+        "horizon": {"train_episode_seconds": float(venv.task.episode_seconds),
+                    "eval_episode_seconds": validator.episode_seconds if validator is not None else None},
+        "validation": None if validator is None else {
+            **{k: v for k, v in validator.describe().items() if k != "reference"},
+            "every": eval_every, "reference_mean": validator.reference["mean"]},
     }
 
     def attach_meta() -> None:
@@ -713,9 +882,32 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
         setattr(model, META_KEY, meta)
 
     rows = _previous_rows(out, plan["done"], run_dir_of(plan["path"])) if plan is not None else []
+    log = RunLog(out, rows)
+    if validator is not None:
+        kept = list(previous_val["rows"]) if previous_val is not None else []
+        log.validation = {**validator.describe(), "every": eval_every, "rows": kept, "best": None}
+        if plan is not None:
+            _restore_best(out, run_dir_of(plan["path"]), log.validation, validator, plan["done"])
+        else:
+            (out / "best_model.zip").unlink(missing_ok=True)  # an older run's, in the same directory
+            for f in (out / "best").glob("model_*_steps.zip"):
+                f.unlink()
+    else:
+        (out / "best_model.zip").unlink(missing_ok=True)  # not this run's
+    # the run's clock: a resumed run continues the earlier parts' wall-clock
+    earlier = [r["wall_s"] for r in rows] + [r["wall_s"] + r.get("eval_s", 0.0)
+                                             for r in (log.validation or {}).get("rows", [])]
+    earlier = [w for w in earlier if math.isfinite(w)]
+    run_t0 = time.time() - (max(earlier) if earlier else 0.0)
     headline = headline_metric(options)
-    recorder = _Recorder(out, timesteps, not args.progress_bar, rows, headline)
+    lines_on = not args.progress_bar
+    recorder = _Recorder(log, timesteps, lines_on, run_t0, headline, prefix)
     checkpointer = _Checkpointer(out, args.checkpoint_every, attach_meta, recorder, save_buffer)
+    from baselines.validation import ProgressLines
+
+    lines = ProgressLines(timesteps, int(model.num_timesteps) if plan is not None else 0, args.progress_every,
+                          prefix)
+    evaluator = _Evaluator(validator, eval_every, log, lines, out, attach_meta, run_t0, lines_on)
     stopped_by: list[int] = []
 
     def on_signal(signum, frame):
@@ -730,7 +922,8 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
         sys.stderr.write(f"--timesteps {timesteps:,}: {rounded[1]}, so the run trains to {rounded[0]:,} "
                          "robot-steps\n")
     try:
-        model.learn(total_timesteps=timesteps - done_before, callback=CallbackList([recorder, checkpointer]),
+        model.learn(total_timesteps=timesteps - done_before,
+                    callback=CallbackList([recorder, checkpointer, evaluator]),
                     progress_bar=args.progress_bar, reset_num_timesteps=plan is None)
     except KeyboardInterrupt:
         if not stopped_by:
@@ -740,10 +933,17 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
         for sig, handler in old.items():
             signal.signal(sig, handler)
     interrupted = bool(stopped_by)
+    if not interrupted and validator is not None and \
+            (not log.validation["rows"] or log.validation["rows"][-1]["timesteps"] != model.num_timesteps):
+        evaluate_now(model, validator, log, out, attach_meta, run_t0, lines if lines_on else None, "done")
+    elif lines_on:
+        lines.line(int(model.num_timesteps), "interrupted" if interrupted else "done")
     wall = time.time() - t0
     resolved["wall_seconds"] = wall + (plan["meta"].get("wall_seconds", 0.0) if plan else 0.0)
     resolved["timesteps_done"] = int(model.num_timesteps)
     resolved["interrupted"] = interrupted
+    if validator is not None:
+        resolved["validation"]["best"] = log.validation["best"]
     attach_meta()
     name = "interrupted.zip" if interrupted else "model.zip"
     save_model(model, out / name)
@@ -766,7 +966,104 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) ->
                 " with the scenario's terms"
             plot_learning_curve(recorder.rows, out / "learning_curve.png", ref, headline,
                                 f"paper's {stage}{nav}, same env")
+            if validator is not None:
+                from baselines.curves import write_curves
+
+                write_curves(out)
         except ImportError as exc:  # matplotlib missing: the model is saved anyway
             sys.stderr.write(f"no learning-curve figure: {exc}\n")
-    print(f"saved {out / name} after {model.num_timesteps} robot-steps in {wall:.0f} s")
+    best = f"; best on validation: {out / 'best_model.zip'}" if validator is not None and \
+        log.validation["best"] is not None else ""
+    print(f"saved {out / name} after {model.num_timesteps} robot-steps in {wall:.0f} s{best}")
     return 128 + stopped_by[0] if interrupted else 0
+
+
+def _sb3_finished(total: int | None):
+    """The SB3 backend's test of a seed's directory for :func:`baselines.multiseed.seed_status`:
+    ``None`` with no model file to resume from, ``True`` when its furthest model is a
+    ``model.zip`` (not an interrupted run) that reached ``total`` (default: the run's own),
+    else ``False``."""
+    def finished(directory: Path) -> bool | None:
+        try:
+            path = resolve_model_path(directory)
+        except FileNotFoundError:
+            return None
+        data, meta = read_meta(path)
+        want = int(total if total is not None else meta.get("timesteps", 0))
+        return path.name == "model.zip" and not meta.get("interrupted", False) \
+            and int(data.get("num_timesteps", 0)) >= want
+    return finished
+
+
+def _train_seeds(parser: argparse.ArgumentParser, args: argparse.Namespace, given: set[str],
+                 argv: list[str] | None) -> int:
+    """``--seeds S ...``: one run per seed into ``OUT/seed_<S>``, one after the other; and
+    ``--resume OUT`` of such a run (:mod:`baselines.multiseed`)."""
+    from .multiseed import read_plan, seed_dir, seed_status, write_plan
+
+    argv = list(argv if argv is not None else sys.argv[1:])
+    resuming = args.resume is not None
+    if resuming:
+        top = Path(args.resume)
+        for flag, why in (("seeds", "the run's seeds are in its seeds.json"),
+                          ("seed", "the run's seeds are in its seeds.json"),
+                          ("out", "a multi-seed run resumes in its own directory")):
+            if flag in given:
+                raise UsageError(f"--resume {top}: --{flag} cannot be given ({why}); leave it out")
+        fixed = sorted(f"--{d.replace('_', '-')}" for d in given & set(RESUME_FIXED))
+        if fixed:
+            raise UsageError(f"--resume {top}: {', '.join(fixed)} cannot change in a resumed run (its "
+                             "checkpoints fix them); leave them out")
+        plan = read_plan(top)
+        stored = list(plan["argv"])
+        base_args, base_given = parser.parse_args(stored), explicit_flags(parser, stored)
+        if "n_worlds" in given and args.n_worlds != base_args.n_worlds:
+            raise UsageError(f"--resume {top}: --n-worlds {args.n_worlds} differs from the run's "
+                             f"{base_args.n_worlds} (the algorithm's buffers are sized by it)")
+        seeds = [int(s) for s in plan["seeds"]]
+    else:
+        if "seed" in given:
+            raise UsageError("--seed and --seeds: give one (--seed s writes one run into OUT, --seeds "
+                             "one run per seed into OUT/seed_<s>)")
+        seeds = list(args.seeds)
+        if len(set(seeds)) != len(seeds):
+            raise UsageError(f"--seeds {' '.join(map(str, seeds))}: a seed is repeated")
+        top = args.out if args.out is not None else Path("results/train")
+        stored, base_args, base_given = argv, args, given
+        write_plan(top, seeds, argv, args.backend)
+    free = given - {"resume", "out", "seeds", "seed"} if resuming else set()
+    finished = _sb3_finished(args.timesteps if resuming and args.timesteps is not None else None)
+    for i, s in enumerate(seeds):
+        d = seed_dir(top, s)
+        prefix = f"seed {s} ({i + 1} of {len(seeds)})"
+        status = seed_status(d, finished) if resuming else "new"
+        if status == "finished":
+            sys.stderr.write(f"[train] {prefix}: {d} is finished, skipped\n")
+            continue
+        if status == "started":
+            a = copy.copy(args)
+            a.resume, a.out, a.seeds = d, None, None
+            code = _train(a, given - {"seeds"}, argv, prefix)
+        else:
+            a = copy.copy(base_args)
+            a.resume, a.seeds, a.seed, a.out = None, None, s, d
+            a.algo = a.algo or "ppo"
+            g = (base_given - {"seeds"}) | {"seed", "out"}
+            for dest in free:  # the free flags of the resuming command (--timesteps, --torch-threads, ...)
+                setattr(a, dest, getattr(args, dest))
+                g.add(dest)
+            sys.stderr.write(f"[train] {prefix}: training into {d}\n")
+            code = _train(a, g, stored, prefix)
+        if code != 0:
+            sys.stderr.write(f"[train] {prefix} stopped (exit {code}); `python train.py --resume {top}` "
+                             "resumes it and trains the seeds after it\n")
+            return code
+    try:
+        from baselines.curves import write_curves
+
+        png = write_curves(top)
+        if png is not None:
+            print(f"validation curves of {len(seeds)} seeds: {png}")
+    except ImportError as exc:  # matplotlib missing: the runs are saved anyway
+        sys.stderr.write(f"no validation-curve figure: {exc}\n")
+    return 0
