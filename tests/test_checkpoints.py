@@ -86,7 +86,7 @@ def test_a_run_killed_with_sigkill_resumes_from_its_last_checkpoint(tmp_path):
     assert fmeta["obs_rms"]["count"] == pytest.approx(count_before + added, rel=0.05)
     assert fmeta["obs_rms"]["count"] > count_before + 0.9 * added
     # progress.json kept the killed run's rows up to the checkpoint and appended the rest
-    rows = json.loads((out / "progress.json").read_text())
+    rows = json.loads((out / "progress.json").read_text())["training"]
     steps = [r["timesteps"] for r in rows]
     assert steps == sorted(steps) and steps[0] <= done < steps[-1]
     assert len(fmeta["commands"]) == 2

@@ -248,7 +248,7 @@ def test_the_files_a_run_and_a_comparison_write_are_strict_json(tiny_run, tmp_pa
     config = strict_loads((out / "config.json").read_text())
     # the reference never settles in 0.2 s: a NaN metric, written as null (it was NaN)
     assert config["reference_scores"]["convergence_time"] is None
-    rows = strict_loads((out / "progress.json").read_text())
+    rows = strict_loads((out / "progress.json").read_text())["training"]
     assert rows and all(isinstance(r["timesteps"], float) for r in rows)
     from baselines import compare
 
@@ -286,7 +286,7 @@ def test_a_resume_over_a_bad_progress_file_warns_and_restarts_the_curve(tiny_run
     with pytest.warns(UserWarning, match=re.escape(f"{run / 'progress.json'}: row 0: timesteps")):
         code, err = _train(["--resume", str(run), "--timesteps", "1024"])
     assert code == 0, err
-    rows = strict_loads((run / "progress.json").read_text())
+    rows = strict_loads((run / "progress.json").read_text())["training"]
     assert rows and all(768 < r["timesteps"] <= 1024 for r in rows)  # only the resumed part
 
 

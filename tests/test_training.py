@@ -32,7 +32,7 @@ def test_train_writes_model_config_curve_and_checkpoints(trained):
     assert list((trained / "checkpoints").glob("model_*_steps.zip"))
     cfg = json.loads((trained / "config.json").read_text())
     assert cfg["timesteps_done"] >= 3000 and cfg["env_options"]["randomize"] == {"mass": 0.1}
-    rows = json.loads((trained / "progress.json").read_text())
+    rows = json.loads((trained / "progress.json").read_text())["training"]
     assert rows and all(math.isfinite(r["episode_return"]) for r in rows)
 
 
@@ -222,7 +222,7 @@ def _train_and_compare(tmp_path, train_flags, compare_flags=()):
     assert training.main([*train_flags, "--n-worlds", "2", "--seed", "2", "--torch-threads", "1",
                           "--out", str(out)]) == 0
     cfg = json.loads((out / "config.json").read_text())
-    rows = json.loads((out / "progress.json").read_text())
+    rows = json.loads((out / "progress.json").read_text())["training"]
     assert rows and all(math.isfinite(r["episode_return"]) for r in rows)
     assert (out / "learning_curve.png").exists()
     cmp = tmp_path / "cmp"
