@@ -3,13 +3,13 @@
     python -m baselines.curves RUN_DIR [--out PNG] [--metric KEY]
 
 ``RUN_DIR`` is a multi-seed run (``train.py --seeds``: its ``seed_<s>/progress.json``) or
-a single run (its ``progress.json``). The figure shows, against robot-steps, each seed's
-validation outcome (the mean over the validation seeds, the value that picked its
-``best_model.zip``), the interquartile mean (IQM) over every training seed × validation
-seed at each evaluation with its 95 % stratified-bootstrap interval
-(:func:`baselines.stats.iqm_over_runs`, as ``rliable`` aggregates few runs), and the
-analytic reference on the same validation seeds (dashed: its mean, the value the progress
-lines print). The numbers behind it go to ``<PNG stem>.json`` (strict JSON).
+a single run (its ``progress.json``). Every line of the figure is an interquartile mean
+(IQM, the mean of the middle half) over validation seeds, against robot-steps: each
+training seed's, the IQM over every training seed × validation seed at each evaluation with
+its 95 % stratified-bootstrap interval (:func:`baselines.stats.iqm_over_runs`, as
+``rliable`` aggregates few runs), and the analytic reference's on the same validation seeds
+(dashed). The numbers behind it go to ``<PNG stem>.json`` (strict JSON), the seeds' means
+too (the mean is what picked each ``best_model.zip`` and what the progress lines print).
 
 Default ``--out``: ``RUN_DIR/validation_curves.png``; default ``--metric``: the run's
 primary outcome (:func:`baselines.validation.primary_metric`); any outcome that
@@ -50,11 +50,19 @@ def load_runs(run_dir: Path) -> list[tuple[str, dict[str, Any]]]:
     return runs
 
 
+def _iqm_finite(values) -> float:
+    from .stats import iqm
+
+    x = np.asarray(values, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    return float(iqm(x)) if x.size else math.nan
+
+
 def curve_data(runs: list[tuple[str, dict[str, Any]]], metric: str | None = None) -> dict[str, Any]:
     """What :func:`plot_curves` draws: per run its points, per evaluation step the IQM over
     runs × validation seeds with its interval (runs that have no evaluation at that step
     are left out of it; ``n`` counts the runs in), and the reference."""
-    from .stats import iqm, iqm_over_runs
+    from .stats import iqm_over_runs
 
     if not runs:
         raise ValueError("no run with validation rows")
@@ -69,9 +77,10 @@ def curve_data(runs: list[tuple[str, dict[str, Any]]], metric: str | None = None
                              "its curve cannot share a band with them")
     per_run = {}
     for name, val in runs:
-        pts = [(int(r["timesteps"]), r["values"].get(metric), r["mean"].get(metric)) for r in val["rows"]]
-        per_run[name] = {"timesteps": [p[0] for p in pts], "mean": [p[2] for p in pts],
-                         "best": val.get("best")}
+        pts = [(int(r["timesteps"]), _iqm_finite(r["values"].get(metric, [])), r["mean"].get(metric))
+               for r in val["rows"]]
+        per_run[name] = {"timesteps": [p[0] for p in pts], "iqm": [p[1] for p in pts],
+                         "mean": [p[2] for p in pts], "best": val.get("best")}
     steps = sorted({int(r["timesteps"]) for _, val in runs for r in val["rows"]})
     band = []
     for t in steps:
@@ -82,15 +91,13 @@ def curve_data(runs: list[tuple[str, dict[str, Any]]], metric: str | None = None
         est = iqm_over_runs(np.asarray(mat, dtype=np.float64)) if np.all(np.isfinite(mat)) else None
         band.append({"timesteps": t, "runs": len(mat),
                      "iqm": None if est is None else est.as_dict()})
-    ref_values = np.asarray(first["reference"]["values"].get(metric, []), dtype=np.float64)
-    finite = ref_values[np.isfinite(ref_values)]
+    ref_values = first["reference"]["values"].get(metric, [])
     return {"metric": metric, "label": first["label"] if metric == first["metric"] else metric,
             "better": first["better"] if metric == first["metric"] else None,
             "validation_seeds": first["seeds"], "episode_seconds": first["episode_seconds"],
             "reference_policy": first.get("reference_policy", "reference"),
             "reference": {"mean": first["reference"]["mean"].get(metric, math.nan),
-                          "iqm": float(iqm(finite)) if finite.size else math.nan,
-                          "values": ref_values.tolist()},
+                          "iqm": _iqm_finite(ref_values), "values": list(ref_values)},
             "runs": per_run, "band": band}
 
 
@@ -101,8 +108,8 @@ def plot_curves(data: dict[str, Any], path: Path) -> Path:
     plt = require_matplotlib()
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     for name, run in data["runs"].items():
-        ax.plot(run["timesteps"], [math.nan if v is None else v for v in run["mean"]], ".-", lw=0.9,
-                alpha=0.7, label=f"{name} (mean over validation seeds)")
+        ax.plot(run["timesteps"], [math.nan if v is None else v for v in run["iqm"]], ".-", lw=0.9,
+                alpha=0.7, label=name)
     band = [b for b in data["band"] if b["iqm"] is not None]
     n_runs = len(data["runs"])
     if band and n_runs > 1:
@@ -110,12 +117,12 @@ def plot_curves(data: dict[str, Any], path: Path) -> Path:
         ax.fill_between(t, [b["iqm"]["lo"] for b in band], [b["iqm"]["hi"] for b in band], color="C0",
                         alpha=0.2, label="95 % interval (stratified bootstrap over seeds)")
         ax.plot(t, [b["iqm"]["value"] for b in band], "-", color="k", lw=2,
-                label=f"IQM over {n_runs} seeds × {len(data['validation_seeds'])} validation seeds")
-    ref = data["reference"]["mean"]
+                label=f"all {n_runs} seeds × {len(data['validation_seeds'])} validation seeds")
+    ref = data["reference"]["iqm"]
     if ref is not None and math.isfinite(ref):
         ax.axhline(ref, color="k", ls="--", lw=1, label=f"{data['reference_policy']}, same seeds")
     ax.set_xlabel("robot-steps")
-    ax.set_ylabel(data["label"])
+    ax.set_ylabel(f"{data['label']}\nIQM over the validation seeds", fontsize=9)
     seeds = data["validation_seeds"]
     ax.set_title(f"validation seeds {seeds[0]}–{seeds[-1]}, {data['episode_seconds']:g} s episodes",
                  fontsize=9)

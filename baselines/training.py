@@ -921,6 +921,7 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None, pr
     if rounded is not None:
         sys.stderr.write(f"--timesteps {timesteps:,}: {rounded[1]}, so the run trains to {rounded[0]:,} "
                          "robot-steps\n")
+        lines.total = rounded[0]  # the lines' percentage and ETA count to where SB3 stops
     try:
         model.learn(total_timesteps=timesteps - done_before,
                     callback=CallbackList([recorder, checkpointer, evaluator]),

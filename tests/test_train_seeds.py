@@ -3,7 +3,6 @@
 ``baselines.multiseed``, ``baselines.curves``)."""
 
 import hashlib
-import json
 import math
 import os
 import re
@@ -27,11 +26,10 @@ TINY = ["--n-worlds", "1", "--n-robots", "4", "--episode-seconds", "0.5", "--tor
 EVAL = ["--eval-every", "512", "--eval-seeds", "2"]
 
 
-def _train(argv, capsys=None):
+def _train(argv):
     from baselines import training
 
-    code = training.main(argv)
-    return code
+    return training.main(argv)
 
 
 def _weights(path):
@@ -101,7 +99,8 @@ def test_progress_file_v2_keeps_v1_readers_working(tmp_path):
     assert [r["timesteps"] for r in got["rows"]] == [0, 256] and math.isnan(got["rows"][0]["values"]["m"][0])
     # version 1 (a list) has no validation; a dict that is not ours is still refused by name
     (tmp_path / "v1.json").write_text(strict_json.dumps(train))
-    assert read_validation(tmp_path / "v1.json") is None and len(read_progress(tmp_path / "v1.json", 1e9)) == 3
+    assert read_validation(tmp_path / "v1.json") is None
+    assert len(read_progress(tmp_path / "v1.json", 1e9)) == 3
     (tmp_path / "bad.json").write_text('{"version": 2, "training": []}')
     with pytest.warns(UserWarning, match="a JSON dict, not a list of rows"):
         assert read_progress(tmp_path / "bad.json", 10) == []
@@ -133,7 +132,9 @@ def test_the_curves_band_is_the_iqm_over_seeds_with_the_stratified_bootstrap(tmp
     assert [b["runs"] for b in data["band"]] == [3, 3, 2]
     want = stats.iqm_over_runs(np.stack([scores[(s, 1000)] for s in (0, 1, 2)]))
     assert data["band"][1]["iqm"] == want.as_dict()
-    assert data["reference"]["mean"] == 0.4 and data["runs"]["seed_1"]["mean"][2] == scores[(1, 2000)].mean()
+    assert data["reference"]["mean"] == 0.4 and data["reference"]["iqm"] == pytest.approx(0.4)
+    assert data["runs"]["seed_1"]["mean"][2] == scores[(1, 2000)].mean()
+    assert data["runs"]["seed_1"]["iqm"][2] == stats.iqm(scores[(1, 2000)])
     pytest.importorskip("matplotlib")
     png = write_curves(tmp_path)
     assert png == tmp_path / "validation_curves.png" and png.stat().st_size > 0
@@ -146,7 +147,8 @@ def test_flags_that_do_not_fit_are_refused_in_one_line(tmp_path, capsys):
     out = tmp_path / "never"
     for argv, message in [(["--seeds", "0", "0"], "a seed is repeated"),
                           (["--seeds", "0", "1", "--seed", "3"], "--seed and --seeds"),
-                          (["--backend", "rllib", "--seeds", "0", "1"], "--seeds has no effect with --backend rllib"),
+                          (["--backend", "rllib", "--seeds", "0", "1"],
+                           "--seeds has no effect with --backend rllib"),
                           (["--backend", "torchrl", "--eval-every", "5"], "--eval-every has no effect")]:
         assert training.main([*argv, "--out", str(out)]) == 2, argv
         err = capsys.readouterr().err
@@ -270,8 +272,8 @@ def test_evaluation_does_not_perturb_training(two_seeds, tmp_path):
     ends with bit-identical weights and observation statistics."""
     out, _ = two_seeds
     single = tmp_path / "single"
-    assert _train(["--seed", "0", "--timesteps", "1536", *TINY, "--eval-every", "0", "--checkpoint-every", "512",
-                   "--out", str(single)]) == 0
+    assert _train(["--seed", "0", "--timesteps", "1536", *TINY, "--eval-every", "0",
+                   "--checkpoint-every", "512", "--out", str(single)]) == 0
     assert not (single / "best_model.zip").exists()
     assert strict_json.loads((single / "progress.json").read_text())["validation"] is None
     a, ma = _weights(out / "seed_0" / "model.zip")
@@ -337,3 +339,41 @@ def test_a_killed_multi_seed_run_resumes_only_the_missing_seeds(tmp_path):
     again = _run_train(["--resume", str(out)])
     _, err = again.communicate(timeout=300)
     assert again.returncode == 0 and err.count("is finished, skipped") == 3, err
+
+
+def test_a_multi_seed_resume_refuses_what_it_cannot_honour(tmp_path, capsys):
+    from baselines import training
+    from baselines.multiseed import write_plan
+
+    write_plan(tmp_path, [0, 1], ["--seeds", "0", "1", "--timesteps", "100"], "sb3")
+    for extra, message in [(["--seeds", "0"], "--seeds cannot be given"), (["--seed", "1"], "--seed cannot"),
+                           (["--out", str(tmp_path / "x")], "--out cannot"),
+                           (["--scenario", "leader"], "--scenario cannot change"),
+                           (["--eval-seeds", "3"], "--eval-seeds cannot change"),
+                           (["--n-worlds", "3"], "--n-worlds 3 differs")]:
+        assert training.main(["--resume", str(tmp_path), *extra]) == 2, extra
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["seeds.json"]
+
+
+def test_a_resumed_run_restores_the_best_of_the_rows_it_keeps(tmp_path):
+    """Killed after a new best at 300 that its checkpoint at 250 does not have: the resumed
+    run's best is the best row up to 250, its file back as best_model.zip, the later one gone."""
+    from types import SimpleNamespace
+
+    from baselines.training import _restore_best
+
+    (tmp_path / "best").mkdir()
+    for t in (0, 200, 300):
+        (tmp_path / "best" / f"model_{t}_steps.zip").write_bytes(f"model {t}".encode())
+    (tmp_path / "best_model.zip").write_bytes(b"model 300")
+    means = {0: 0.1, 100: 0.05, 200: 0.3, 300: 0.5}
+    val = {"rows": [{"timesteps": t, "mean": {"m": means[t]}} for t in (0, 100, 200)], "best": None}
+    stub = SimpleNamespace(value=lambda row: row["mean"]["m"],
+                           improves=lambda row, best: best is None or row["mean"]["m"] > best)
+    _restore_best(tmp_path, tmp_path, val, stub, done=250)
+    assert val["best"] == {"timesteps": 200, "value": 0.3}
+    assert (tmp_path / "best_model.zip").read_bytes() == b"model 200"
+    kept = sorted(p.name for p in (tmp_path / "best").iterdir())
+    assert kept == ["model_0_steps.zip", "model_200_steps.zip"]
