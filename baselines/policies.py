@@ -117,6 +117,11 @@ def load_policy(path: str | Path, task: TaskParams | None = None, which: str = "
     if which not in ("last", "best"):
         raise ValueError(f"which must be 'last' or 'best', got {which!r}")
     path = Path(path)
+    from .multiseed import SEEDS_FILE
+
+    if path.is_dir() and (path / SEEDS_FILE).is_file():
+        raise FileNotFoundError(f"{path}: a run of several training seeds (train.py --seeds); load one of "
+                                f"them, {path}/seed_<s>")
     if which == "best":
         if not path.is_dir():
             raise ValueError(f"{path}: which='best' takes a run directory (its best_model.zip)")

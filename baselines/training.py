@@ -1000,12 +1000,15 @@ def _train_seeds(parser: argparse.ArgumentParser, args: argparse.Namespace, give
                  argv: list[str] | None) -> int:
     """``--seeds S ...``: one run per seed into ``OUT/seed_<S>``, one after the other; and
     ``--resume OUT`` of such a run (:mod:`baselines.multiseed`)."""
-    from .multiseed import read_plan, seed_dir, seed_status, write_plan
+    from .multiseed import is_multiseed, read_plan, seed_dir, seed_status, write_plan
 
     argv = list(argv if argv is not None else sys.argv[1:])
     resuming = args.resume is not None
     if resuming:
         top = Path(args.resume)
+        if not is_multiseed(top):
+            raise UsageError(f"--resume {top} --seeds: {top} is a single run (no seeds.json); resume it "
+                             "without --seeds")
         for flag, why in (("seeds", "the run's seeds are in its seeds.json"),
                           ("seed", "the run's seeds are in its seeds.json"),
                           ("out", "a multi-seed run resumes in its own directory")):

@@ -299,7 +299,7 @@ def test_a_killed_multi_seed_run_resumes_only_the_missing_seeds(tmp_path):
     resumed mid-run starts new swarms, so it cannot: docs/training.md)."""
     out = tmp_path / "run"
     flags = ["--timesteps", "20480", *TINY, "--eval-every", "5120", "--eval-seeds", "1",
-             "--checkpoint-every", "1024", "--progress-every", "0"]
+             "--eval-seconds", "1", "--checkpoint-every", "1024", "--progress-every", "0"]
     proc = _run_train(["--seeds", "0", "1", "2", *flags, "--out", str(out)])
     try:
         t0 = time.time()
@@ -324,6 +324,8 @@ def test_a_killed_multi_seed_run_resumes_only_the_missing_seeds(tmp_path):
     for s in (1, 2):
         cfg = strict_json.loads((out / f"seed_{s}" / "config.json").read_text())
         assert cfg["timesteps_done"] >= 20480 and cfg["seed"] == s and not cfg["interrupted"]
+        # judged on a longer horizon than trained on: both are recorded
+        assert cfg["horizon"] == {"train_episode_seconds": 0.5, "eval_episode_seconds": 1.0}
         val = read_validation(out / f"seed_{s}" / "progress.json")
         steps = [r["timesteps"] for r in val["rows"]]
         assert steps == sorted(steps) and steps[-1] == cfg["timesteps_done"]
@@ -335,6 +337,10 @@ def test_a_killed_multi_seed_run_resumes_only_the_missing_seeds(tmp_path):
     b, _ = _weights(alone / "model.zip")
     assert _same_weights(a, b)
     assert _sha(out / "seed_2" / "best_model.zip") != _sha(out / "seed_1" / "best_model.zip")
+    from baselines.policies import load_policy
+
+    with pytest.raises(FileNotFoundError, match="several training seeds"):
+        load_policy(out)
     # a second resume finds every seed finished and trains nothing
     again = _run_train(["--resume", str(out)])
     _, err = again.communicate(timeout=300)
@@ -377,3 +383,29 @@ def test_a_resumed_run_restores_the_best_of_the_rows_it_keeps(tmp_path):
     assert (tmp_path / "best_model.zip").read_bytes() == b"model 200"
     kept = sorted(p.name for p in (tmp_path / "best").iterdir())
     assert kept == ["model_0_steps.zip", "model_200_steps.zip"]
+
+
+@pytest.mark.parametrize("scenario, keys", [
+    ("leader", ("leader_distance_mean", "robots_lost", "robots_active")),
+    ("obstacles", ("goal_reached_fraction", "arrival_time", "obstacle_contacts", "obstacle_clearance_min")),
+])
+def test_the_scenarios_keep_their_own_outcomes_beside_the_reference(scenario, keys):
+    from baselines.evaluation import evaluate
+    from baselines.reference import ReferencePolicy
+    from swarm_env.config import make_task
+
+    opts = {"scenario": scenario, "action_level": "velocity", "n_robots": 4, "episode_seconds": 0.3}
+    v = Validator(opts, 2, 0.5)
+    assert v.metric == primary_metric(opts)[0] and v.seeds == [20000, 20001] and v.episode_seconds == 0.5
+    assert set(keys) <= set(v.reference["values"]) and "settled" in v.reference["values"]
+    task = make_task(**dict(opts, episode_seconds=0.5))
+    direct = evaluate(ReferencePolicy(task), task, [20000, 20001])
+    for key in keys:
+        ready = strict_json.json_ready
+        assert ready(v.reference["values"][key]) == ready(direct.metrics[key]), key
+    if "arrival_time" in keys:  # never within 0.5 s: the restricted mean is the horizon
+        assert all(math.isnan(t) for t in direct.metrics["arrival_time"])
+        assert v.reference["mean"]["arrival_time"] == 0.5
+    row = v.row(ReferencePolicy(v.task), 0, 0.0)
+    assert not v.improves(row, v.value(v.reference))  # equal is not better: a tie keeps the earlier
+    assert v.improves(row, None)
