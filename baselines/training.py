@@ -5,6 +5,12 @@ in which each robot of each world is one SB3 sub-env. The resolved configuration
 environment options and the observation layout travel inside the saved ``model.zip``
 (attribute ``swarm_env_meta``) together with the observation-normalisation statistics, so a
 model is self-contained: :mod:`baselines.policies` loads it for evaluation.
+
+While it trains, a run evaluates its policy on the protocol's validation seeds
+(:mod:`baselines.validation`, the rows in ``progress.json``: :mod:`baselines.run_log`),
+keeps the best as ``best_model.zip`` and writes progress lines; ``--seeds`` trains one run
+per seed into ``OUT/seed_<s>`` (:mod:`baselines.multiseed`) and draws their curves
+(:mod:`baselines.curves`). ``docs/training.md`` describes every file.
 """
 
 from __future__ import annotations
