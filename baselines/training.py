@@ -1003,9 +1003,15 @@ def _sb3_finished(total: int | None):
 
 
 def _train_seeds(parser: argparse.ArgumentParser, args: argparse.Namespace, given: set[str],
-                 argv: list[str] | None) -> int:
+                 argv: list[str] | None, train_one=None, finished_test=None) -> int:
     """``--seeds S ...``: one run per seed into ``OUT/seed_<S>``, one after the other; and
-    ``--resume OUT`` of such a run (:mod:`baselines.multiseed`)."""
+    ``--resume OUT`` of such a run (:mod:`baselines.multiseed`).
+
+    The backend comes in as ``train_one(args, given, argv, prefix) -> exit status`` (one
+    run, fresh or resumed from ``args.resume``) and ``finished_test(total)``, the test of a
+    seed's directory (:func:`baselines.multiseed.seed_status`); SB3's by default."""
+    train_one = train_one or _train
+    finished_test = finished_test or _sb3_finished
     from .multiseed import is_multiseed, read_plan, seed_dir, seed_status, write_plan
 
     argv = list(argv if argv is not None else sys.argv[1:])
@@ -1042,7 +1048,7 @@ def _train_seeds(parser: argparse.ArgumentParser, args: argparse.Namespace, give
         stored, base_args, base_given = argv, args, given
         write_plan(top, seeds, argv, args.backend)
     free = given - {"resume", "out", "seeds", "seed"} if resuming else set()
-    finished = _sb3_finished(args.timesteps if resuming and args.timesteps is not None else None)
+    finished = finished_test(args.timesteps if resuming and args.timesteps is not None else None)
     for i, s in enumerate(seeds):
         d = seed_dir(top, s)
         prefix = f"seed {s} ({i + 1} of {len(seeds)})"
@@ -1053,7 +1059,7 @@ def _train_seeds(parser: argparse.ArgumentParser, args: argparse.Namespace, give
         if status == "started":
             a = copy.copy(args)
             a.resume, a.out, a.seeds = d, None, None
-            code = _train(a, given - {"seeds"}, argv, prefix)
+            code = train_one(a, given - {"seeds"}, argv, prefix)
         else:
             a = copy.copy(base_args)
             a.resume, a.seeds, a.seed, a.out = None, None, s, d
@@ -1063,7 +1069,7 @@ def _train_seeds(parser: argparse.ArgumentParser, args: argparse.Namespace, give
                 setattr(a, dest, getattr(args, dest))
                 g.add(dest)
             sys.stderr.write(f"[train] {prefix}: training into {d}\n")
-            code = _train(a, g, stored, prefix)
+            code = train_one(a, g, stored, prefix)
         if code != 0:
             sys.stderr.write(f"[train] {prefix} stopped (exit {code}); `python train.py --resume {top}` "
                              "resumes it and trains the seeds after it\n")
