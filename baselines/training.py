@@ -759,6 +759,12 @@ def _previous_rows(out: Path, done: int, run_dir: Path | None = None) -> list[di
     return rows
 
 
+def _residual_base(spec: Any, task: Any) -> dict[str, Any]:
+    from baselines.residual import base_meta
+
+    return base_meta(spec, task)
+
+
 def _say_threads() -> None:
     """One line on stderr: the threads this run computes on (docs/performance.md)."""
     import torch
@@ -816,12 +822,14 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None, pr
     except TypeError as exc:  # an unknown option name in a file's env section
         raise UsageError(f"{args.resume or args.config or 'env options'}: {exc}") from None
     env = venv
-    residual_over = None
-    if cfg.get("residual_over") is not None:  # learn corrections to an analytic policy (baselines.residual)
-        from baselines.residual import base_meta, base_policy, residual_vec_env
+    # learn corrections to an analytic policy (baselines.residual): a resumed run's base is
+    # the one its model recorded, never the file its config names now
+    residual_over = (plan["meta"].get("residual_over") if plan is not None
+                     else None if cfg.get("residual_over") is None
+                     else _residual_base(cfg["residual_over"], venv.task))
+    if residual_over:
+        from baselines.residual import base_policy, residual_vec_env
 
-        residual_over = (plan["meta"]["residual_over"] if plan is not None
-                         else base_meta(cfg["residual_over"], venv.task))
         env = residual_vec_env(venv, base_policy(residual_over, venv.task))
     if cfg.get("normalize", False) or cfg.get("normalize_reward", False):
         env = VecNormalize(env, norm_obs=bool(cfg.get("normalize", False)),
