@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -226,6 +227,11 @@ def rank_correlations(per: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[s
     return out
 
 
+def _num(v: float | None) -> float:
+    """A number of a report, ``None`` (strict JSON's NaN) read back as NaN."""
+    return float("nan") if v is None else float(v)
+
+
 def markdown(report: dict[str, Any]) -> str:
     """The study as markdown tables, one per regime."""
     seeds_ = report["seeds"]
@@ -244,16 +250,21 @@ def markdown(report: dict[str, Any]) -> str:
                   "effort [V²·s] |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for tr, s in r["trackers"].items():
-            e = {k: stats.Estimate(**v) for k, v in s.items()}
-            lines.append(f"| {tr} | {e['tracking_rmse_speed'].fmt()} | {e['settled'].fmt(2)} | "
+            # strict JSON keeps inf as null: a censored median's null is "never"
+            e = {k: stats.Estimate(**{f: x if f == "n" else (math.inf if x is None and k == "settle_time_median"
+                                                              else _num(x)) for f, x in v.items()})
+                 for k, v in s.items()}
+            shown = f"{tr.split('@', 1)[0]} (tuned: {tr.split('@', 1)[1]})" if "@" in tr else tr
+            lines.append(f"| {shown} | {e['tracking_rmse_speed'].fmt()} | {e['settled'].fmt(2)} | "
                          f"{e['settle_time_median'].fmt()} | {e['settle_time_restricted'].fmt()} | "
                          f"{e['edge_fraction_within_10pct'].fmt(2)} | {e['collisions'].fmt(2)} | "
                          f"{e['slip_fraction'].fmt(2)} | {e['effort'].fmt()} |")
         rc = r["rank_correlation"]
         lines += ["", "ρ of the tracking error with each outcome, pooled over (tracker, seed) pairs and "
                   "(in brackets) within seeds, across trackers, averaged (Wilcoxon p over the seeds): "
-                  + "; ".join(f"{k} {v['rho']:+.2f} (p = {v['p']:.2g}) [{v['rho_within']:+.2f}, "
-                              f"p = {v['p_within']:.2g}]" for k, v in rc.items()), ""]
+                  + "; ".join(f"{k} {_num(v['rho']):+.2f} (p = {_num(v['p']):.2g}) "
+                              f"[{_num(v['rho_within']):+.2f}, p = {_num(v['p_within']):.2g}]"
+                              for k, v in rc.items()), ""]
     return "\n".join(lines) + "\n"
 
 
