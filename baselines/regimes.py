@@ -232,6 +232,13 @@ def _num(v: float | None) -> float:
     return float("nan") if v is None else float(v)
 
 
+def _estimate(d: dict[str, Any], never: bool = False) -> stats.Estimate:
+    """An :class:`~baselines.stats.Estimate` from a report's dict; ``null`` is NaN, or "never"
+    (inf) for a censored median."""
+    fill = math.inf if never else math.nan
+    return stats.Estimate(**{f: x if f == "n" else fill if x is None else float(x) for f, x in d.items()})
+
+
 def markdown(report: dict[str, Any]) -> str:
     """The study as markdown tables, one per regime."""
     seeds_ = report["seeds"]
@@ -251,9 +258,7 @@ def markdown(report: dict[str, Any]) -> str:
                   "|---|---|---|---|---|---|---|---|---|"]
         for tr, s in r["trackers"].items():
             # strict JSON keeps inf as null: a censored median's null is "never"
-            e = {k: stats.Estimate(**{f: x if f == "n" else (math.inf if x is None and k == "settle_time_median"
-                                                              else _num(x)) for f, x in v.items()})
-                 for k, v in s.items()}
+            e = {k: _estimate(v, never=k == "settle_time_median") for k, v in s.items()}
             shown = f"{tr.split('@', 1)[0]} (tuned: {tr.split('@', 1)[1]})" if "@" in tr else tr
             lines.append(f"| {shown} | {e['tracking_rmse_speed'].fmt()} | {e['settled'].fmt(2)} | "
                          f"{e['settle_time_median'].fmt()} | {e['settle_time_restricted'].fmt()} | "
