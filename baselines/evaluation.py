@@ -19,6 +19,12 @@ world metrics (``leader_distance``, ``leader_distance_mean``, ``robots_lost`` in
 wherever robots can be missing) are taken from the kernel at the episode's end.
 ``episode_return`` is the task's reward summed over the episode, averaged over the swarm's
 members (the learning curve's quantity of ``train.py``).
+
+A policy that carries a task of its own (``policy.own_task`` true, ``policy.task`` its
+task: :class:`baselines.reference.DPDPolicy`, the DPD at its own rate or with tuned gains)
+runs in that task instead of ``task``, on the same seeds; it must simulate the same worlds
+(:func:`baselines.reference.same_world`: robot, swarm, physics, steps, horizon, noise,
+randomisation, scenario), and may differ only in its gains, its rate and the residual flag.
 """
 
 from __future__ import annotations
@@ -36,7 +42,7 @@ from swarm_env.dynamics import ROLE, ROLE_ABSENT, ROLE_ACTIVE, ROLE_LEADER, ROLE
 from swarm_env.metrics import trajectory_metrics
 from swarm_env.sim import Trajectory, new_record, record_period, trajectories_from_record
 
-__all__ = ["EvalResult", "evaluate", "scenario_metrics", "LIVE_METRICS"]
+__all__ = ["EvalResult", "evaluate", "scenario_metrics", "task_of", "LIVE_METRICS"]
 
 #: metrics the kernel computes over the live robots (members and a leader); where robots
 #: stopped mid-episode they are taken from its world metrics, not from the trajectory
@@ -88,6 +94,17 @@ def _present_only(tr: Trajectory, present: np.ndarray) -> Trajectory:
     return type(tr)(**kw)
 
 
+def task_of(policy: Any, task: TaskParams) -> TaskParams:
+    """The task ``policy`` runs in on a table of ``task``: its own where it carries one
+    (checked to simulate the same worlds), else ``task``."""
+    if not getattr(policy, "own_task", False):
+        return task
+    from .reference import same_world
+
+    same_world(policy.task, task)
+    return policy.task
+
+
 def evaluate(policy: Any, task: TaskParams, seeds: list[int], *, progress=None) -> EvalResult:
     """Roll ``policy`` out on ``len(seeds)`` worlds of ``task`` for one episode each.
 
@@ -95,6 +112,7 @@ def evaluate(policy: Any, task: TaskParams, seeds: list[int], *, progress=None) 
     ``t[k]``, the command in force over the next period and the input applied over it (the
     last sample's input is the one the policy would apply next).
     """
+    task = task_of(policy, task)
     E = len(seeds)
     world = BatchedSwarm(task, E)
     rngs = [seeding.np_random(int(s))[0] for s in seeds]

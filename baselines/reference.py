@@ -12,6 +12,9 @@ The control laws are the compiled ones the simulator runs
 
 from __future__ import annotations
 
+import dataclasses
+import json
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -20,11 +23,23 @@ from swarm_env import controllers as ctl
 from swarm_env.config import TaskParams
 from swarm_env.observation import ObsLayout
 
-__all__ = ["ANALYTIC", "ReferencePolicy", "TrackerPolicy", "ZeroPolicy", "analytic_policy",
-           "reference_policy"]
+__all__ = ["ANALYTIC", "BEST_GAINS", "DPDPolicy", "ReferencePolicy", "TrackerPolicy", "ZeroPolicy",
+           "analytic_policy", "is_analytic", "read_gains", "reference_policy", "same_world"]
 
-#: the analytic policies by name, as ``baselines.compare --policies`` takes them
-ANALYTIC = ("reference", "pd_ff", "computed_torque", "zero")
+#: the analytic policies by name, as ``baselines.compare --policies`` and
+#: ``baselines.benchmark --policies`` take them; ``dpd_tuned:PATH`` names a gains file
+ANALYTIC = ("reference", "pd_ff", "computed_torque", "zero", "dpd_100hz", "dpd_tuned")
+#: the gains file ``dpd_tuned`` reads by default: what ``make tune`` writes
+#: (``python -m baselines.tune --out docs/results/tune_formation``)
+BEST_GAINS = Path(__file__).resolve().parents[1] / "docs" / "results" / "tune_formation" / "best_gains.json"
+#: the gains of a gains file, by section of the config (the names of ``baselines.tune.SPACE``)
+_GAIN_SECTIONS = {"k_dp": ("dpd", "k_dp"), "k_dd": ("dpd", "k_dd"), "lam": ("dpd", "lam"),
+                  "k_p": ("pd", "k_p"), "k_d": ("pd", "k_d")}
+
+
+def is_analytic(spec: str) -> bool:
+    """``spec`` names an analytic policy (one of :data:`ANALYTIC`, or ``dpd_tuned:PATH``)."""
+    return spec in ANALYTIC or spec.startswith("dpd_tuned:")
 
 
 class ReferencePolicy:
@@ -136,15 +151,120 @@ class ZeroPolicy(ReferencePolicy):
         return np.zeros((flat.shape[0], 2), dtype=np.float32)
 
 
+def read_gains(path: str | Path | None = None) -> tuple[dict[str, float], dict[str, Any]]:
+    """``(gains, options)`` of a gains file written by ``baselines.tune`` (default
+    :data:`BEST_GAINS`): the tuned gains by the names of ``baselines.tune.SPACE`` and the
+    env options they were tuned in. Reads the file's ``gains`` (and, in files written
+    before the protocol, ``held_out.tuned.gains``). Raises ``FileNotFoundError`` or
+    ``ValueError`` naming the file."""
+    path = Path(BEST_GAINS if path is None else path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"dpd_tuned: no gains file {path} (write one with `make tune` or "
+                                f"`python -m baselines.tune --out DIR`, then dpd_tuned:DIR/best_gains.json)"
+                                ) from None
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"dpd_tuned: {path} is not a readable JSON file: {exc}") from None
+    gains = data.get("gains") if isinstance(data, dict) else None
+    if gains is None and isinstance(data, dict):
+        gains = ((data.get("held_out") or {}).get("tuned") or {}).get("gains")
+    if not isinstance(gains, dict) or not gains or set(gains) - set(_GAIN_SECTIONS):
+        raise ValueError(f"dpd_tuned: {path} holds no gains of {sorted(_GAIN_SECTIONS)} "
+                         f"(got {gains!r})")
+    bad = {k: v for k, v in gains.items() if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0}
+    if bad:
+        raise ValueError(f"dpd_tuned: {path}: gains must be positive finite numbers, got {bad}")
+    return {k: float(v) for k, v in gains.items()}, dict(data.get("options") or {})
+
+
+def same_world(a: TaskParams, b: TaskParams) -> None:
+    """Raise ``ValueError`` unless ``a`` and ``b`` simulate the same worlds: the same robot,
+    swarm, physics, time steps, episode, noise, randomisation and scenario (they may differ
+    in the controller's gains, the policy's rate and the residual flag, what an analytic
+    policy carries of its own)."""
+    ca, cb = a.config, b.config
+    for name, x, y in [("robot", ca.robot, cb.robot), ("swarm", ca.swarm, cb.swarm), ("sim", ca.sim, cb.sim),
+                       ("physics", ca.physics, cb.physics), ("sensing_method", ca.sensing_method,
+                                                             cb.sensing_method),
+                       ("max_cycles", a.max_cycles, b.max_cycles), ("k_nearest", a.k_nearest, b.k_nearest),
+                       ("noise", a.noise, b.noise), ("randomization", a.randomization, b.randomization),
+                       ("scenario", a.scenario, b.scenario), ("action_level", a.action_level, b.action_level),
+                       ("dpd shaping", dataclasses.replace(ca.dpd, k_dp=1, k_dd=1, lam=1),
+                        dataclasses.replace(cb.dpd, k_dp=1, k_dd=1, lam=1))]:
+        if x != y:
+            raise ValueError(f"a policy's own task differs from the table's in {name}: {x!r} != {y!r}")
+
+
+class DPDPolicy(ReferencePolicy):
+    """The paper's controller with gains and a rate of its own, on the table's worlds.
+
+    At the velocity level it is the DPD of eqs. (5), (14), (16) (with the scenario's terms)
+    acting every control period (100 Hz at the default 10 ms period: its own rate, not the
+    policy period of the table, e.g. a learned policy's 10 Hz), as a whole command
+    (``residual`` off), with ``gains`` (names of ``baselines.tune.SPACE``) in place of the
+    paper's. At the torque level it is the PD of eq. (27), with the DPD inside the
+    environment running on ``gains`` too (the whole analytic controller, tuned).
+
+    ``self.task`` is the task the policy runs in (:attr:`own_task` says so to
+    :func:`baselines.evaluation.evaluate`): the table's, with only the gains, the policy
+    period and the residual flag changed, so the seeds, the physics, the noise and the
+    horizon are the table's (:func:`same_world`).
+    """
+
+    own_task = True
+
+    def __init__(self, task: TaskParams, gains: dict[str, float] | None = None, name: str = "dpd_100hz",
+                 source: str | None = None):
+        gains = dict(gains or {})
+        cfg = task.config
+        sections: dict[str, dict[str, float]] = {"dpd": {}, "pd": {}}
+        for key, value in gains.items():
+            if key not in _GAIN_SECTIONS:
+                raise ValueError(f"{name}: unknown gain {key!r}; allowed {sorted(_GAIN_SECTIONS)}")
+            section, field = _GAIN_SECTIONS[key]
+            sections[section][field] = float(value)
+        cfg = dataclasses.replace(cfg, dpd=dataclasses.replace(cfg.dpd, **sections["dpd"]),
+                                  pd=dataclasses.replace(cfg.pd, **sections["pd"]))
+        own = dataclasses.replace(task, config=cfg, policy_repeat=1, residual=False)
+        if task.action_level == "torque":  # the torque level's policy acts every period already
+            own = dataclasses.replace(own, policy_repeat=task.policy_repeat)
+        super().__init__(own)
+        self.table_task = task
+        self.name = name
+        self.gains = gains
+        self.source = source
+
+    @property
+    def rate_hz(self) -> float:
+        """The rate the policy acts at [Hz]."""
+        return 1.0 / self.task.policy_period
+
+
 def analytic_policy(name: str, task: TaskParams) -> ReferencePolicy:
-    """The analytic policy ``name`` (one of :data:`ANALYTIC`) for ``task``."""
+    """The analytic policy ``name`` (one of :data:`ANALYTIC`, or ``dpd_tuned:PATH``) for ``task``.
+
+    ``dpd_100hz`` is the paper's DPD at its own rate (every control period) as a whole
+    command: at the velocity level beside learned policies of a slower rate; at the torque
+    level the environment runs the DPD every period already (use ``reference``), so it is
+    refused there. ``dpd_tuned`` is :class:`DPDPolicy` with the gains of
+    :data:`BEST_GAINS` (``dpd_tuned:PATH``: of the file ``PATH``), at both levels."""
     if name == "reference":
         return ReferencePolicy(task)
     if name in ("pd_ff", "computed_torque"):
         return TrackerPolicy(task, name)
     if name == "zero":
         return ZeroPolicy(task)
-    raise ValueError(f"policy {name!r}; analytic policies: {list(ANALYTIC)}")
+    if name == "dpd_100hz":
+        if task.action_level != "velocity":
+            raise ValueError("dpd_100hz is a stage-1 policy (action level 'velocity'); at the torque level "
+                             "the environment runs the DPD every control period already: use 'reference'")
+        return DPDPolicy(task, name="dpd_100hz")
+    if name == "dpd_tuned" or name.startswith("dpd_tuned:"):
+        path = name.split(":", 1)[1] if ":" in name else None
+        gains, _ = read_gains(path)
+        return DPDPolicy(task, gains, name=name, source=str(BEST_GAINS if path is None else path))
+    raise ValueError(f"policy {name!r}; analytic policies: {list(ANALYTIC)} (and dpd_tuned:PATH)")
 
 
 def reference_policy(env: Any) -> ReferencePolicy:
