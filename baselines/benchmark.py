@@ -498,7 +498,8 @@ def _table(axis: str, options: dict[str, Any], members: list[Method], test: list
             if name != baseline:
                 p["paired"] = paired_cells(p["outcomes"], base)
     return {"id": f"{scenario}/{task.action_level}/{axis}", "scenario": scenario,
-            "action_level": task.action_level, "axis": axis, "n_robots": n, "episode_seconds": horizon, "env_options": options,
+            "action_level": task.action_level, "axis": axis, "n_robots": n, "episode_seconds": horizon,
+            "env_options": options,
             "primary": primary, "baseline": baseline, "validation": candidates, "policies": policies}
 
 
@@ -585,8 +586,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--policies", nargs="+", required=True,
                     help="analytic policies (reference, pd_ff, computed_torque, zero, dpd_100hz: the DPD at "
                          "its own rate, dpd_tuned: the tuned gains of docs/results/tune_formation/"
-                         "best_gains.json, dpd_tuned:PATH: of the file PATH) and trained models (model.zip, a "
-                         "run directory, a directory of seed_*/ runs: one method, one run per training seed)")
+                         "best_gains.json, dpd_tuned:PATH: of the file PATH) and trained models (model.zip, "
+                         "a run directory, a directory of seed_*/ runs: one method, one run per training seed)")
     ap.add_argument("--out", type=Path, required=True,
                     help="output directory (leaderboard.md, leaderboard.json)")
     ap.add_argument("--preset", default="full", choices=list(PRESETS),
