@@ -587,7 +587,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="analytic policies (reference, pd_ff, computed_torque, zero, dpd_100hz: the DPD at "
                          "its own rate, dpd_tuned: the tuned gains of docs/results/tune_formation/"
                          "best_gains.json, dpd_tuned:PATH: of the file PATH) and trained models (model.zip, "
-                         "a run directory, a directory of seed_*/ runs: one method, one run per training seed)")
+                         "a run directory, a directory of seed_*/ runs: one method, a run per training seed)")
     ap.add_argument("--out", type=Path, required=True,
                     help="output directory (leaderboard.md, leaderboard.json)")
     ap.add_argument("--preset", default="full", choices=list(PRESETS),
