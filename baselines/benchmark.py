@@ -504,7 +504,7 @@ def _table(axis: str, options: dict[str, Any], members: list[Method], test: list
 
 
 # ----------------------------------------------------------------------------- markdown
-def _cell(est: dict[str, Any], digits: int = 3) -> str:
+def fmt_cell(est: dict[str, Any], digits: int = 3) -> str:
     return stats.Estimate(*(float(est[k]) if est[k] is not None else math.nan for k in ("value", "lo", "hi")),
                           int(est["n"])).fmt(digits)
 
@@ -531,10 +531,10 @@ def markdown(board: dict[str, Any], command: str = "") -> str:
     for t in board["tables"]:
         cells = []
         for name, pol in t["policies"].items():
-            c = _cell(pol["outcomes"][t["primary"]]["estimate"])
+            c = fmt_cell(pol["outcomes"][t["primary"]]["estimate"])
             d = pol.get("paired", {}).get(t["primary"])
             if d is not None:
-                ds = f"Δ {_cell(d)}"
+                ds = f"Δ {fmt_cell(d)}"
                 c += f" ({'**' + ds + '**' if d['excludes_zero'] else ds})"
             cells.append(f"{name}{'†' if pol['longer_horizon_than_trained'] else ''}: {c}")
         lines.append(f"| `{t['id']}` N={t['n_robots']} | {t['episode_seconds']:g} s | {t['baseline']} | "
@@ -558,7 +558,7 @@ def markdown(board: dict[str, Any], command: str = "") -> str:
             heads.append(pol["label"] + (f" ({', '.join(extra)})" if extra else ""))
         lines += ["| outcome | " + " | ".join(heads) + " |", "|---|" + "---|" * len(names)]
         for key, label, _, _ in rows:
-            lines.append(f"| {label} | " + " | ".join(_cell(t["policies"][n]["outcomes"][key]["estimate"])
+            lines.append(f"| {label} | " + " | ".join(fmt_cell(t["policies"][n]["outcomes"][key]["estimate"])
                                                      for n in names) + " |")
         others = [n for n in names if n != t["baseline"] and "paired" in t["policies"][n]]
         if others:
@@ -571,7 +571,7 @@ def markdown(board: dict[str, Any], command: str = "") -> str:
                     if d is None:
                         cells.append("(see the restricted mean)")
                         continue
-                    s = _cell(d)
+                    s = fmt_cell(d)
                     cells.append(f"**{s}**" if d["excludes_zero"] else s)
                 lines.append(f"| Δ {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -5,12 +5,17 @@
         --storage postgresql://user@host/db --study-name formation   # several machines, one study
 
 Each trial runs the paper's controller with the trial's gains (``k_DP``, ``k_DD``, ``λ`` of
-eqs. 12-16; with ``--tune-pd`` also ``k_P``, ``k_D`` of eq. 27) on the *training* seeds and
-scores it by :func:`objective_value`: the final edge error plus a settling and a collision
-penalty. The best gains are then evaluated, beside the paper's, on *held-out* seeds that
-the search never saw. Writes into ``--out``: ``study.db`` (the default, embedded SQLite
-storage; pass ``--storage`` to share a study), ``best_gains.json``, ``tuning.md`` (held-out
-metrics of both gain sets) and ``history.png`` (the optimisation history).
+eqs. 12-16; with ``--tune-pd`` also ``k_P``, ``k_D`` of eq. 27) on the protocol's
+*validation* seeds (``baselines.protocol.seeds("validation", K)``, ``--validation-seeds K``,
+8 by default: with 2 or 4 the held-out objective of the pick did not track the validation
+one, ``docs/benchmark.md``) and scores it by :func:`objective_value`: the final edge error
+plus a settling and a collision penalty. The best gains are then evaluated, beside the
+paper's, on the *test* seeds (``protocol.seeds("test", K)``), which the search never saw,
+with the protocol's statistics (``baselines.benchmark.outcome_cells``) and the paired
+per-seed differences tuned − paper. Writes into ``--out``: ``study.db`` (the default,
+embedded SQLite storage; pass ``--storage`` to share a study), ``best_gains.json`` (the
+file the ``dpd_tuned`` policy reads: ``gains``, the env ``options`` and the report),
+``tuning.md`` (the test report) and ``history.png`` (the optimisation history).
 """
 
 from __future__ import annotations
@@ -27,8 +32,9 @@ import numpy as np
 from swarm_env import strict_json
 from swarm_env.config import make_task
 
-from ._cli import UsageError, non_negative_int, positive_float, positive_int, report_errors
-from .compare import OUTCOMES, ci95
+from . import protocol
+from ._cli import UsageError, positive_float, positive_int, report_errors
+from .benchmark import OUTCOMES, fmt_cell, outcome_cells, paired_cells
 from .evaluation import evaluate
 from .reference import ReferencePolicy
 from .training import DefaultsHelp
@@ -79,8 +85,9 @@ def score(options: dict[str, Any], gains: dict[str, float], seeds: list[int]):
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m baselines.tune", allow_abbrev=False,
                                  formatter_class=DefaultsHelp,
-                                 description="Tune the paper's controller gains with Optuna on training "
-                                             "seeds; report the best on held-out seeds.")
+                                 description="Tune the paper's controller gains with Optuna on the "
+                                             "protocol's validation seeds; report the best on its test "
+                                             "seeds.")
     ap.add_argument("--scenario", default="formation", choices=["formation", "aggregation"], help="scenario")
     ap.add_argument("--trials", type=positive_int, default=40, help="trials to run (added to the study)")
     ap.add_argument("--out", type=Path, required=True, help="output directory")
@@ -88,10 +95,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="Optuna storage URL shared by several machines (default: sqlite:///OUT/study.db)")
     ap.add_argument("--study-name", default=None, help="study name (default: tune_<scenario>)")
     ap.add_argument("--tune-pd", action="store_true", help="also tune k_P and k_D of the PD (eq. 27)")
-    ap.add_argument("--train-seeds", type=non_negative_int, nargs="+", default=[0, 1, 2, 3],
-                    help="seeds the objective is measured on")
-    ap.add_argument("--test-seeds", type=non_negative_int, nargs="+", default=list(range(1000, 1008)),
-                    help="held-out seeds the result is reported on")
+    ap.add_argument("--validation-seeds", type=positive_int, default=8,
+                    help="validation seeds per trial, the first K of the validation split (the objective is "
+                         "their mean)")
+    ap.add_argument("--test-seeds", type=positive_int, default=16,
+                    help="test seeds the result is reported on, the first K of the test split")
     ap.add_argument("--episode-seconds", type=positive_float, default=30.0, help="episode length [s]")
     ap.add_argument("--n-robots", type=positive_int, default=None, help="robots (default: the scenario's)")
     ap.add_argument("--sampler-seed", type=int, default=0, help="seed of Optuna's TPE sampler")
@@ -111,12 +119,8 @@ def _tune(args: argparse.Namespace) -> int:
     from swarm_env.plotting import require_matplotlib
 
     plt = require_matplotlib()
-    for flag, seeds in (("--train-seeds", args.train_seeds), ("--test-seeds", args.test_seeds)):
-        if len(set(seeds)) != len(seeds):
-            raise UsageError(f"{flag}: a seed is repeated: {seeds}")
-    if set(args.train_seeds) & set(args.test_seeds):
-        both = sorted(set(args.train_seeds) & set(args.test_seeds))
-        raise UsageError(f"--train-seeds and --test-seeds overlap: {both}")
+    valid = protocol.seeds("validation", args.validation_seeds)
+    test = protocol.seeds("test", args.test_seeds)
     options: dict[str, Any] = {"scenario": args.scenario, "episode_seconds": args.episode_seconds}
     if args.n_robots is not None:
         options["n_robots"] = args.n_robots
@@ -144,7 +148,7 @@ def _tune(args: argparse.Namespace) -> int:
     def objective(trial) -> float:
         gains = {n: trial.suggest_float(n, SPACE[n][2], SPACE[n][3], log=True) for n in names}
         try:
-            value, metrics = score(options, gains, args.train_seeds)
+            value, metrics = score(options, gains, valid)
         except ValueError as exc:  # gains the config refuses (e.g. a dt too coarse): pruned
             raise optuna.TrialPruned(str(exc)) from None
         trial.set_user_attr("edges_within_10pct", float(np.nanmean(metrics["edge_fraction_within_10pct"])))
@@ -158,44 +162,51 @@ def _tune(args: argparse.Namespace) -> int:
 
     study.optimize(objective, n_trials=args.trials, callbacks=[progress])
     best = dict(study.best_params)
-    # the held-out report: the paper's gains and the best ones on seeds the search never saw
+    # the test report: the paper's gains and the best ones on seeds the search never saw
+    rows = OUTCOMES[args.scenario]
+    horizon = make_task(**options).episode_seconds
     report = {}
     for label, gains in (("paper", paper), ("tuned", best)):
-        value, metrics = score(options, gains, args.test_seeds)
+        value, metrics = score(options, gains, test)
         report[label] = {"gains": gains, "objective": value,
-                         "metrics": {k: dict(zip(("mean", "ci95", "n"), ci95(v), strict=True)) | {"values": v}
-                                     for k, v in metrics.items()}}
-    result = {"scenario": args.scenario, "options": options, "storage": storage, "study": study.study_name,
-              "trials": len(study.trials), "train_seeds": args.train_seeds, "test_seeds": args.test_seeds,
+                         "outcomes": outcome_cells([metrics], rows, horizon),
+                         "metrics": {k: {"values": v} for k, v in metrics.items()}}
+    paired = paired_cells(report["tuned"]["outcomes"], report["paper"]["outcomes"])
+    result = {"scenario": args.scenario, "gains": best, "options": options, "storage": storage,
+              "study": study.study_name, "trials": len(study.trials), "validation_seeds": valid,
+              "test_seeds": test,
               "objective": "edge_error_mean + 0.1 settle/T + 0.02 collisions (mean over seeds)",
-              "best_train_objective": study.best_value,
-              "paper_train_objective": score(options, paper, args.train_seeds)[0], "held_out": report}
+              "best_validation_objective": study.best_value,
+              "paper_validation_objective": score(options, paper, valid)[0], "test": report,
+              "paired_tuned_minus_paper": paired}
     (args.out / "best_gains.json").write_text(strict_json.dumps(result, indent=1))
+    def fmt(e):
+        return "—" if e is None else fmt_cell(e)
+
     lines = [f"# Tuned gains, {args.scenario} ({len(study.trials)} trials, Optuna TPE)", "",
-             f"Objective on training seeds {args.train_seeds}: `{result['objective']}`; reported on "
-             f"held-out seeds {args.test_seeds[0]}–{args.test_seeds[-1]}.", "",
-             "| | " + " | ".join(names) + " | held-out objective |", "|---|" + "---|" * (len(names) + 1)]
+             f"Objective on validation seeds {valid[0]}–{valid[-1]}: `{result['objective']}`; reported on "
+             f"test seeds {test[0]}–{test[-1]}; value [95 % interval] (`docs/benchmark.md`).", "",
+             "| | " + " | ".join(names) + " | validation objective | test objective |",
+             "|---|" + "---|" * (len(names) + 2)]
     for label in ("paper", "tuned"):
         g = report[label]["gains"]
+        val = result["best_validation_objective" if label == "tuned" else "paper_validation_objective"]
         lines.append(f"| {label} | " + " | ".join(f"{g[n]:.4g}" for n in names)
-                     + f" | {report[label]['objective']:.4f} |")
-    lines += ["", "| held-out metric | paper's gains | tuned gains |", "|---|---|---|"]
-    for key, label, _ in OUTCOMES:
-        cells = []
-        for which in ("paper", "tuned"):
-            m = report[which]["metrics"].get(key)
-            cells.append("—" if m is None or m["n"] == 0 else
-                         f"{m['mean']:.4g}" + ("" if m["ci95"] is None or not math.isfinite(m["ci95"])
-                                               else f" ± {m['ci95']:.2g}")
-                         + ("" if m["n"] == len(args.test_seeds) else f" (n={m['n']})"))
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+                     + f" | {val:.4f} | {report[label]['objective']:.4f} |")
+    lines += ["", "| test outcome | paper's gains | tuned gains | paired Δ tuned − paper |",
+              "|---|---|---|---|"]
+    for key, label, _, _ in rows:
+        d = paired[key]
+        cells = [fmt(report[w]["outcomes"][key]["estimate"]) for w in ("paper", "tuned")]
+        delta = "—" if d is None else (f"**{fmt(d)}**" if d["excludes_zero"] else fmt(d))
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {delta} |")
     (args.out / "tuning.md").write_text("\n".join(lines) + "\n")
     # the optimisation history
     values = [t.value for t in study.trials if t.value is not None]
     fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot(range(1, len(values) + 1), values, ".", color="C0", label="trial (training seeds)")
+    ax.plot(range(1, len(values) + 1), values, ".", color="C0", label="trial (validation seeds)")
     ax.plot(range(1, len(values) + 1), np.minimum.accumulate(values), "-", color="C1", label="best so far")
-    ax.axhline(result["paper_train_objective"], color="k", ls="--", lw=0.8, label="the paper's gains")
+    ax.axhline(result["paper_validation_objective"], color="k", ls="--", lw=0.8, label="the paper's gains")
     ax.set_xlabel("trial")
     ax.set_ylabel("objective (lower is better)")
     ax.set_title(f"Optuna TPE, {args.scenario}")

@@ -3,9 +3,11 @@
 import json
 import math
 
+import numpy as np
 import pytest
 
-from baselines import tune
+from baselines import protocol, tune
+from baselines.reference import read_gains
 
 optuna = pytest.importorskip("optuna")
 
@@ -25,20 +27,24 @@ def test_task_with_puts_gains_in_their_sections():
 @pytest.mark.slow
 def test_a_tiny_study_reports_held_out_and_resumes_from_its_storage(tmp_path):
     argv = ["--trials", "3", "--out", str(tmp_path), "--episode-seconds", "1.5", "--n-robots", "6",
-            "--train-seeds", "0", "--test-seeds", "100", "101", "--tune-pd"]
+            "--validation-seeds", "2", "--test-seeds", "2", "--tune-pd"]
     assert tune.main(argv) == 0
     res = json.loads((tmp_path / "best_gains.json").read_text())
     assert (tmp_path / "study.db").exists() and (tmp_path / "history.png").exists()
+    # picked on the validation split, reported on the test split
+    assert res["validation_seeds"] == protocol.seeds("validation", 2)
+    assert res["test_seeds"] == protocol.seeds("test", 2)
     # the paper's gains are the study's first trial, so the best can only be as good or better
-    assert res["best_train_objective"] <= res["paper_train_objective"] + 1e-12
-    assert set(res["held_out"]["tuned"]["gains"]) == {"k_dp", "k_dd", "lam", "k_p", "k_d"}
-    assert len(res["held_out"]["paper"]["metrics"]["edge_error_mean"]["values"]) == 2
+    assert res["best_validation_objective"] <= res["paper_validation_objective"] + 1e-12
+    assert set(res["gains"]) == {"k_dp", "k_dd", "lam", "k_p", "k_d"}
+    assert res["gains"] == res["test"]["tuned"]["gains"]
+    assert len(res["test"]["paper"]["metrics"]["edge_error_mean"]["values"]) == 2
+    # the paired difference is tuned - paper on the test seeds
+    t, p = (np.asarray(res["test"][w]["metrics"]["effort"]["values"]) for w in ("tuned", "paper"))
+    assert res["paired_tuned_minus_paper"]["effort"]["value"] == pytest.approx(np.mean(t - p))
+    # the file is what dpd_tuned reads
+    assert read_gains(tmp_path / "best_gains.json")[0] == res["gains"]
     # a second run adds its trials to the same study (the storage several machines share)
     assert tune.main(argv) == 0
     assert json.loads((tmp_path / "best_gains.json").read_text())["trials"] == 6
-    assert "held-out metric" in (tmp_path / "tuning.md").read_text()
-
-
-def test_overlapping_seeds_are_refused(tmp_path, capsys):
-    assert tune.main(["--out", str(tmp_path / "t"), "--train-seeds", "1", "--test-seeds", "1"]) == 2
-    assert "overlap" in capsys.readouterr().err and not (tmp_path / "t").exists()
+    assert "paired Δ tuned − paper" in (tmp_path / "tuning.md").read_text()
