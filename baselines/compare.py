@@ -9,9 +9,20 @@ Every policy (the keyword ``reference`` for the paper's controller, or a ``model
 written by ``train.py``) goes through one code path, :func:`baselines.evaluation.evaluate`,
 on the same ``K`` seeded initial swarms. The environment is the one the first model was
 trained on (its saved options) unless ``--nominal``, ``--randomized`` or explicit flags say
-otherwise. Writes ``comparison.json``, ``comparison.md`` (every metric as mean ± 95 % CI
-per policy), ``metrics.png`` (bars), ``tracking_error.png`` (time series overlaid) and
+otherwise. Writes ``comparison.json``, ``comparison.md`` (every metric with its 95 %
+interval per policy, and the paired per-seed differences against a baseline),
+``metrics.png`` (bars), ``tracking_error.png`` (time series overlaid) and
 ``formations.png`` (final formations side by side).
+
+The statistics are the benchmark protocol's (``docs/benchmark.md``, :mod:`baselines.stats`,
+:func:`estimate`): a per-seed metric is the mean with its BCa bootstrap interval, which stays
+inside the values' range (no negative lower bound on a count); a time that may never come
+(settling, arrival) is the censored median over every seed, "never" counted as later than
+any time, with the fraction of seeds where it came (Wilson). The paired differences are
+``policy − baseline`` per seed (:func:`baselines.stats.paired`; times as ``min(t, T)``),
+against ``--baseline`` (default: the first analytic policy listed, else the first policy).
+For the protocol itself (test seeds, every axis, the strongest baseline by a fixed rule) use
+``python -m baselines.benchmark``.
 
 The tables lead with the outcomes of the scenario (:func:`table_rows`): the lattice,
 settling, safety, slip and effort in "formation" and "aggregation"; the leader's distance,
@@ -35,10 +46,11 @@ import numpy as np
 from swarm_env import strict_json
 from swarm_env.config import SCENARIOS, make_task
 
+from . import stats
 from ._cli import UsageError, failure_rate, positive_float, positive_int, report_errors, robot_count
 from ._progress import Progress
 from .evaluation import EvalResult, evaluate
-from .reference import ANALYTIC, analytic_policy
+from .reference import ANALYTIC, analytic_policy, is_analytic
 from .training import DefaultsHelp
 
 # the randomised condition of the training issue
@@ -125,8 +137,53 @@ def table_rows(task) -> tuple[list[tuple[str, str, int]], list[tuple[str, str, i
     return outcomes, diagnostics
 
 
+#: times that may never come: censored medians, with the fraction of seeds where they came
+TIMES = ("convergence_time", "arrival_time")
+
+
+def estimate(key: str, values: list[float], horizon: float) -> stats.Estimate:
+    """The protocol's estimate of metric ``key`` over per-seed ``values``: for
+    :data:`TIMES` the censored median over every seed (``nan`` = never; ``inf`` where the
+    median is never), else the mean of the finite values with its BCa bootstrap interval."""
+    if key in TIMES:
+        return stats.censored_median(values)
+    return stats.bootstrap(values, "mean")
+
+
+def _paired_values(key: str, values: list[float], horizon: float) -> np.ndarray:
+    v = np.asarray(values, dtype=np.float64)
+    if key in TIMES:  # min(t, T), never = T: the restricted mean's per-seed values
+        return np.minimum(np.where(np.isfinite(v), v, horizon), horizon)
+    return v
+
+
+def paired_difference(key: str, a: list[float], b: list[float], horizon: float) -> stats.Estimate:
+    """The paired per-seed difference ``a − b`` of metric ``key`` (:func:`baselines.stats.paired`;
+    times as ``min(t, T)`` with never = ``T``)."""
+    return stats.paired(_paired_values(key, a, horizon), _paired_values(key, b, horizon))
+
+
+def _fmt_estimate(key: str, values: list[float], horizon: float) -> str:
+    est = estimate(key, values, horizon)
+    if est.n == 0:
+        return "—"
+    text = est.fmt(4)
+    if key in TIMES:
+        came = int(np.sum(np.isfinite(np.asarray(values, dtype=np.float64))))
+        w = stats.wilson(came, len(values))
+        text += f"; {came} of {len(values)} ({w.lo:.2f}–{w.hi:.2f})"
+    else:
+        k = int(np.sum(np.isfinite(np.asarray(values, dtype=np.float64))))
+        if k < len(values):
+            text += f" (n={k})"
+    return text
+
+
 def ci95(values: list[float]) -> tuple[float, float, int]:
-    """Mean and half-width of the 95 % confidence interval (Student t), over finite values."""
+    """Mean and half-width of the 95 % confidence interval (Student t), over finite values.
+
+    Kept for callers outside the tables; the tables use :func:`estimate` (intervals that
+    stay inside their range)."""
     v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
     n = v.size
     if n == 0:
@@ -171,7 +228,7 @@ def load_policies(specs: list[str], task) -> list[tuple[str, Any]]:
     path to a trained model (``model.zip``, a run directory, an RLlib checkpoint)."""
     out = []
     for spec in specs:
-        if spec in ANALYTIC:
+        if is_analytic(spec):
             pol = analytic_policy(spec, task)
             if spec == "reference":
                 stage = "PD" if task.action_level == "torque" else "DPD"
@@ -189,23 +246,30 @@ def load_policies(specs: list[str], task) -> list[tuple[str, Any]]:
 
 
 def write_table(results: dict[str, EvalResult], path: Path, header: list[str],
-                rows_of: tuple[list, list] = (OUTCOMES, DIAGNOSTICS)) -> str:
+                rows_of: tuple[list, list] = (OUTCOMES, DIAGNOSTICS), baseline: str | None = None,
+                horizon: float = math.inf) -> str:
+    """The markdown tables (outcomes, diagnostics; with ``baseline`` the paired differences
+    of the outcomes against it) into ``path``; returns the text."""
     names = list(results)
     lines = list(header)
     for title, rows in zip(("Outcomes", "Diagnostics"), rows_of, strict=True):
         lines += ["", f"**{title}**", "", "| metric | " + " | ".join(names) + " |",
                   "|---|" + "---|" * len(names)]
         for key, label, _ in rows:
-            cells = []
-            for n in names:
-                m, h, k = ci95(results[n].metrics.get(key, []))
-                if k == 0:
-                    cells.append("—")
-                elif math.isnan(h):
-                    cells.append(f"{m:.4g} (n={k})")
-                else:
-                    cells.append(f"{m:.4g} ± {h:.2g}" + ("" if k == len(results[n].seeds) else f" (n={k})"))
+            cells = [_fmt_estimate(key, results[n].metrics.get(key, []), horizon) for n in names]
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    others = [n for n in names if n != baseline]
+    if baseline is not None and others:
+        lines += ["", f"**Paired differences against {baseline}** (policy − baseline per seed, mean "
+                  "[95 % BCa interval]; times as min(t, T); **bold** where the interval excludes 0)", "",
+                  "| metric | " + " | ".join(others) + " |", "|---|" + "---|" * len(others)]
+        for key, label, _ in rows_of[0]:
+            cells = []
+            for n in others:
+                d = paired_difference(key, results[n].metrics.get(key, []),
+                                      results[baseline].metrics.get(key, []), horizon)
+                cells.append("—" if d.n == 0 else (f"**{d.fmt(3)}**" if d.excludes_zero() else d.fmt(3)))
+            lines.append(f"| Δ {label} | " + " | ".join(cells) + " |")
     text = "\n".join(lines) + "\n"
     path.write_text(text)
     return text
@@ -247,26 +311,31 @@ def figures(results: dict[str, EvalResult], out: Path, task=None) -> list[Path]:
     fig, axs = plt.subplots(rows, cols, figsize=(15, 3.5 * rows), squeeze=False)
     for ax in axs.flat[len(outcomes):]:
         ax.axis("off")
+    horizon = task.episode_seconds if task is not None else math.inf
     for ax, (key, _, _) in zip(axs.flat, outcomes, strict=False):
-        stats = [ci95(results[n].metrics.get(key, [])) for n in names]
-        ax.set_title(labels[key], fontsize=9)
+        ests = [estimate(key, results[n].metrics.get(key, []), horizon) for n in names]
+        ax.set_title(labels[key] + (" (median)" if key in TIMES else ""), fontsize=9)
         ax.set_xticks(range(len(names)), [n[:22] for n in names], rotation=25, ha="right", fontsize=8)
-        if all(k == 0 for _, _, k in stats):
-            ax.text(0.5, 0.5, "undefined on every seed\n(e.g. never settled)", transform=ax.transAxes,
-                    ha="center", va="center", fontsize=9, color="0.4")
+        if all(e.n == 0 or not math.isfinite(e.value) for e in ests):
+            ax.text(0.5, 0.5, "undefined or never on every seed\n(e.g. never settled)",
+                    transform=ax.transAxes, ha="center", va="center", fontsize=9, color="0.4")
             continue
-        means = [0.0 if k == 0 else m for m, _, k in stats]
-        err = [0.0 if (k == 0 or math.isnan(h)) else h for _, h, k in stats]
-        # every outcome is non-negative, and a fraction's interval never leaves [0, 1]
-        lo = [min(e, m) for m, e in zip(means, err, strict=True)]
-        hi = [min(e, 1.0 - m) for m, e in zip(means, err, strict=True)] if key in FRACTIONS else err
-        err = [lo, hi]
+        # the intervals stay inside the values' range; "never" (an infinite bound) is drawn to the top
+        top = max(e.value for e in ests if math.isfinite(e.value))
+        top = max([top] + [e.hi for e in ests if math.isfinite(e.hi)])
+        means = [e.value if math.isfinite(e.value) else 0.0 for e in ests]
+        lo = [m - e.lo if math.isfinite(e.lo) and math.isfinite(e.value) else 0.0
+              for m, e in zip(means, ests, strict=True)]
+        hi = [(e.hi if math.isfinite(e.hi) else top) - m if math.isfinite(e.value) else 0.0
+              for m, e in zip(means, ests, strict=True)]
         if key in FRACTIONS:
             ax.set_ylim(0.0, 1.0)
-        ax.bar(range(len(names)), means, yerr=err, color=[f"C{i}" for i in range(len(names))], capsize=4)
-        for i, (_, _, k) in enumerate(stats):
-            if k < len(results[names[i]].seeds):
-                ax.text(i, 0.0, f"n={k}", ha="center", va="bottom", fontsize=7)
+        ax.bar(range(len(names)), means, yerr=[lo, hi], color=[f"C{i}" for i in range(len(names))], capsize=4)
+        for i, e in enumerate(ests):
+            if not math.isfinite(e.value):
+                ax.text(i, 0.0, "never", ha="center", va="bottom", fontsize=7)
+            elif key not in TIMES and e.n < len(results[names[i]].seeds):
+                ax.text(i, 0.0, f"n={e.n}", ha="center", va="bottom", fontsize=7)
         ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     paths.append(out / "metrics.png")
@@ -333,6 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--episode-seconds", type=positive_float, default=None, help="episode length [s]")
     ap.add_argument("--scenario", default=None, choices=list(SCENARIOS),
                     help="scenario: formation, aggregation, leader or obstacles")
+    ap.add_argument("--baseline", default=None,
+                    help="the policy (a --policies entry) the paired differences are taken against (default: "
+                         "the first analytic policy listed, else the first policy)")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
     ap.add_argument("--torch-threads", type=positive_int, default=1,
                     help="torch threads for the learned policies' inference (small batches: more "
@@ -357,9 +429,11 @@ def _compare(args: argparse.Namespace, argv: list[str] | None) -> int:
         torch.set_num_threads(args.torch_threads)
     except ImportError:  # analytic policies only
         pass
+    if args.baseline is not None and args.baseline not in args.policies:
+        raise UsageError(f"--baseline {args.baseline}: not one of --policies {args.policies}")
     metas = []
     for spec in args.policies:
-        if spec not in ANALYTIC:
+        if not is_analytic(spec):
             from .policies import load_policy
 
             try:
@@ -381,13 +455,32 @@ def _compare(args: argparse.Namespace, argv: list[str] | None) -> int:
         with Progress(task.max_cycles, desc=f"{name[:24]:24s}") as bar:
             results[name] = evaluate(pol, task, seeds, progress=lambda k, n: bar.update(1))
         timing[name] = time.time() - t0
+    horizon = task.episode_seconds
+    spec_of = {n: s for (n, _), s in zip(policies, args.policies, strict=True)}
+    base_spec = args.baseline or next((s for s in args.policies if is_analytic(s)), args.policies[0])
+    baseline = next(n for n, s in spec_of.items() if s == base_spec)
+
+    def cell(name: str, key: str, values: list[float]) -> dict[str, Any]:
+        est = estimate(key, values, horizon)
+        out = {"value": est.value, "lo": est.lo, "hi": est.hi, "n": est.n,
+               "statistic": "censored median" if key in TIMES else "mean (BCa bootstrap)",
+               "mean": est.value, "values": values}
+        if key in TIMES:  # "mean": the restricted mean over every seed, never a mean of the survivors
+            came = int(np.sum(np.isfinite(np.asarray(values, dtype=np.float64))))
+            out["reached"] = stats.wilson(came, len(values)).as_dict()
+            out["mean"] = float(np.mean(_paired_values(key, values, horizon)))
+        if name != baseline:
+            d = paired_difference(key, values, results[baseline].metrics.get(key, []), horizon)
+            out["paired"] = d.as_dict() | {"excludes_zero": bool(d.n > 0 and d.excludes_zero())}
+        return out
+
     summary = {
         "env_options": options,
         "seeds": seeds,
+        "baseline": baseline,
         "policies": {n: {"spec": s, "wall_seconds": timing[n],
-                         "metrics": {k: dict(zip(("mean", "ci95", "n"), ci95(v), strict=True)) | {"values": v}
-                                     for k, v in results[n].metrics.items()}}
-                     for (n, _), s in zip(policies, args.policies, strict=True)},
+                         "metrics": {k: cell(n, k, v) for k, v in results[n].metrics.items()}}
+                     for n, s in spec_of.items()},
     }
     (args.out / "comparison.json").write_text(strict_json.dumps(summary, indent=1))
     size = f"{task.n_min}–{task.config.n}" if task.n_min != task.config.n else f"{task.config.n}"
@@ -399,11 +492,13 @@ def _compare(args: argparse.Namespace, argv: list[str] | None) -> int:
         f"{size} robots, {task.episode_seconds:g} s episodes, action level `{task.action_level}`"
         + (f", {task.scenario.failure_rate:g} failures per minute" if task.scenario.failure_rate > 0 else "")
         + ".",
-        "Every cell is the mean ± the half-width of its 95 % confidence interval over the seeds "
-        "(Student t); `n=` marks metrics that are undefined for some seeds (e.g. never converged).",
+        "Every cell is the mean [95 % BCa bootstrap interval] over the seeds (`n=` marks metrics undefined "
+        "on some seeds); times that may never come (settling, arrival) are censored medians over every "
+        "seed (`never` past the horizon) with the seeds where they came (Wilson interval). "
+        f"Paired differences against {baseline} (`docs/benchmark.md`).",
         f"Command: `python -m baselines.compare {' '.join(argv if argv is not None else sys.argv[1:])}`",
     ]
-    text = write_table(results, args.out / "comparison.md", header, table_rows(task))
+    text = write_table(results, args.out / "comparison.md", header, table_rows(task), baseline, horizon)
     written = [args.out / "comparison.json", args.out / "comparison.md"]
     if not args.no_figures:
         written += figures(results, args.out, task)

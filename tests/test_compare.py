@@ -24,15 +24,29 @@ def test_compare_analytic_policies_writes_valid_json_and_leads_with_outcomes(tmp
     data = json.loads((out / "comparison.json").read_text(), parse_constant=no_constants)
     assert list(data["policies"]) == ["reference (paper's PD)", "pd_ff", "computed_torque", "zero"]
     zero = data["policies"]["zero"]["metrics"]
-    # the do-nothing floor never settles: undefined on every seed is null, with n = 0
-    assert zero["convergence_time"] == {"mean": None, "ci95": None, "n": 0, "values": [None, None]}
+    # the do-nothing floor never settles: a censored median of "never" (null), settled on 0 of 2
+    # seeds, and a restricted mean of the horizon, never a mean of the seeds that settled
+    settle = zero["convergence_time"]
+    assert settle["values"] == [None, None] and settle["value"] is None and settle["n"] == 2
+    assert settle["reached"]["value"] == 0.0 and 0.0 < settle["reached"]["hi"] < 1.0
+    assert settle["mean"] == pytest.approx(1.0) and settle["statistic"] == "censored median"
+    # counts and fractions: intervals inside their range; paired differences against the first policy
+    assert data["baseline"] == "reference (paper's PD)"
+    for m in data["policies"].values():
+        for key in ("collisions", "contact_time", "slip_fraction", "edge_fraction_within_10pct"):
+            c = m["metrics"][key]
+            assert c["lo"] <= c["value"] <= c["hi"] and c["lo"] >= 0.0
+    ref = data["policies"]["reference (paper's PD)"]["metrics"]["effort"]["values"]
+    assert "paired" not in data["policies"]["reference (paper's PD)"]["metrics"]["effort"]
+    assert zero["effort"]["paired"]["value"] == pytest.approx(-sum(ref) / 2)
     assert zero["effort"]["values"] == [0.0, 0.0]
     for m in data["policies"].values():
         for key in ("edge_fraction_within_10pct", "collisions", "slip_fraction", "tracking_rmse_speed"):
             assert len(m["metrics"][key]["values"]) == 2
     md = (out / "comparison.md").read_text()
     assert md.index("**Outcomes**") < md.index("edges within 10 %") < md.index("**Diagnostics**") \
-        < md.index("tracking RMSE")
+        < md.index("tracking RMSE") < md.index("**Paired differences against reference (paper's PD)**")
+    assert "±" not in md
 
 
 def test_compare_refuses_bad_numbers_and_names(tmp_path, capsys):
