@@ -95,7 +95,7 @@ def _tpe(args) -> int:
         valid = protocol.seeds("validation", k)
         rows = []
 
-        def objective(trial, valid=valid, rows=rows):
+        def objective(trial, valid=valid, rows=rows, k=k):
             gains = {n: trial.suggest_float(n, tune.SPACE[n][2], tune.SPACE[n][3], log=True) for n in names}
             task = tune.task_with(options, gains)
             m = evaluate(ReferencePolicy(task), task, valid + held).metrics
