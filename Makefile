@@ -12,7 +12,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 
 .PHONY: setup setup-train reproduce figures train train-models compare compare-velocity train-scenarios \
-	compare-scenarios tune test test-fast test-rllib lint bench bench-docs clean
+	compare-scenarios tune benchmark benchmark-analytic test test-fast test-rllib lint bench bench-docs clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -95,10 +95,26 @@ compare-scenarios: setup-train
 			--seeds 8 --out docs/results/compare_$${s}_dpd100 || exit 1; \
 	done
 
-# a fresh study each time (the SQLite storage under OUT is not kept in git)
+# a fresh study each time (the SQLite storage under OUT is not kept in git): 8 validation seeds per
+# trial, the report on 16 test seeds; best_gains.json there is what the dpd_tuned policy reads
 tune: setup-train
 	rm -rf docs/results/tune_formation
 	$(BIN)/python -m baselines.tune --scenario formation --trials 40 --out docs/results/tune_formation
+
+# the benchmark protocol (docs/benchmark.md): every analytic baseline and the shipped models (trained
+# on an older physics, one seed each: the table shows what they do today) on the test split, every
+# axis, one leaderboard, the full preset (16 test seeds, 30 s / 60 s, N = 10/21/40/80)
+BENCHMARK_POLICIES := reference pd_ff computed_torque zero dpd_100hz dpd_tuned models/ppo_torque \
+	models/ppo_torque_randomized models/ppo_velocity models/ppo_velocity_direct models/ppo_leader \
+	models/ppo_obstacles
+benchmark: setup-train
+	$(BIN)/python -m baselines.benchmark --policies $(BENCHMARK_POLICIES) --out results/benchmark
+
+# the analytic policies alone at the small preset: the leaderboard in docs/results/benchmark_analytic
+BENCHMARK_ANALYTIC := reference pd_ff computed_torque zero dpd_100hz dpd_tuned
+benchmark-analytic: setup-train
+	$(BIN)/python -m baselines.benchmark --preset small --policies $(BENCHMARK_ANALYTIC) \
+		--out docs/results/benchmark_analytic
 
 test: setup-train
 	$(BIN)/ruff check .

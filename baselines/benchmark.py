@@ -103,16 +103,20 @@ PRESETS = {
 #: the primary outcome of each scenario and which way is better: the strongest-baseline rule
 PRIMARY = {"formation": ("edge_fraction_within_10pct", 1), "aggregation": ("radius_of_gyration", -1),
            "leader": ("leader_distance_mean", -1), "obstacles": ("goal_reached_fraction", 1)}
+#: the policy period of the velocity-level tables [s]: the learned stage-1 policies' 10 Hz, at which
+#: ``reference`` acts there (each other policy brings its own rate)
+VELOCITY_TABLE_PERIOD = 0.1
 #: the base env options of the analytic policies' own groups, by (scenario, action level); the
 #: velocity level acts at 10 Hz (the learned stage-1 policies' rate), so ``reference`` there is
 #: the DPD at 10 Hz and ``dpd_100hz`` the DPD at its own rate
 ANALYTIC_GROUPS = {("formation", "torque"): {"action_level": "torque"},
-                   ("formation", "velocity"): {"action_level": "velocity", "policy_period": 0.1},
+                   ("formation", "velocity"): {"action_level": "velocity",
+                                               "policy_period": VELOCITY_TABLE_PERIOD},
                    ("aggregation", "torque"): {"scenario": "aggregation", "action_level": "torque"},
                    ("leader", "velocity"): {"scenario": "leader", "action_level": "velocity",
-                                            "policy_period": 0.1},
+                                            "policy_period": VELOCITY_TABLE_PERIOD},
                    ("obstacles", "velocity"): {"scenario": "obstacles", "action_level": "velocity",
-                                               "policy_period": 0.1}}
+                                               "policy_period": VELOCITY_TABLE_PERIOD}}
 #: the env options a table's axes set (stripped from a model's options to find its group)
 AXIS_KEYS = ("randomize", "range_noise", "bearing_noise", "dropout", "n_robots", "init_radius",
              "episode_seconds", "max_cycles")
@@ -388,6 +392,8 @@ def _groups(methods: list[Method], preset: Preset, scenarios: tuple[str, ...]) -
         if not m.analytic:
             opts = {k: v for k, v in (m.meta.get("env_options") or {}).items()
                     if k not in AXIS_KEYS + OWN_KEYS}
+            if m.level == "velocity":  # the table's rate: the analytic `reference` acts at it
+                opts["policy_period"] = VELOCITY_TABLE_PERIOD
             groups.setdefault(m.group_key(), opts)
     if any(m.analytic for m in methods):
         for (scenario, level), opts in ANALYTIC_GROUPS.items():

@@ -162,3 +162,24 @@ def test_the_cli_refuses_a_missing_model_before_writing(tmp_path, capsys):
     argv = ["--policies", "reference", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]
     assert benchmark.main(argv) == 2
     assert "dpd_tuned" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_a_velocity_model_and_the_dpd_at_its_own_rate_share_one_table():
+    """The shipped residual velocity model (10 Hz), the 10 Hz reference and dpd_100hz in one
+    table of one set of env options; the model's column is its own evaluation on those seeds."""
+    pytest.importorskip("stable_baselines3")
+    from baselines.benchmark import _OwnTask, _policies, load_methods
+
+    preset = dataclasses.replace(TINY, sizes=(), scenarios=())
+    b = benchmark.run_benchmark(["reference", "dpd_100hz", str(MODELS / "ppo_velocity")], preset, quiet=True)
+    t = b["tables"][0]
+    assert t["id"] == "formation/velocity/nominal" and t["env_options"]["policy_period"] == 0.1
+    rates = {n: p["rate_hz"] for n, p in t["policies"].items()}
+    assert rates == pytest.approx({"reference": 10.0, "dpd_100hz": 100.0, "ppo_velocity": 10.0})
+    assert t["policies"]["reference"]["label"] == "reference (paper's DPD, 10 Hz)"
+    task = se.make_task(**t["env_options"])
+    (model,) = _policies(load_methods([str(MODELS / "ppo_velocity")])[0], task, t["env_options"])
+    assert isinstance(model, _OwnTask) and model.task.residual and model.task.policy_repeat == 10
+    direct = evaluate(model, task, b["test_seeds"]).metrics["effort"]
+    assert t["policies"]["ppo_velocity"]["outcomes"]["effort"]["values"] == [direct]

@@ -97,6 +97,8 @@ def test_every_shipped_json_file_is_strict():
     ("baselines.training", ["--timestep", "100"]),
     ("baselines.compare", ["--policies", "reference", "--out", "never", "--seed", "3"]),
     ("baselines.tune", ["--out", "never", "--trial", "1"]),
+    ("baselines.benchmark", ["--policies", "reference", "--out", "never", "--prese", "quick"]),
+    ("benchmarks.tune_tracking", ["--out", "never.json", "--trial", "1"]),
     ("baselines.claim", ["--inputs", "x", "--out", "never.png", "--exclud", "y"]),
     ("baselines.reproduce", ["--out", "never", "--seed", "1"]),
     ("baselines.figures", ["--se", "1"]),
