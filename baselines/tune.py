@@ -7,12 +7,13 @@
 Each trial runs the paper's controller with the trial's gains (``k_DP``, ``k_DD``, ``λ`` of
 eqs. 12-16; with ``--tune-pd`` also ``k_P``, ``k_D`` of eq. 27) on the protocol's
 *validation* seeds (``baselines.protocol.seeds("validation", K)``, ``--validation-seeds K``,
-8 by default: with 2 or 4 the held-out objective of the pick did not track the validation
-one, ``docs/benchmark.md``) and scores it by :func:`objective_value`: the final edge error
-plus a settling and a collision penalty. The best gains are then evaluated, beside the
-paper's, on the *test* seeds (``protocol.seeds("test", K)``), which the search never saw,
-with the protocol's statistics (``baselines.benchmark.outcome_cells``) and the paired
-per-seed differences tuned − paper. Writes into ``--out``: ``study.db`` (the default,
+8 by default: in a measured TPE search the pick on 2 seeds scored 0.026 worse held out than
+on validation, on 8 seeds within 0.001, ``docs/benchmark.md``) and scores it by
+:func:`objective_value`: the final edge error plus a settling and a collision penalty.
+The best gains are then evaluated, beside the paper's, on the *test* seeds
+(``protocol.seeds("test", K)``), which the search never saw, with the protocol's
+statistics (``baselines.benchmark.outcome_cells``) and the paired per-seed differences
+tuned − paper. Writes into ``--out``: ``study.db`` (the default,
 embedded SQLite storage; pass ``--storage`` to share a study), ``best_gains.json`` (the
 file the ``dpd_tuned`` policy reads: ``gains``, the env ``options`` and the report),
 ``tuning.md`` (the test report) and ``history.png`` (the optimisation history).

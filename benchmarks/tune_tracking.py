@@ -1,6 +1,7 @@
 """Does the tuning objective on K validation seeds track a held-out one? (docs/benchmark.md)
 
-    python benchmarks/tune_tracking.py --trials 20 --out docs/results/tune_tracking.json
+    python -m benchmarks.tune_tracking --trials 20 --out docs/results/tune_tracking.json
+    python -m benchmarks.tune_tracking --tpe 2 8 --trials 24 --out docs/results/tune_tracking_tpe.json
 
 Draws ``--trials`` DPD gain sets log-uniformly in ``baselines.tune.SPACE`` (the paper's gains
 first), scores each with ``baselines.tune.objective_value`` on the first 8 validation seeds
