@@ -368,20 +368,20 @@ def paired_cells(cells: dict[str, dict[str, Any]], base: dict[str, dict[str, Any
 
 @dataclass
 class _Log:
-    total: int
+    total: float  # robot-seconds to simulate
     t0: float = dataclasses.field(default_factory=time.time)
     done: int = 0
     quiet: bool = False
 
-    def __call__(self, what: str, weight: int) -> None:
+    def __call__(self, what: str, weight: float) -> None:
         self.done += weight
         if self.quiet:
             return
         el = time.time() - self.t0
         eta = el / self.done * (self.total - self.done) if self.done else math.nan
         pct = 100 * self.done / self.total
-        sys.stderr.write(f"[benchmark] {self.done}/{self.total} robot-episodes ({pct:4.0f} %), {el:6.0f} s, "
-                         f"ETA {eta:5.0f} s: {what}\n")
+        sys.stderr.write(f"[benchmark] {self.done:.0f}/{self.total:.0f} robot-seconds ({pct:4.0f} %), "
+                         f"{el:6.0f} s, ETA {eta:5.0f} s: {what}\n")
         sys.stderr.flush()
 
 
@@ -425,7 +425,8 @@ def run_benchmark(specs: list[str], preset: Preset, scenarios: tuple[str, ...] |
             plan.append((axis, options, members))
     total = 0
     for _, options, members in plan:
-        n = make_task(**options).config.n
+        task = make_task(**options)
+        n = task.config.n * task.episode_seconds
         for m in members:
             candidate = m.analytic and m.spec != FLOOR
             total += n * (len(test) * max(1, len(m.runs)) + (len(valid) if candidate else 0))
@@ -471,6 +472,7 @@ def _table(axis: str, options: dict[str, Any], members: list[Method], test: list
     rows = OUTCOMES[scenario]
     horizon = task.episode_seconds
     n = task.config.n
+    work = n * horizon  # robot-seconds per seed, for the progress lines
     where = f"{scenario}/{task.action_level}/{axis} (N = {n}, {horizon:g} s)"
     # the baseline rule: the analytic candidates on the validation seeds, before any test seed
     candidates: dict[str, float] = {}
@@ -480,7 +482,7 @@ def _table(axis: str, options: dict[str, Any], members: list[Method], test: list
             res = evaluate(pol, task, valid)
             candidates[m.name] = float(np.nanmean(res.metrics[primary])) if np.isfinite(
                 res.metrics[primary]).any() else math.nan
-            log(f"{where}: {m.name} on {len(valid)} validation seeds", n * len(valid))
+            log(f"{where}: {m.name} on {len(valid)} validation seeds", work * len(valid))
     baseline = pick_baseline(candidates, better)
     policies: dict[str, Any] = {}
     for m in members:
@@ -489,7 +491,7 @@ def _table(axis: str, options: dict[str, Any], members: list[Method], test: list
         for r, pol in enumerate(pols):
             per_run.append(evaluate(pol, task, test).metrics)
             log(f"{where}: {m.name}" + (f" run {r + 1}/{len(pols)}" if len(pols) > 1 else "")
-                + f" on {len(test)} test seeds", n * len(test))
+                + f" on {len(test)} test seeds", work * len(test))
         trained = m.trained_seconds
         policies[m.name] = {
             "label": _label(m, pols[0], task), "spec": m.spec, "analytic": m.analytic, "runs": len(pols),
