@@ -227,14 +227,15 @@ def _analytic_names() -> tuple[str, ...]:
     return ANALYTIC
 
 
-_ANALYTIC_LEVELS = {"pd_ff": ("torque",), "computed_torque": ("torque",), "dpd_100hz": ("velocity",)}
+_ANALYTIC_LEVELS = {"pd_ff": ("torque",), "computed_torque": ("torque",), "sliding_mode": ("torque",),
+                    "dpd_100hz": ("velocity",)}
 
 
 def acts_at(method: Method, level: str) -> bool:
     """``method`` acts at action level ``level``."""
     if not method.analytic:
         return method.level == level
-    base = method.spec.split(":", 1)[0]
+    base = method.spec.split(":", 1)[0].split("@", 1)[0]  # dpd_tuned:PATH, KIND@FILE
     return level in _ANALYTIC_LEVELS.get(base, ("torque", "velocity"))
 
 
@@ -592,10 +593,11 @@ def build_parser() -> argparse.ArgumentParser:
                                  description="Run the benchmark protocol (docs/benchmark.md) for a set of "
                                              "policies on the test split and write one leaderboard.")
     ap.add_argument("--policies", nargs="+", required=True,
-                    help="analytic policies (reference, pd_ff, computed_torque, zero, dpd_100hz: the DPD at "
-                         "its own rate, dpd_tuned: the tuned gains of docs/results/tune_formation/"
-                         "best_gains.json, dpd_tuned:PATH: of the file PATH) and trained models (model.zip, "
-                         "a run directory, a directory of seed_*/ runs: one method, a run per training seed)")
+                    help="analytic policies (reference, pd_ff, computed_torque, sliding_mode, KIND@FILE: a "
+                         "tracker with tuned gains, zero, dpd_100hz: the DPD at its own rate, dpd_tuned: "
+                         "the tuned gains of docs/results/tune_formation/best_gains.json, dpd_tuned:PATH: "
+                         "of the file PATH) and trained models (model.zip, a run directory, a directory of "
+                         "seed_*/ runs: one method, a run per training seed)")
     ap.add_argument("--out", type=Path, required=True,
                     help="output directory (leaderboard.md, leaderboard.json)")
     ap.add_argument("--preset", default="full", choices=list(PRESETS),
