@@ -227,16 +227,15 @@ def _analytic_names() -> tuple[str, ...]:
     return ANALYTIC
 
 
-_ANALYTIC_LEVELS = {"pd_ff": ("torque",), "computed_torque": ("torque",), "sliding_mode": ("torque",),
-                    "dpd_100hz": ("velocity",)}
-
-
 def acts_at(method: Method, level: str) -> bool:
-    """``method`` acts at action level ``level``."""
+    """``method`` is a policy of action level ``level``'s tables (analytic ones:
+    :data:`baselines.reference.LEVELS`)."""
     if not method.analytic:
         return method.level == level
+    from .reference import LEVELS
+
     base = method.spec.split(":", 1)[0].split("@", 1)[0]  # dpd_tuned:PATH, KIND@FILE
-    return level in _ANALYTIC_LEVELS.get(base, ("torque", "velocity"))
+    return level in LEVELS.get(base, ("torque",))
 
 
 class _OwnTask:

@@ -24,7 +24,7 @@ from swarm_env import controllers as ctl
 from swarm_env.config import TaskParams
 from swarm_env.observation import ObsLayout
 
-__all__ = ["ANALYTIC", "BEST_GAINS", "TRACKERS", "TRACKER_GAINS", "DPDPolicy", "ReferencePolicy",
+__all__ = ["ANALYTIC", "BEST_GAINS", "LEVELS", "TRACKERS", "TRACKER_GAINS", "DPDPolicy", "ReferencePolicy",
            "TrackerPolicy", "ZeroPolicy", "analytic_policy", "is_analytic", "read_gains", "reference_policy",
            "same_world", "tuned_gains"]
 
@@ -39,6 +39,11 @@ TRACKERS = {"pd_ff": ctl.LAW_PD_FF, "computed_torque": ctl.LAW_COMPUTED_TORQUE,
 #: to :meth:`TrackerPolicy.default_gains`
 TRACKER_GAINS = {"pd_ff": ("k_p", "k_d"), "computed_torque": ("k_p", "k_d"),
                  "sliding_mode": ("lam", "k_s", "phi")}
+#: the action levels at which each analytic policy is a baseline of its own (a table of
+#: another level leaves it out): the trackers replace stage 2, ``dpd_100hz`` stage 1
+LEVELS = {"reference": ("torque", "velocity"), "pd_ff": ("torque",), "computed_torque": ("torque",),
+          "sliding_mode": ("torque",), "zero": ("torque", "velocity"), "dpd_100hz": ("velocity",),
+          "dpd_tuned": ("torque", "velocity")}
 #: the gains file ``dpd_tuned`` reads by default: what ``make tune`` writes
 #: (``python -m baselines.tune --out docs/results/tune_formation``)
 BEST_GAINS = Path(__file__).resolve().parents[1] / "docs" / "results" / "tune_formation" / "best_gains.json"
@@ -312,9 +317,10 @@ def analytic_policy(name: str, task: TaskParams) -> ReferencePolicy:
 
     ``dpd_100hz`` is the paper's DPD at its own rate (every control period) as a whole
     command: at the velocity level beside learned policies of a slower rate; at the torque
-    level the environment runs the DPD every period already (use ``reference``), so it is
-    refused there. ``dpd_tuned`` is :class:`DPDPolicy` with the gains of
-    :data:`BEST_GAINS` (``dpd_tuned:PATH``: of the file ``PATH``), at both levels."""
+    level the environment runs the DPD every period already, and it is the reference there
+    (:data:`LEVELS` leaves it out of the torque level's tables). ``dpd_tuned`` is
+    :class:`DPDPolicy` with the gains of :data:`BEST_GAINS` (``dpd_tuned:PATH``: of the file
+    ``PATH``), at both levels."""
     if name == "dpd_tuned" or name.startswith("dpd_tuned:"):
         path = name.split(":", 1)[1] if ":" in name else None
         gains, _ = read_gains(path)
@@ -332,10 +338,7 @@ def analytic_policy(name: str, task: TaskParams) -> ReferencePolicy:
         return TrackerPolicy(task, name)
     if name == "zero":
         return ZeroPolicy(task)
-    if name == "dpd_100hz":
-        if task.action_level != "velocity":
-            raise ValueError("dpd_100hz is a stage-1 policy (action level 'velocity'); at the torque level "
-                             "the environment runs the DPD every control period already: use 'reference'")
+    if name == "dpd_100hz":  # at the torque level the env's DPD acts every period: the reference's
         return DPDPolicy(task, name="dpd_100hz")
     raise ValueError(f"policy {name!r}; analytic policies: {list(ANALYTIC)} (and dpd_tuned:PATH, KIND@FILE)")
 

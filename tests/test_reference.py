@@ -7,7 +7,15 @@ import pytest
 
 import swarm_env as se
 from baselines.evaluation import evaluate
-from baselines.reference import ANALYTIC, DPDPolicy, ReferencePolicy, analytic_policy, is_analytic, read_gains
+from baselines.reference import (
+    ANALYTIC,
+    LEVELS,
+    DPDPolicy,
+    ReferencePolicy,
+    analytic_policy,
+    is_analytic,
+    read_gains,
+)
 
 SEEDS = [30_000, 30_001]
 
@@ -66,8 +74,11 @@ def test_dpd_tuned_runs_its_gains_in_both_stages(tmp_path):
 def test_the_analytic_names_and_their_refusals(tmp_path):
     assert {"dpd_100hz", "dpd_tuned"} <= set(ANALYTIC)
     assert is_analytic("dpd_tuned:/x/y.json") and not is_analytic("models/ppo_torque")
-    with pytest.raises(ValueError, match="use 'reference'"):
-        analytic_policy("dpd_100hz", se.make_task(n_robots=4))
+    assert set(LEVELS) == set(ANALYTIC) and LEVELS["dpd_100hz"] == ("velocity",)
+    # at the torque level the env's DPD acts every period: dpd_100hz is the reference there
+    task = se.make_task(n_robots=4, init_radius=1.0, episode_seconds=0.3)
+    _same_trajectories(evaluate(analytic_policy("dpd_100hz", task), task, SEEDS[:1]),
+                       evaluate(ReferencePolicy(task), task, SEEDS[:1]))
     with pytest.raises(FileNotFoundError, match="make tune"):
         analytic_policy(f"dpd_tuned:{tmp_path / 'none.json'}", se.make_task(n_robots=4))
     (tmp_path / "bad.json").write_text(json.dumps({"gains": {"k_dp": -1.0}}))
