@@ -104,14 +104,14 @@ tune: setup-train
 # the benchmark protocol (docs/benchmark.md): every analytic baseline and the shipped models (trained
 # on an older physics, one seed each: the table shows what they do today) on the test split, every
 # axis, one leaderboard, the full preset (16 test seeds, 30 s / 60 s, N = 10/21/40/80)
-BENCHMARK_POLICIES := reference pd_ff computed_torque zero dpd_100hz dpd_tuned models/ppo_torque \
+BENCHMARK_POLICIES := reference pd_ff computed_torque sliding_mode zero dpd_100hz dpd_tuned models/ppo_torque \
 	models/ppo_torque_randomized models/ppo_velocity models/ppo_velocity_direct models/ppo_leader \
 	models/ppo_obstacles
 benchmark: setup-train
 	$(BIN)/python -m baselines.benchmark --policies $(BENCHMARK_POLICIES) --out results/benchmark
 
 # the analytic policies alone at the small preset: the leaderboard in docs/results/benchmark_analytic
-BENCHMARK_ANALYTIC := reference pd_ff computed_torque zero dpd_100hz dpd_tuned
+BENCHMARK_ANALYTIC := reference pd_ff computed_torque sliding_mode zero dpd_100hz dpd_tuned
 benchmark-analytic: setup-train
 	$(BIN)/python -m baselines.benchmark --preset small --policies $(BENCHMARK_ANALYTIC) \
 		--out docs/results/benchmark_analytic

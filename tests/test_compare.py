@@ -184,3 +184,21 @@ def test_scenario_tables_lead_with_the_scenarios_outcomes():
                                         "obstacle_clearance_min"]
     assert [k for k, *_ in obs[-3:]] == ["n_robots", "robots_active", "robots_stopped"]
     assert "tracking_rmse_speed" in [k for k, *_ in diag]
+
+
+def test_compare_refuses_a_baseline_that_is_not_a_policy(tmp_path, capsys):
+    argv = ["--policies", "reference", "zero", "--baseline", "pd_ff", "--out", str(tmp_path / "x")]
+    assert compare.main(argv) == 2
+    assert "--baseline pd_ff" in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
+def test_compare_estimates_stay_in_range_and_times_are_censored():
+    import math
+
+    # a count that is mostly zero: no negative lower bound (Student t gave 0.25 ± 0.31)
+    e = compare.estimate("collisions", [0.0] * 6 + [1.0, 1.0], 30.0)
+    assert e.lo >= 0.0 and e.value == 0.25
+    # a time reached on 1 of 3 seeds: the median is "never", not the one time seen
+    assert math.isinf(compare.estimate("convergence_time", [5.0, math.nan, math.nan], 30.0).value)
+    d = compare.paired_difference("convergence_time", [5.0, math.nan], [10.0, 20.0], 30.0)
+    assert d.value == ((5.0 - 10.0) + (30.0 - 20.0)) / 2
