@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env import strict_json
-from swarm_env.config import SCENARIOS, make_task
+from swarm_env.config import SCENARIO_EPISODE, SCENARIOS, make_task
 
 from . import stats
 from ._cli import UsageError, failure_rate, positive_float, positive_int, report_errors, robot_count
@@ -474,11 +474,21 @@ def _compare(args: argparse.Namespace, argv: list[str] | None) -> int:
             out["paired"] = d.as_dict() | {"excludes_zero": bool(d.n > 0 and d.excludes_zero())}
         return out
 
+    # the episode each model trained on: a longer horizon here is said in the table
+    trained: dict[str, float] = {}
+    learned = iter(metas)
+    for n, s in spec_of.items():
+        if not is_analytic(s):
+            opts = next(learned).get("env_options") or {}
+            default = SCENARIO_EPISODE[opts.get("scenario", "formation")]
+            trained[n] = float(opts.get("episode_seconds", default))
+    longer = {n: t for n, t in trained.items() if horizon > t + 1e-9}
     summary = {
         "env_options": options,
         "seeds": seeds,
         "baseline": baseline,
-        "policies": {n: {"spec": s, "wall_seconds": timing[n],
+        "policies": {n: {"spec": s, "wall_seconds": timing[n], "trained_episode_seconds": trained.get(n),
+                         "longer_horizon_than_trained": n in longer,
                          "metrics": {k: cell(n, k, v) for k, v in results[n].metrics.items()}}
                      for n, s in spec_of.items()},
     }
@@ -496,6 +506,8 @@ def _compare(args: argparse.Namespace, argv: list[str] | None) -> int:
         "on some seeds); times that may never come (settling, arrival) are censored medians over every "
         "seed (`never` past the horizon) with the seeds where they came (Wilson interval). "
         f"Paired differences against {baseline} (`docs/benchmark.md`).",
+        *([f"Judged on {horizon:g} s episodes, longer than trained on: "
+           + ", ".join(f"{n} ({t:g} s)" for n, t in longer.items()) + "."] if longer else []),
         f"Command: `python -m baselines.compare {' '.join(argv if argv is not None else sys.argv[1:])}`",
     ]
     text = write_table(results, args.out / "comparison.md", header, table_rows(task), baseline, horizon)

@@ -202,3 +202,19 @@ def test_compare_estimates_stay_in_range_and_times_are_censored():
     assert math.isinf(compare.estimate("convergence_time", [5.0, math.nan, math.nan], 30.0).value)
     d = compare.paired_difference("convergence_time", [5.0, math.nan], [10.0, 20.0], 30.0)
     assert d.value == ((5.0 - 10.0) + (30.0 - 20.0)) / 2
+
+
+@pytest.mark.slow
+def test_a_model_judged_on_a_longer_horizon_than_it_trained_on_says_so(tmp_path):
+    from pathlib import Path
+
+    pytest.importorskip("stable_baselines3")
+    model = Path(__file__).resolve().parents[1] / "models" / "ppo_torque"  # trained on 10 s episodes
+    out = tmp_path / "c"
+    assert compare.main(["--policies", "reference", str(model), "--seeds", "2", "--episode-seconds", "10.5",
+                         "--n-robots", "5", "--no-figures", "--out", str(out)]) == 0
+    data = json.loads((out / "comparison.json").read_text())
+    assert data["policies"]["ppo_torque"]["trained_episode_seconds"] == 10.0
+    assert data["policies"]["ppo_torque"]["longer_horizon_than_trained"]
+    assert not data["policies"]["reference (paper's PD)"]["longer_horizon_than_trained"]
+    assert "longer than trained on: ppo_torque (10 s)" in (out / "comparison.md").read_text()
