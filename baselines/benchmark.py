@@ -162,6 +162,7 @@ class Method:
     level: str | None  # None: analytic, joins every group it acts in
     runs: list[str] = dataclasses.field(default_factory=list)
     meta: dict[str, Any] = dataclasses.field(default_factory=dict)
+    which: list[str] = dataclasses.field(default_factory=list)  # per run: "best" or "last"
 
     @property
     def analytic(self) -> bool:
@@ -185,14 +186,26 @@ class Method:
 
 
 def _run_dirs(path: Path) -> list[Path]:
-    """The ``seed_*/`` sub-directories of ``path`` (a multi-seed run directory), sorted."""
+    """The runs of a multi-seed run directory (``train.py --seeds``: its ``seeds.json``'s
+    order, else its ``seed_<s>/`` sub-directories by seed); none for anything else."""
     if not path.is_dir():
         return []
-    return sorted((p for p in path.glob("seed_*") if p.is_dir()), key=lambda p: (len(p.name), p.name))
+    from .multiseed import seed_dirs
+
+    return [d for _, d in seed_dirs(path)]
 
 
-def load_methods(specs: list[str]) -> list[Method]:
-    """A :class:`Method` per spec; models are read for their metadata (nothing unpickled)."""
+def _which(run: Path, model: str) -> str:
+    """``"best"`` where ``model`` asks for it and the run kept a best-on-validation model
+    (``best_model.zip``), else ``"last"``."""
+    return "best" if model == "best" and Path(run).is_dir() and (Path(run) / "best_model.zip").is_file() \
+        else "last"
+
+
+def load_methods(specs: list[str], model: str = "best") -> list[Method]:
+    """A :class:`Method` per spec; models are read for their metadata (nothing unpickled).
+    ``model``: ``"best"`` takes each run's best-on-validation model where it has one (the
+    validation split picks it, ``docs/benchmark.md``), ``"last"`` the last one."""
     from .policies import load_policy
 
     methods = []
@@ -202,10 +215,11 @@ def load_methods(specs: list[str]) -> list[Method]:
             continue
         path = Path(spec)
         runs = _run_dirs(path) or [path]
-        metas = []
+        metas, which = [], []
         for run in runs:
+            which.append(_which(run, model))
             try:
-                metas.append(load_policy(run).meta)
+                metas.append(load_policy(run, which=which[-1]).meta)
             except FileNotFoundError as exc:
                 names = ", ".join(_analytic_names())
                 raise FileNotFoundError(f"{exc} (analytic policies: {names})") from None
@@ -213,7 +227,7 @@ def load_methods(specs: list[str]) -> list[Method]:
         if len(levels) != 1:
             raise ValueError(f"{spec}: its runs have different action levels {sorted(map(str, levels))}")
         name = path.name if path.name not in ("model.zip", "") else path.parent.name
-        methods.append(Method(spec, name, metas[0]["action_level"], [str(r) for r in runs], metas[0]))
+        methods.append(Method(spec, name, metas[0]["action_level"], [str(r) for r in runs], metas[0], which))
     names = [m.name for m in methods]
     for i, m in enumerate(methods):
         if names.count(m.name) > 1:
@@ -257,12 +271,12 @@ def _policies(method: Method, task, options: dict[str, Any]) -> list[Any]:
     from .policies import load_policy
 
     out = []
-    for run in method.runs:
-        meta = load_policy(run).meta
+    for run, which in zip(method.runs, method.which, strict=True):
+        meta = load_policy(run, which=which).meta
         own = {k: v for k, v in (meta.get("env_options") or {}).items() if k in OWN_KEYS}
         base = {k: v for k, v in options.items() if k not in OWN_KEYS}
         own_task = make_task(**base, **own)
-        out.append(_OwnTask(load_policy(run, own_task), own_task))
+        out.append(_OwnTask(load_policy(run, own_task, which=which), own_task))
     return out
 
 
@@ -407,9 +421,10 @@ def _groups(methods: list[Method], preset: Preset, scenarios: tuple[str, ...]) -
 
 
 def run_benchmark(specs: list[str], preset: Preset, scenarios: tuple[str, ...] | None = None,
-                  quiet: bool = False) -> dict[str, Any]:
-    """Run the protocol: every table of every group; returns the leaderboard's JSON object."""
-    methods = load_methods(specs)
+                  quiet: bool = False, model: str = "best") -> dict[str, Any]:
+    """Run the protocol: every table of every group; returns the leaderboard's JSON object.
+    ``model``: which model of each trained run (:func:`load_methods`)."""
+    methods = load_methods(specs, model)
     scenarios = preset.scenarios if scenarios is None else scenarios
     groups = _groups(methods, preset, scenarios)
     test = protocol.seeds("test", preset.test_seeds)
@@ -436,7 +451,7 @@ def run_benchmark(specs: list[str], preset: Preset, scenarios: tuple[str, ...] |
         tables.append(_table(axis, options, members, test, valid, log))
     return {"protocol": "docs/benchmark.md", "preset": dataclasses.asdict(preset), "test_seeds": test,
             "validation_seeds": valid, "baseline_rule": BASELINE_RULE, "policies": specs,
-            "methods": {m.name: {"spec": m.spec, "runs": m.runs, "action_level": m.level,
+            "methods": {m.name: {"spec": m.spec, "runs": m.runs, "models": m.which, "action_level": m.level,
                                  "trained_episode_seconds": m.trained_seconds} for m in methods},
             "tables": tables}
 
@@ -495,6 +510,7 @@ def _table(axis: str, options: dict[str, Any], members: list[Method], test: list
         trained = m.trained_seconds
         policies[m.name] = {
             "label": _label(m, pols[0], task), "spec": m.spec, "analytic": m.analytic, "runs": len(pols),
+            "models": m.which,
             "rate_hz": 1.0 / getattr(pols[0], "task", task).policy_period,
             "trained_episode_seconds": trained,
             "longer_horizon_than_trained": bool(trained is not None and horizon > trained + 1e-9),
@@ -561,6 +577,9 @@ def markdown(board: dict[str, Any], command: str = "") -> str:
             extra = []
             if pol["runs"] > 1:
                 extra.append(f"{pol['runs']} runs")
+            if "best" in pol.get("models", []):
+                extra.append("best on validation" if set(pol["models"]) == {"best"}
+                             else f"models {'/'.join(pol['models'])}")
             if pol["longer_horizon_than_trained"]:
                 extra.append(f"† trained on {pol['trained_episode_seconds']:g} s")
             heads.append(pol["label"] + (f" ({', '.join(extra)})" if extra else ""))
@@ -613,6 +632,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="swarm sizes of the size axis (default: the preset's)")
     ap.add_argument("--scenarios", nargs="+", default=None, choices=list(SCENARIOS),
                     help="scenarios of the analytic policies' own tables (default: the preset's)")
+    ap.add_argument("--model", default="best", choices=["best", "last"],
+                    help="which model of a trained run: best (its best_model.zip, picked on the validation "
+                         "seeds while training, where it has one; else its last) or last")
     ap.add_argument("--torch-threads", type=positive_int, default=1, help="torch threads for inference")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     return ap
@@ -644,11 +666,11 @@ def _main(args: argparse.Namespace, argv: list[str] | None) -> int:
     if args.scenarios is not None:
         changes["scenarios"] = tuple(args.scenarios)
     preset = dataclasses.replace(preset, **changes)
-    load_methods(args.policies)  # a bad spec is refused before OUT exists
+    load_methods(args.policies, args.model)  # a bad spec is refused before OUT exists
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out {args.out}: exists and is not a directory")
     t0 = time.time()
-    board = run_benchmark(args.policies, preset, quiet=args.quiet)
+    board = run_benchmark(args.policies, preset, quiet=args.quiet, model=args.model)
     board["wall_seconds"] = time.time() - t0
     command = "python -m baselines.benchmark " + " ".join(argv if argv is not None else sys.argv[1:])
     board["command"] = command

@@ -112,9 +112,11 @@ def test_a_run_directory_of_seeds_is_one_method_aggregated_over_runs(tmp_path):
     they trained on (10 s), which the table says."""
     pytest.importorskip("stable_baselines3")
     run = tmp_path / "ppo_torque_multi"
-    for k, src in enumerate(("ppo_torque", "ppo_torque_randomized")):
+    for k in range(2):
         (run / f"seed_{k}").mkdir(parents=True)
-        shutil.copy(MODELS / src / "model.zip", run / f"seed_{k}" / "model.zip")
+        shutil.copy(MODELS / "ppo_torque" / "model.zip", run / f"seed_{k}" / "model.zip")
+    # seed 1 kept a best-on-validation model (train.py's best_model.zip): the benchmark takes it
+    shutil.copy(MODELS / "ppo_torque_randomized" / "model.zip", run / "seed_1" / "best_model.zip")
     # no analytic-only groups (scenarios=()): the model's group alone, the reference joins it
     preset = dataclasses.replace(TINY, sizes=(), scenarios=(),
                                  episode_seconds={s: 10.5 for s in se.config.SCENARIOS})
@@ -124,6 +126,7 @@ def test_a_run_directory_of_seeds_is_one_method_aggregated_over_runs(tmp_path):
     for t in tables:
         m = t["policies"]["ppo_torque_multi"]
         assert m["runs"] == 2 and m["longer_horizon_than_trained"] and m["trained_episode_seconds"] == 10.0
+        assert m["models"] == ["last", "best"]
         assert not t["policies"]["reference"]["longer_horizon_than_trained"]
         cell = m["outcomes"]["effort"]
         vals = np.asarray(cell["values"])
@@ -134,7 +137,7 @@ def test_a_run_directory_of_seeds_is_one_method_aggregated_over_runs(tmp_path):
         assert m["paired"]["effort"]["value"] == pytest.approx(np.mean(vals.mean(axis=0) - ref))
         settled = m["outcomes"]["settled"]["estimate"]
         assert settled["n"] == 2 * TINY.test_seeds  # pooled over runs and seeds
-    assert "† trained on 10 s" in benchmark.markdown(b)
+    assert "† trained on 10 s" in benchmark.markdown(b) and "models last/best" in benchmark.markdown(b)
 
 
 def test_the_cli_writes_strict_json_and_markdown(tmp_path, capsys):
