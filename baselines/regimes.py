@@ -274,7 +274,7 @@ def markdown(report: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .reference import ANALYTIC, TRACKERS
+    from .reference import TRACKERS
 
     ap = argparse.ArgumentParser(prog="python -m baselines.regimes", allow_abbrev=False,
                                  description="Measure whether the tracking stage decides the outcomes in "
@@ -284,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
     st = sub.add_parser("study", allow_abbrev=False, help="evaluate trackers in regimes; rank correlations")
     st.add_argument("--regimes", nargs="+", default=["nominal", "slippery", "slippery_payload"],
                     choices=sorted(REGIMES))
-    st.add_argument("--trackers", nargs="+", default=[p for p in ANALYTIC if p != "zero"],
+    st.add_argument("--trackers", nargs="+", default=["reference", *TRACKERS],  # the torque-level ones
                     help="torque-level analytic policies; KIND@FILE for gains tuned by 'tune'")
     tu = sub.add_parser("tune", allow_abbrev=False, help="tune the trackers' gains in one regime")
     tu.add_argument("--regime", default="slippery", choices=sorted(REGIMES))

@@ -24,15 +24,29 @@ def test_compare_analytic_policies_writes_valid_json_and_leads_with_outcomes(tmp
     data = json.loads((out / "comparison.json").read_text(), parse_constant=no_constants)
     assert list(data["policies"]) == ["reference (paper's PD)", "pd_ff", "computed_torque", "zero"]
     zero = data["policies"]["zero"]["metrics"]
-    # the do-nothing floor never settles: undefined on every seed is null, with n = 0
-    assert zero["convergence_time"] == {"mean": None, "ci95": None, "n": 0, "values": [None, None]}
+    # the do-nothing floor never settles: a censored median of "never" (null), settled on 0 of 2
+    # seeds, and a restricted mean of the horizon, never a mean of the seeds that settled
+    settle = zero["convergence_time"]
+    assert settle["values"] == [None, None] and settle["value"] is None and settle["n"] == 2
+    assert settle["reached"]["value"] == 0.0 and 0.0 < settle["reached"]["hi"] < 1.0
+    assert settle["mean"] == pytest.approx(1.0) and settle["statistic"] == "censored median"
+    # counts and fractions: intervals inside their range; paired differences against the first policy
+    assert data["baseline"] == "reference (paper's PD)"
+    for m in data["policies"].values():
+        for key in ("collisions", "contact_time", "slip_fraction", "edge_fraction_within_10pct"):
+            c = m["metrics"][key]
+            assert c["lo"] <= c["value"] <= c["hi"] and c["lo"] >= 0.0
+    ref = data["policies"]["reference (paper's PD)"]["metrics"]["effort"]["values"]
+    assert "paired" not in data["policies"]["reference (paper's PD)"]["metrics"]["effort"]
+    assert zero["effort"]["paired"]["value"] == pytest.approx(-sum(ref) / 2)
     assert zero["effort"]["values"] == [0.0, 0.0]
     for m in data["policies"].values():
         for key in ("edge_fraction_within_10pct", "collisions", "slip_fraction", "tracking_rmse_speed"):
             assert len(m["metrics"][key]["values"]) == 2
     md = (out / "comparison.md").read_text()
     assert md.index("**Outcomes**") < md.index("edges within 10 %") < md.index("**Diagnostics**") \
-        < md.index("tracking RMSE")
+        < md.index("tracking RMSE") < md.index("**Paired differences against reference (paper's PD)**")
+    assert "±" not in md
 
 
 def test_compare_refuses_bad_numbers_and_names(tmp_path, capsys):
@@ -170,3 +184,37 @@ def test_scenario_tables_lead_with_the_scenarios_outcomes():
                                         "obstacle_clearance_min"]
     assert [k for k, *_ in obs[-3:]] == ["n_robots", "robots_active", "robots_stopped"]
     assert "tracking_rmse_speed" in [k for k, *_ in diag]
+
+
+def test_compare_refuses_a_baseline_that_is_not_a_policy(tmp_path, capsys):
+    argv = ["--policies", "reference", "zero", "--baseline", "pd_ff", "--out", str(tmp_path / "x")]
+    assert compare.main(argv) == 2
+    assert "--baseline pd_ff" in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
+def test_compare_estimates_stay_in_range_and_times_are_censored():
+    import math
+
+    # a count that is mostly zero: no negative lower bound (Student t gave 0.25 ± 0.31)
+    e = compare.estimate("collisions", [0.0] * 6 + [1.0, 1.0], 30.0)
+    assert e.lo >= 0.0 and e.value == 0.25
+    # a time reached on 1 of 3 seeds: the median is "never", not the one time seen
+    assert math.isinf(compare.estimate("convergence_time", [5.0, math.nan, math.nan], 30.0).value)
+    d = compare.paired_difference("convergence_time", [5.0, math.nan], [10.0, 20.0], 30.0)
+    assert d.value == ((5.0 - 10.0) + (30.0 - 20.0)) / 2
+
+
+@pytest.mark.slow
+def test_a_model_judged_on_a_longer_horizon_than_it_trained_on_says_so(tmp_path):
+    from pathlib import Path
+
+    pytest.importorskip("stable_baselines3")
+    model = Path(__file__).resolve().parents[1] / "models" / "ppo_torque"  # trained on 10 s episodes
+    out = tmp_path / "c"
+    assert compare.main(["--policies", "reference", str(model), "--seeds", "2", "--episode-seconds", "10.5",
+                         "--n-robots", "5", "--no-figures", "--out", str(out)]) == 0
+    data = json.loads((out / "comparison.json").read_text())
+    assert data["policies"]["ppo_torque"]["trained_episode_seconds"] == 10.0
+    assert data["policies"]["ppo_torque"]["longer_horizon_than_trained"]
+    assert not data["policies"]["reference (paper's PD)"]["longer_horizon_than_trained"]
+    assert "longer than trained on: ppo_torque (10 s)" in (out / "comparison.md").read_text()
