@@ -120,8 +120,9 @@ ANALYTIC_GROUPS = {("formation", "torque"): {"action_level": "torque"},
 #: the env options a table's axes set (stripped from a model's options to find its group)
 AXIS_KEYS = ("randomize", "range_noise", "bearing_noise", "dropout", "n_robots", "init_radius",
              "episode_seconds", "max_cycles")
-#: the env options each policy brings of its own (its rate, its action's meaning, its reward)
-OWN_KEYS = ("policy_period", "residual", "reward")
+#: the env options each policy brings of its own (its rate, its action's meaning, its reward, and
+#: the gains of the DPD inside the env: a residual's base, or the DPD over a torque-level policy)
+OWN_KEYS = ("policy_period", "residual", "reward", "dpd")
 #: the floor: never a baseline
 FLOOR = "zero"
 
