@@ -337,10 +337,13 @@ class RewardParams:
     desired values that were in force during it; ``slip`` is the share of the robot's
     wheel-substeps that slipped in the period.
 
-    ``"velocity"``: ``r = −(w_formation (e_δ / SR)^formation_power + w_collision · contacts
-    + w_isolated · [no neighbour sensed] + w_action |a|²)`` plus the scenario's navigation
-    term (``w_leader`` in "leader", ``w_goal`` and ``w_obstacle`` in "obstacles";
-    :mod:`swarm_env.rewards`).
+    ``"velocity"``: ``r = −(w_formation (e_δ / SR)^formation_power + w_edges · bad_edges
+    + w_collision · contacts + w_isolated · [no neighbour sensed] + w_action |a|²)`` plus the
+    scenario's navigation term (``w_leader`` in "leader", ``w_goal`` and ``w_obstacle`` in
+    "obstacles"; :mod:`swarm_env.rewards`). ``bad_edges`` is the share of the robot's true
+    edges (the robots within ``SR``) whose length is off ``δ`` by ``EDGE_BAND · δ`` (10 %) or
+    more: the robot's part of the tables' "edges within 10 %" (0 without an edge; the
+    ``w_isolated`` term covers that); ``w_edges`` is 0 by default, the formation term alone.
 
     Weights lie in ``[0, WEIGHT_MAX]``, scales in ``[SCALE_MIN, SCALE_MAX]`` (1e6 and
     1e-6, 1e6), so that every reward stays finite, in float32 too.
@@ -358,6 +361,7 @@ class RewardParams:
     w_slip: float = 0.0
     w_formation: float = 1.0
     formation_power: float = 2.0
+    w_edges: float = 0.0
     w_collision: float = 1.0
     w_isolated: float = 1.0
     w_action: float = 0.01

@@ -239,7 +239,7 @@ class Engine:
         P[K.P_REST], P[K.P_SHELL_MU] = rob.restitution, rob.shell_friction
         P[K.P_W_SPEED], P[K.P_SPEED_SCALE], P[K.P_W_ANGLE] = rw.w_speed, rw.speed_scale, rw.w_angle
         P[K.P_ANGLE_SCALE], P[K.P_W_EFFORT], P[K.P_W_SLIP] = rw.angle_scale, rw.w_effort, rw.w_slip
-        P[K.P_FORM_POW] = rw.formation_power
+        P[K.P_FORM_POW], P[K.P_W_EDGES] = rw.formation_power, rw.w_edges
         sc = task.scenario
         P[K.P_LEAD_A], P[K.P_LEAD_OM] = sc.leader_path_size, sc.leader_rate
         P[K.P_LEAD_KX], P[K.P_LEAD_KY], P[K.P_LEAD_KTH] = sc.leader_gains

@@ -136,8 +136,8 @@ MODE_TORQUE, MODE_VELOCITY, MODE_REFERENCE = 0, 1, 2
  P_W_COLL, P_W_ISO, P_W_ACT, P_EPS_EXIT, P_BACC_MAX, P_RADIUS, P_SLOP, P_W_SLIP, P_FORM_POW,
  P_LEAD_A, P_LEAD_OM, P_LEAD_KX, P_LEAD_KY, P_LEAD_KTH, P_LEAD_GAIN, P_GOAL_X, P_GOAL_Y, P_GOAL_R,
  P_GOAL_GAIN, P_GOAL_SAT, P_OBS_RANGE, P_OBS_GAIN, P_OBS_SWIRL, P_GOAL_HOLD, P_W_LEADER, P_W_GOAL,
- P_W_OBSTACLE, P_REST, P_SHELL_MU) = range(62)
-P_DIM = 62
+ P_W_OBSTACLE, P_REST, P_SHELL_MU, P_W_EDGES) = range(63)
+P_DIM = 63
 P_SENSING = slice(P_DELTA, P_CAND + 1)  # the sensing vector ``sp`` of swarm_env.sensing
 # int parameters I
 (I_SUBSTEPS, I_K, I_GRID, I_NOISY, I_O_ET, I_O_W, I_O_WD, I_O_CMD, I_O_EV, I_O_PSI, I_O_NB,
@@ -904,7 +904,8 @@ def _control(mode, advance_, w, i, step, n_present, x, x_prev, geo, sensed, near
         t0 = t1 = t2 = t3 = 0.0
     elif mode == MODE_VELOCITY:
         t0, t1, t2, t3 = velocity_terms(e_delta, contacts, count, scratch[i, T_ASQ], P[P_SR], P[P_W_FORM],
-                                        P[P_W_COLL], P[P_W_ISO], P[P_W_ACT], P[P_FORM_POW])
+                                        P[P_W_COLL], P[P_W_ISO], P[P_W_ACT], P[P_FORM_POW],
+                                        sensed[i, S_TRUE], sensed[i, S_EDGE_OK], P[P_W_EDGES])
         if nav == NAV_LEADER:
             t4 = leader_reward(math.hypot(ldx, ldy), P[P_DELTA], n_present, P[P_W_LEADER])
         elif nav == NAV_GOAL:

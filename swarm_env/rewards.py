@@ -11,11 +11,14 @@ where ``slip`` is the share of the robot's wheel-substeps in the period whose wh
 
 ``"velocity"`` (the policy replaces the DPD):
 
-    r = −w_formation (e_δ / SR)^p − w_collision · contacts − w_isolated · [no neighbour
-    sensed] − w_action |a|² + navigation,
+    r = −w_formation (e_δ / SR)^p − w_edges · bad_edges − w_collision · contacts
+        − w_isolated · [no neighbour sensed] − w_action |a|² + navigation,
 
-with ``p = formation_power`` (2 by default; 1 keeps the pull on ``e_δ`` as it nears zero),
-and the scenario's navigation term (0 in the paper's scenarios):
+with ``p = formation_power`` (2 by default; 1 keeps the pull on ``e_δ`` as it nears zero);
+``bad_edges``, the share of the robot's true edges (robots within ``SR``) whose length is
+off ``δ`` by 10 % or more (``swarm_env.metrics.EDGE_BAND``: the robot's part of the tables'
+"edges within 10 %"; 0 without an edge), joins the formation column (``w_edges`` 0 by
+default); and the scenario's navigation term (0 in the paper's scenarios):
 
 * "leader": ``−w_leader min(d_L / (δ √N), 4)``, the robot's distance to the leader in
   units of the lattice's radius (N: the robots in this episode);
@@ -51,12 +54,15 @@ def torque_terms(se1, se2, ae1, ae2, a_sq, w_speed, speed_scale, w_angle, angle_
 
 @jit
 def velocity_terms(e_delta, contacts, sensed, a_sq, sr, w_formation, w_collision, w_isolated, w_action,
-                   power):
-    """Formation, collision, isolation and action terms of the velocity level."""
+                   power, edges, edges_ok, w_edges):
+    """Formation, collision, isolation and action terms of the velocity level; ``edges`` and
+    ``edges_ok`` count the robot's true edges and those within the band (the formation
+    column holds both the ``e_δ`` and the bad-edge terms)."""
     z = e_delta / sr
     form = z * z if power == 2.0 else z**power
-    return (-w_formation * form, -w_collision * contacts, -w_isolated * (1.0 if sensed == 0.0 else 0.0),
-            -w_action * a_sq)
+    bad = (edges - edges_ok) / edges if edges > 0.0 else 0.0
+    return (-w_formation * form - w_edges * bad, -w_collision * contacts,
+            -w_isolated * (1.0 if sensed == 0.0 else 0.0), -w_action * a_sq)
 
 
 @jit

@@ -443,6 +443,22 @@ def test_rewards_follow_their_documented_terms():
         for a in ef.agents:
             want = -2.0 * (info[a]["e_delta"] / sr) ** p
             assert info[a]["reward_formation"] == pytest.approx(want, rel=1e-12)
+    # the bad-edge term: w_edges times the share of the robot's true edges (within SR) off δ by
+    # 10 % or more, from the positions at the end of the period (an independent count)
+    eb = small(action_level="velocity", reward={"w_edges": 3.0, "w_formation": 0.0})
+    eb.reset(seed=2)
+    _, _, _, _, info = eb.step({a: np.zeros(2) for a in eb.agents})
+    sw = eb.task.config.swarm
+    pos = eb.world.state.x[0][:, :2]
+    d = np.hypot(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
+    np.fill_diagonal(d, np.inf)
+    fractions = []
+    for i, a in enumerate(eb.possible_agents):
+        edges = d[i] < sw.sr
+        bad = np.mean(np.abs(d[i][edges] - sw.delta) >= 0.1 * sw.delta) if edges.any() else 0.0
+        fractions.append(bad)
+        assert info[a]["reward_formation"] == pytest.approx(-3.0 * bad, abs=1e-12)
+    assert 0.0 < max(fractions)  # some edges are off, so the term is tested where it acts
     # the slip term: w_slip times the share of wheel-substeps that slipped (full voltage slips)
     es = small(action_level="torque", reward={"w_slip": 2.0})
     es.reset(seed=0)
