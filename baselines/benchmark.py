@@ -78,6 +78,7 @@ class Preset:
             (``None``: the size the models were trained at, else the scenario's).
         sizes: the other swarm sizes of the size axis (lattice scenarios only).
         scenarios: the scenarios of the analytic-only groups.
+        levels: the action levels of the analytic-only groups.
     """
 
     test_seeds: int
@@ -86,6 +87,7 @@ class Preset:
     n_robots: dict[str, int | None]
     sizes: tuple[int, ...]
     scenarios: tuple[str, ...] = ("formation", "leader", "obstacles")
+    levels: tuple[str, ...] = ("torque", "velocity")
 
 
 _NONE = {s: None for s in SCENARIOS}
@@ -412,7 +414,7 @@ def _groups(methods: list[Method], preset: Preset, scenarios: tuple[str, ...]) -
             groups.setdefault(m.group_key(), opts)
     if any(m.analytic for m in methods):
         for (scenario, level), opts in ANALYTIC_GROUPS.items():
-            if scenario not in scenarios:
+            if scenario not in scenarios or level not in preset.levels:
                 continue
             key = strict_json.dumps(dict(sorted({"scenario": scenario, **{k: v for k, v in opts.items()
                                                                           if k not in OWN_KEYS}}.items())))
@@ -633,6 +635,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="swarm sizes of the size axis (default: the preset's)")
     ap.add_argument("--scenarios", nargs="+", default=None, choices=list(SCENARIOS),
                     help="scenarios of the analytic policies' own tables (default: the preset's)")
+    ap.add_argument("--levels", nargs="+", default=None, choices=["torque", "velocity"],
+                    help="action levels of the analytic policies' own tables (default: both)")
     ap.add_argument("--model", default="best", choices=["best", "last"],
                     help="which model of a trained run: best (its best_model.zip, picked on the validation "
                          "seeds while training, where it has one; else its last) or last")
@@ -666,6 +670,8 @@ def _main(args: argparse.Namespace, argv: list[str] | None) -> int:
         changes["sizes"] = tuple(args.sizes)
     if args.scenarios is not None:
         changes["scenarios"] = tuple(args.scenarios)
+    if args.levels is not None:
+        changes["levels"] = tuple(args.levels)
     preset = dataclasses.replace(preset, **changes)
     load_methods(args.policies, args.model)  # a bad spec is refused before OUT exists
     if args.out.exists() and not args.out.is_dir():

@@ -186,3 +186,12 @@ def test_a_velocity_model_and_the_dpd_at_its_own_rate_share_one_table():
     assert isinstance(model, _OwnTask) and model.task.residual and model.task.policy_repeat == 10
     direct = evaluate(model, task, b["test_seeds"]).metrics["effort"]
     assert t["policies"]["ppo_velocity"]["outcomes"]["effort"]["values"] == [direct]
+
+
+def test_levels_restrict_the_analytic_groups_to_the_levels_asked_for():
+    # dpd_tuned acts at both levels: with levels=("velocity",) only the velocity tables run
+    preset = dataclasses.replace(TINY, sizes=(), levels=("velocity",))
+    board = benchmark.run_benchmark(["dpd_tuned", "zero"], preset, quiet=True)
+    assert board["tables"] and {t["env_options"]["action_level"] for t in board["tables"]} == {"velocity"}
+    both = benchmark.run_benchmark(["dpd_tuned", "zero"], dataclasses.replace(TINY, sizes=()), quiet=True)
+    assert {t["env_options"]["action_level"] for t in both["tables"]} == {"torque", "velocity"}
