@@ -424,13 +424,18 @@ def _groups(methods: list[Method], preset: Preset, scenarios: tuple[str, ...]) -
 
 
 def run_benchmark(specs: list[str], preset: Preset, scenarios: tuple[str, ...] | None = None,
-                  quiet: bool = False, model: str = "best") -> dict[str, Any]:
+                  quiet: bool = False, model: str = "best", split: str = "test") -> dict[str, Any]:
     """Run the protocol: every table of every group; returns the leaderboard's JSON object.
-    ``model``: which model of each trained run (:func:`load_methods`)."""
+    ``model``: which model of each trained run (:func:`load_methods`). ``split="validation"``
+    puts the tables on validation seeds instead of test seeds (from :data:`VALIDATION_TABLE_OFFSET`
+    into the split, past the seeds of the baseline rule and of evaluation while training): a
+    leaderboard to choose a method's configuration on, never a result."""
+    if split not in ("test", "validation"):
+        raise ValueError(f"split must be 'test' or 'validation', got {split!r}")
     methods = load_methods(specs, model)
     scenarios = preset.scenarios if scenarios is None else scenarios
     groups = _groups(methods, preset, scenarios)
-    test = protocol.seeds("test", preset.test_seeds)
+    test = protocol.seeds(split, preset.test_seeds, 0 if split == "test" else VALIDATION_TABLE_OFFSET)
     valid = protocol.seeds("validation", preset.validation_seeds)
     plan = []
     for group in groups.values():
@@ -452,12 +457,17 @@ def run_benchmark(specs: list[str], preset: Preset, scenarios: tuple[str, ...] |
     tables = []
     for axis, options, members in plan:
         tables.append(_table(axis, options, members, test, valid, log))
-    return {"protocol": "docs/benchmark.md", "preset": dataclasses.asdict(preset), "test_seeds": test,
+    return {"protocol": "docs/benchmark.md", "preset": dataclasses.asdict(preset), "split": split,
+            "test_seeds": test,
             "validation_seeds": valid, "baseline_rule": BASELINE_RULE, "policies": specs,
             "methods": {m.name: {"spec": m.spec, "runs": m.runs, "models": m.which, "action_level": m.level,
                                  "trained_episode_seconds": m.trained_seconds} for m in methods},
             "tables": tables}
 
+
+#: where a validation-split leaderboard's table seeds start in the validation split: past the
+#: seeds the baseline rule and the evaluation while training use (the first few of the split)
+VALIDATION_TABLE_OFFSET = 1000
 
 BASELINE_RULE = ("the strongest analytic baseline of a table: of its analytic policies except the do-nothing "
                  "floor, the best mean primary outcome on the validation seeds (ties: the one listed first); "
@@ -540,9 +550,13 @@ def markdown(board: dict[str, Any], command: str = "") -> str:
     """The leaderboard as markdown: a summary, then one section per table."""
     p = board["preset"]
     test = board["test_seeds"]
-    lines = ["# Leaderboard", "",
-             f"The protocol of `docs/benchmark.md`: {p['test_seeds']} test seeds per table "
-             f"({test[0]}–{test[-1]}, the test split), the strongest analytic baseline per table picked on "
+    split = board.get("split", "test")
+    title = "# Leaderboard" if split == "test" else \
+        "# Validation leaderboard (validation seeds: for choosing a configuration, not a result)"
+    lines = [title, "",
+             f"The protocol of `docs/benchmark.md`: {p['test_seeds']} {split} seeds per table "
+             f"({test[0]}–{test[-1]}, the {split} split), the strongest analytic baseline per table "
+             f"picked on "
              f"{p['validation_seeds']} validation seeds ({board['validation_seeds'][0]}–"
              f"{board['validation_seeds'][-1]}) by the rule: {board['baseline_rule']}.",
              "Cells: value [95 % interval]. Per-seed means and counts: BCa bootstrap of the mean; settled "
@@ -635,6 +649,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="swarm sizes of the size axis (default: the preset's)")
     ap.add_argument("--scenarios", nargs="+", default=None, choices=list(SCENARIOS),
                     help="scenarios of the analytic policies' own tables (default: the preset's)")
+    ap.add_argument("--split", default="test", choices=["test", "validation"],
+                    help="the tables' seeds: test (the leaderboard) or validation (a leaderboard for "
+                         "choosing a method's configuration on, seeds past the baseline rule's)")
     ap.add_argument("--levels", nargs="+", default=None, choices=["torque", "velocity"],
                     help="action levels of the analytic policies' own tables (default: both)")
     ap.add_argument("--model", default="best", choices=["best", "last"],
@@ -677,7 +694,7 @@ def _main(args: argparse.Namespace, argv: list[str] | None) -> int:
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out {args.out}: exists and is not a directory")
     t0 = time.time()
-    board = run_benchmark(args.policies, preset, quiet=args.quiet, model=args.model)
+    board = run_benchmark(args.policies, preset, quiet=args.quiet, model=args.model, split=args.split)
     board["wall_seconds"] = time.time() - t0
     command = "python -m baselines.benchmark " + " ".join(argv if argv is not None else sys.argv[1:])
     board["command"] = command

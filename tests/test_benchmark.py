@@ -195,3 +195,14 @@ def test_levels_restrict_the_analytic_groups_to_the_levels_asked_for():
     assert board["tables"] and {t["env_options"]["action_level"] for t in board["tables"]} == {"velocity"}
     both = benchmark.run_benchmark(["dpd_tuned", "zero"], dataclasses.replace(TINY, sizes=()), quiet=True)
     assert {t["env_options"]["action_level"] for t in both["tables"]} == {"torque", "velocity"}
+
+
+def test_a_validation_leaderboard_runs_on_validation_seeds_past_the_baseline_rules():
+    preset = dataclasses.replace(TINY, sizes=(), levels=("velocity",))
+    board = benchmark.run_benchmark(["dpd_100hz", "zero"], preset, quiet=True, split="validation")
+    seeds = board["test_seeds"]
+    assert board["split"] == "validation" and all(protocol.split_of(s) == "validation" for s in seeds)
+    assert not set(seeds) & set(board["validation_seeds"])
+    assert benchmark.markdown(board).startswith("# Validation leaderboard")
+    with pytest.raises(ValueError, match="split"):
+        benchmark.run_benchmark(["zero"], preset, quiet=True, split="train")
