@@ -519,7 +519,7 @@ def _table(axis: str, options: dict[str, Any], members: list[Method], test: list
         for r, pol in enumerate(pols):
             per_run.append(evaluate(pol, task, test).metrics)
             log(f"{where}: {m.name}" + (f" run {r + 1}/{len(pols)}" if len(pols) > 1 else "")
-                + f" on {len(test)} test seeds", work * len(test))
+                + f" on {len(test)} {protocol.split_of(test[0])} seeds", work * len(test))
         trained = m.trained_seconds
         policies[m.name] = {
             "label": _label(m, pols[0], task), "spec": m.spec, "analytic": m.analytic, "runs": len(pols),
