@@ -52,17 +52,30 @@ SETTLE_WEIGHT = 0.1      # per episode length: a run that never settles costs 0.
 COLLISION_WEIGHT = 0.02  # per contact onset
 
 
-def objective_value(metrics: dict[str, list[float]], episode_seconds: float) -> float:
+#: the objective of each scenario, as the leaderboard states it
+OBJECTIVES = {"formation": "edge_error_mean + 0.1 settle/T + 0.02 collisions (mean over seeds)",
+              "aggregation": "edge_error_mean + 0.1 settle/T + 0.02 collisions (mean over seeds)",
+              "leader": "leader_distance_mean [m] + 0.02 collisions (mean over seeds)"}
+
+
+def objective_value(metrics: dict[str, list[float]], episode_seconds: float, scenario: str = "formation"
+                    ) -> float:
     """The score to minimise, the mean over seeds of
 
-        edge_error_mean + 0.1 · settle / T + 0.02 · collisions
+        edge_error_mean + 0.1 · settle / T + 0.02 · collisions       (formation, aggregation)
+        leader_distance_mean + 0.02 · collisions                      (leader)
 
     where ``settle`` is the convergence time (``T`` when the run never settles) and ``T`` the
-    episode length: lattice quality first, then settling and contacts."""
+    episode length: lattice quality first, then settling and contacts; with a leader, the
+    benchmark's primary outcome (the followers' centroid to the leader, time mean [m], which
+    a lost follower drives up), then contacts."""
+    coll = np.asarray(metrics["collisions"], dtype=float)
+    if scenario == "leader":
+        dist = np.asarray(metrics["leader_distance_mean"], dtype=float)
+        return float(np.mean(dist + COLLISION_WEIGHT * coll))
     err = np.asarray(metrics["edge_error_mean"], dtype=float)
     settle = np.asarray(metrics["convergence_time"], dtype=float)
     settle = np.where(np.isfinite(settle), settle, episode_seconds) / episode_seconds
-    coll = np.asarray(metrics["collisions"], dtype=float)
     err = np.where(np.isfinite(err), err, 1.0)  # no edges at all: as bad as it gets
     return float(np.mean(err + SETTLE_WEIGHT * settle + COLLISION_WEIGHT * coll))
 
@@ -80,7 +93,8 @@ def score(options: dict[str, Any], gains: dict[str, float], seeds: list[int]):
     """``(objective, metrics)`` of the paper's controller with ``gains`` on ``seeds``."""
     task = task_with(options, gains)
     res = evaluate(ReferencePolicy(task), task, seeds)
-    return objective_value(res.metrics, task.episode_seconds), res.metrics
+    scenario = options.get("scenario", "formation")
+    return objective_value(res.metrics, task.episode_seconds, scenario), res.metrics
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -89,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  description="Tune the paper's controller gains with Optuna on the "
                                              "protocol's validation seeds; report the best on its test "
                                              "seeds.")
-    ap.add_argument("--scenario", default="formation", choices=["formation", "aggregation"], help="scenario")
+    ap.add_argument("--scenario", default="formation", choices=list(OBJECTIVES), help="scenario")
     ap.add_argument("--trials", type=positive_int, default=40, help="trials to run (added to the study)")
     ap.add_argument("--out", type=Path, required=True, help="output directory")
     ap.add_argument("--storage", default=None,
@@ -103,6 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="test seeds the result is reported on, the first K of the test split")
     ap.add_argument("--episode-seconds", type=positive_float, default=30.0, help="episode length [s]")
     ap.add_argument("--n-robots", type=positive_int, default=None, help="robots (default: the scenario's)")
+    ap.add_argument("--leader-speed", type=positive_float, default=None,
+                    help="the leader's peak speed [m/s] (leader; default: the scenario's 0.08)")
     ap.add_argument("--sampler-seed", type=int, default=0, help="seed of Optuna's TPE sampler")
     return ap
 
@@ -125,6 +141,10 @@ def _tune(args: argparse.Namespace) -> int:
     options: dict[str, Any] = {"scenario": args.scenario, "episode_seconds": args.episode_seconds}
     if args.n_robots is not None:
         options["n_robots"] = args.n_robots
+    if args.leader_speed is not None:
+        if args.scenario != "leader":
+            raise UsageError(f"--leader-speed {args.leader_speed}: only with --scenario leader")
+        options["leader_speed"] = args.leader_speed
     make_task(**options)  # a bad option is refused before anything is written
     names = ["k_dp", "k_dd", "lam"] + (["k_p", "k_d"] if args.tune_pd else [])
     if args.storage is not None:  # a bad URL is refused before OUT exists
@@ -176,7 +196,7 @@ def _tune(args: argparse.Namespace) -> int:
     result = {"scenario": args.scenario, "gains": best, "options": options, "storage": storage,
               "study": study.study_name, "trials": len(study.trials), "validation_seeds": valid,
               "test_seeds": test,
-              "objective": "edge_error_mean + 0.1 settle/T + 0.02 collisions (mean over seeds)",
+              "objective": OBJECTIVES[args.scenario],
               "best_validation_objective": study.best_value,
               "paper_validation_objective": score(options, paper, valid)[0], "test": report,
               "paired_tuned_minus_paper": paired}

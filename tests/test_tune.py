@@ -16,6 +16,24 @@ def test_objective_value_is_the_documented_sum():
     m = {"edge_error_mean": [0.1, 0.3], "convergence_time": [5.0, math.nan], "collisions": [0.0, 2.0]}
     # seed 0: 0.1 + 0.1 * 5/10; seed 1: 0.3 + 0.1 * 1 (never settled) + 0.02 * 2
     assert tune.objective_value(m, 10.0) == pytest.approx(((0.1 + 0.05) + (0.3 + 0.1 + 0.04)) / 2)
+    # with a leader: the followers' distance to it (the benchmark's primary outcome) and contacts
+    m["leader_distance_mean"] = [1.5, 4.0]
+    assert tune.objective_value(m, 10.0, "leader") == pytest.approx(((1.5 + 0.0) + (4.0 + 0.04)) / 2)
+
+
+def test_a_leader_study_tunes_at_the_leader_speed_asked_for(tmp_path):
+    argv = ["--scenario", "leader", "--leader-speed", "0.2", "--trials", "2", "--out", str(tmp_path),
+            "--episode-seconds", "1.0", "--n-robots", "5", "--validation-seeds", "1", "--test-seeds", "1"]
+    assert tune.main(argv) == 0
+    res = json.loads((tmp_path / "best_gains.json").read_text())
+    assert res["options"]["leader_speed"] == 0.2 and res["scenario"] == "leader"
+    assert res["objective"].startswith("leader_distance_mean")
+    value, metrics = tune.score(res["options"], res["gains"], res["validation_seeds"])
+    want = np.mean(metrics["leader_distance_mean"]) + 0.02 * np.mean(metrics["collisions"])
+    assert value == pytest.approx(want)
+    assert value == pytest.approx(res["best_validation_objective"])
+    # --leader-speed without a leader is refused
+    assert tune.main(["--leader-speed", "0.2", "--out", str(tmp_path / "x"), "--trials", "1"]) == 2
 
 
 def test_task_with_puts_gains_in_their_sections():
