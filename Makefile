@@ -12,7 +12,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 
 .PHONY: setup setup-train reproduce figures train train-models compare compare-velocity train-scenarios \
-	compare-scenarios tune benchmark benchmark-analytic regimes train-regime test test-fast test-rllib lint bench \
+	compare-scenarios tune tune-leader-fast benchmark benchmark-analytic regimes train-regime test test-fast test-rllib lint bench \
 	bench-docs clean
 
 $(BIN)/python:
@@ -101,6 +101,12 @@ compare-scenarios: setup-train
 tune: setup-train
 	rm -rf docs/results/tune_formation
 	$(BIN)/python -m baselines.tune --scenario formation --trials 40 --out docs/results/tune_formation
+
+# the fast-leader variant (0.2 m/s): the DPD gains tuned for it, the strongest analytic baseline there
+tune-leader-fast: setup-train
+	rm -rf docs/results/tune_leader_fast
+	$(BIN)/python -m baselines.tune --scenario leader --leader-speed 0.2 --episode-seconds 60 --trials 40 \
+		--out docs/results/tune_leader_fast
 
 # the benchmark protocol (docs/benchmark.md): every analytic baseline and the shipped models (trained
 # on an older physics, one seed each: the table shows what they do today) on the test split, every
