@@ -156,10 +156,12 @@ class Validator:
         stage = "PD" if self.task.action_level == "torque" else "DPD"
         nav = "" if self.options.get("scenario", "formation") in ("formation", "aggregation") \
             else " with the scenario's terms"
+        # gains of the env's own (a residual's base, e.g. the tuned DPD): not the paper's controller
+        whose = "the env's" if self.options.get("dpd") or self.options.get("pd") else "paper's"
         return {"split": "validation", "seeds": list(self.seeds), "episode_seconds": self.episode_seconds,
                 "train_episode_seconds": float(self.train_task.episode_seconds),
                 "metric": self.metric, "label": self.label, "better": self.better,
-                "reference_policy": f"paper's {stage}{nav}", "reference": self.reference}
+                "reference_policy": f"{whose} {stage}{nav}", "reference": self.reference}
 
     def summary(self, row: dict[str, Any]) -> str:
         """``<label> 0.512 (reference 0.577)``: the primary outcome against the reference."""
