@@ -25,6 +25,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from .controllers import LEADER_PATHS
 from .dynamics import check_step, stiffness
 from .params import (
     LENGTH_MAX,
@@ -65,7 +66,6 @@ __all__ = [
 ACTION_LEVELS = ("torque", "velocity")
 #: what a scenario adds to the lattice task (``ScenarioParams.kind``)
 SCENARIO_KINDS = ("lattice", "leader", "obstacles")
-LEADER_PATHS = ("lemniscate", "circle")
 SENSING_METHODS = ("auto", "all_pairs", "grid")
 #: Longest episode in control periods: the step counter is a float64, exact to 2**53.
 MAX_CYCLES = 2**53

@@ -38,7 +38,7 @@ __all__ = [
     "pd_ff", "computed_torque", "sliding_mode", "inverse_dynamics", "LAW_PD", "LAW_PD_FF",
     "LAW_COMPUTED_TORQUE", "LAW_SLIDING_MODE",
     "leader_term", "goal_term", "obstacle_term", "path_point", "leader_command", "PATH_LEMNISCATE",
-    "PATH_CIRCLE", "NAV_P", "NAV_I", "nav_arrays",
+    "PATH_CIRCLE", "LEADER_PATHS", "NAV_P", "NAV_I", "nav_arrays",
 ]
 
 
@@ -178,6 +178,8 @@ def lyapunov(e_delta, psi):
 # They are sums of vectors and so hold in any frame: the kernel calls them in the world
 # frame, the reference policy on the observation's robot-frame vectors.
 PATH_LEMNISCATE, PATH_CIRCLE = 0, 1
+#: the leader's paths by name (``ScenarioParams.leader_path``), in the order of their kinds above
+LEADER_PATHS = ("lemniscate", "circle")
 
 
 @jit

@@ -29,9 +29,8 @@ import numpy as np
 
 from . import kernel as K
 from ._jit import announce_compile
-from .config import LEADER_PATHS
 from .contact import CONTACT_TOL, candidate_slots
-from .controllers import path_point
+from .controllers import LEADER_PATHS, path_point
 from .dynamics import (
     BODY,
     CMD,
