@@ -15,7 +15,7 @@ import os
 # (docs/performance.md, "On a busy machine"). Set OMP_WAIT_POLICY yourself to override.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from baselines.training import main  # noqa: E402
+from baselines.train_cli import main  # noqa: E402
 
 if __name__ == "__main__":
     raise SystemExit(main())

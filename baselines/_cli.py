@@ -1,5 +1,5 @@
-"""What the command lines share: argument types that refuse bad numbers, and one clear line
-instead of a traceback for the errors a user can fix."""
+"""What the command lines share: argument types that refuse bad numbers, the help formatter,
+one clear line instead of a traceback for the errors a user can fix, and a stop on request."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from collections.abc import Callable
 from typing import Any
 
 __all__ = ["UsageError", "positive_int", "non_negative_int", "positive_float", "non_negative_float",
-           "robot_count", "failure_rate", "report_errors", "StopRequest"]
+           "robot_count", "failure_rate", "report_errors", "StopRequest", "DefaultsHelp"]
 
 
 class UsageError(Exception):
@@ -75,6 +75,15 @@ def failure_rate(text: str) -> float:
     (:class:`swarm_env.config.ScenarioParams`)."""
     return _number(text, _float_or_int, "a number of robots per minute in [0, 10000]",
                    lambda v: 0 <= v <= 1e4)
+
+
+class DefaultsHelp(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows a flag's default unless it is None or the help already says it."""
+
+    def _get_help_string(self, action):
+        if action.default is None or action.required or "default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
 
 
 def report_errors(prog: str, fn: Callable[[], int], errors: tuple[type[BaseException], ...] = ()) -> int:

@@ -22,10 +22,10 @@ them back into a resumed model, so that SAC resumes with the transitions it had.
 
 from __future__ import annotations
 
+import ast
 import io
 import json
 import math
-import os
 import pickle
 import re
 import warnings
@@ -35,10 +35,11 @@ from pathlib import Path
 from typing import Any
 
 from .run_log import read_progress  # noqa: F401  (its old home: kept importable from here)
+from .runs import atomic_write_bytes, atomic_write_text  # (their old home: kept importable from here)
 
 __all__ = ["META_KEY", "ALGOS", "SAFE_ENTRIES", "MAX_TIMESTEPS", "resolve_model_path", "read_meta",
            "load_model", "save_model", "atomic_write_text", "atomic_write_bytes", "checkpoint_steps",
-           "newest_readable", "read_progress",
+           "newest_readable", "read_progress", "parse_policy_kwargs", "POLICY_NAMES",
            "replay_buffer_path", "save_replay_buffer", "load_replay_buffer"]
 
 META_KEY = "swarm_env_meta"
@@ -197,6 +198,60 @@ def _finite_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
+#: the names a ``policy_kwargs`` expression may use besides literals, ``dict`` and ``list``
+POLICY_NAMES = ("nn.ReLU", "nn.Tanh", "nn.ELU", "nn.LeakyReLU", "nn.SiLU", "nn.GELU", "nn.Sigmoid")
+
+
+def parse_policy_kwargs(expr: str) -> dict[str, Any]:
+    """Parse an rl-zoo3 ``policy_kwargs`` string such as
+    ``dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)`` without ``eval``.
+
+    The grammar: numbers, strings, ``True``/``False``/``None``, lists, tuples, ``{...}`` and
+    ``dict(key=value, ...)``, and the activation names of :data:`POLICY_NAMES`. Anything else
+    (a call, an attribute, an import) is a ``ValueError`` naming what was refused.
+    """
+    try:
+        tree = ast.parse(expr, mode="eval")
+    except SyntaxError as exc:
+        raise ValueError(f"policy_kwargs {expr!r}: not an expression ({exc.msg})") from None
+
+    def refuse(node):
+        raise ValueError(f"policy_kwargs {expr!r}: {ast.unparse(node)!r} is not allowed; use literals, "
+                         f"dict(...), lists and {', '.join(POLICY_NAMES)}")
+
+    def value(node):
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float, str, bool, type(None))):
+            return node.value
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub) \
+                and isinstance(node.operand, ast.Constant) and type(node.operand.value) in (int, float):
+            return -node.operand.value
+        if isinstance(node, (ast.List, ast.Tuple)):
+            return [value(e) for e in node.elts]
+        if isinstance(node, ast.Dict):
+            if any(k is None for k in node.keys):
+                refuse(node)
+            keys = [value(k) for k in node.keys]
+            for k, key in zip(node.keys, keys, strict=True):
+                if not isinstance(key, str):  # {[1]: 2} would be "unhashable type" deep inside
+                    raise ValueError(f"policy_kwargs {expr!r}: the key {ast.unparse(k)} is not a string; "
+                                     "keys name SB3 policy arguments")
+            return {key: value(v) for key, v in zip(keys, node.values, strict=True)}
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" \
+                and not node.args and all(k.arg is not None for k in node.keywords):
+            return {k.arg: value(k.value) for k in node.keywords}
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+                and f"{node.value.id}.{node.attr}" in POLICY_NAMES:
+            import torch.nn as nn
+
+            return getattr(nn, node.attr)
+        refuse(node)
+
+    out = value(tree.body)
+    if not isinstance(out, dict):
+        raise ValueError(f"policy_kwargs {expr!r}: must be a dict, got {type(out).__name__}")
+    return out
+
+
 def _algo_class(algo: str):
     from stable_baselines3 import PPO, SAC
 
@@ -230,8 +285,6 @@ def replacements(meta: dict[str, Any]) -> dict[str, Any]:
         out["learning_rate"] = float(lr)
     kw = hyper.get("policy_kwargs")
     if isinstance(kw, str):  # the config's string: our grammar, never eval (nn.Tanh makes SB3 pickle it)
-        from .training import parse_policy_kwargs
-
         out["policy_kwargs"] = parse_policy_kwargs(kw)
     elif kw is None or isinstance(kw, dict):
         out["policy_kwargs"] = dict(kw or {})
@@ -300,27 +353,6 @@ def save_model(model: Any, path: Path) -> Path:
     model.save(buf)
     atomic_write_bytes(Path(path), buf.getvalue())
     return Path(path)
-
-
-def atomic_write_bytes(path: Path, payload: bytes) -> None:
-    """Write ``payload`` to ``path`` atomically (temporary file beside it, then ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(payload)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (temporary file, then ``os.replace``)."""
-    atomic_write_bytes(Path(path), text.encode("utf-8"))
 
 
 #: the arrays of an SB3 ``ReplayBuffer`` that :func:`save_replay_buffer` keeps

@@ -28,7 +28,7 @@ import numpy as np
 
 from swarm_env import strict_json
 
-from ._cli import UsageError, report_errors
+from ._cli import DefaultsHelp, UsageError, report_errors
 from .run_log import read_validation
 
 __all__ = ["load_runs", "curve_data", "plot_curves", "write_curves", "main"]
@@ -138,7 +138,7 @@ def plot_curves(data: dict[str, Any], path: Path) -> Path:
 
 def write_curves(run_dir: Path, out: Path | None = None, metric: str | None = None) -> Path | None:
     """The figure and its JSON for ``run_dir``; ``None`` where no run has validation rows."""
-    from .checkpoints import atomic_write_text
+    from .runs import atomic_write_text
 
     runs = load_runs(run_dir)
     if not runs:
@@ -150,8 +150,6 @@ def write_curves(run_dir: Path, out: Path | None = None, metric: str | None = No
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .training import DefaultsHelp
-
     ap = argparse.ArgumentParser(prog="python -m baselines.curves", allow_abbrev=False,
                                  formatter_class=DefaultsHelp,
                                  description="Plot the validation curves of a run written by train.py: every "

@@ -39,7 +39,7 @@ def is_multiseed(path: Path) -> bool:
 
 
 def write_plan(out: Path, seeds: list[int], argv: list[str], backend: str) -> None:
-    from .checkpoints import atomic_write_text
+    from .runs import atomic_write_text
 
     plan = {"seeds": [int(s) for s in seeds], "argv": list(argv), "backend": backend,
             "runs": {str(s): seed_dir(out, s).name for s in seeds}}

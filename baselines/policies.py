@@ -16,10 +16,11 @@ import numpy as np
 from swarm_env.config import TaskParams
 from swarm_env.observation import ObsLayout
 
-from .checkpoints import META_KEY
+from .backends import backend_of
+from .checkpoints import META_KEY, load_model, resolve_model_path
 
 __all__ = ["META_KEY", "LearnedPolicy", "SB3Policy", "load_policy", "layout_of", "obs_rms_dict",
-           "check_compatible"]
+           "check_compatible", "load_sb3_policy"]
 
 
 def layout_of(task: TaskParams) -> dict[str, Any]:
@@ -125,8 +126,6 @@ def load_policy(path: str | Path, task: TaskParams | None = None, which: str = "
     Nothing is unpickled (:func:`baselines.checkpoints.load_model`). Raises
     ``FileNotFoundError`` or ``ValueError`` naming the file.
     """
-    from .checkpoints import load_model, resolve_model_path
-
     if which not in ("last", "best"):
         raise ValueError(f"which must be 'last' or 'best', got {which!r}")
     path = Path(path)
@@ -142,19 +141,12 @@ def load_policy(path: str | Path, task: TaskParams | None = None, which: str = "
             raise FileNotFoundError(f"{path}: no best_model.zip (a run trained with --eval-every 0, by "
                                     "another backend, or before evaluation while training)")
         path = path / "best_model.zip"
-    if path.is_dir():
-        from .rllib_backend import is_rllib_checkpoint
+    return backend_of(path).call("load", path, task)
 
-        if is_rllib_checkpoint(path):
-            from .rllib_backend import load_rllib_policy
 
-            return load_rllib_policy(path, task)
-    from .torchrl_backend import is_torchrl_run  # imports torch only when it loads one
-
-    if is_torchrl_run(path):
-        from .torchrl_backend import load_torchrl_policy
-
-        return load_torchrl_policy(path, task)
+def load_sb3_policy(path: str | Path, task: TaskParams | None = None) -> SB3Policy:
+    """The SB3 backend's ``load`` (:mod:`baselines.backends`): a ``model.zip``, or a run
+    directory's furthest model, as an :class:`SB3Policy`, checked against ``task`` if given."""
     file = resolve_model_path(path)
     model, meta = load_model(file)
     name = file.parent.name if file.name in ("model.zip", "interrupted.zip") else \

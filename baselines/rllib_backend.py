@@ -49,7 +49,8 @@ from ._cli import StopRequest
 from .policies import LearnedPolicy
 
 __all__ = ["ALGO", "META_FILE", "MODULE_ID", "RLlibPolicy", "RunPlan", "is_rllib_checkpoint",
-           "load_rllib_policy", "main", "plan_run", "read_meta", "resolve_checkpoint", "run_dir_of"]
+           "load_rllib_policy", "main", "plan_run", "read_meta", "resolve_checkpoint", "run_dir_of",
+           "train_from_args"]
 
 ALGO = "rllib_ppo"
 META_FILE = "swarm_env_meta.json"
@@ -274,7 +275,7 @@ def record_swarm_metrics(*, episode: Any, metrics_logger: Any = None, window: in
 
 def load_rllib_config(path: str | Path | None) -> dict[str, Any]:
     """The ``rllib`` section of ``path`` (default ``baselines/configs/rllib_ppo.yaml``), checked."""
-    from baselines.training import load_config
+    from baselines.runs import load_config
 
     path = Path(path) if path is not None else CONFIG_FILE
     cfg = load_config(ALGO, CONFIG_SECTION, path)
@@ -400,10 +401,10 @@ def main(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     """``train.py --backend rllib``: train, or continue, RLlib PPO. Returns 0, 2 after a one-line
     error, or 128 + the signal (130, 143) when stopped by SIGINT or SIGTERM."""
     from baselines._cli import report_errors
-    from baselines.training import build_parser, explicit_flags
+    from baselines.train_cli import build_parser, explicit_flags
 
     given = explicit_flags(build_parser(), argv)
-    return report_errors("train.py", lambda: _train(args, given, argv), (ValueError,))
+    return report_errors("train.py", lambda: train_from_args(args, given, argv), (ValueError,))
 
 
 def plan_run(args: argparse.Namespace, given: set[str], argv: list[str] | None) -> RunPlan:
@@ -412,7 +413,7 @@ def plan_run(args: argparse.Namespace, given: set[str], argv: list[str] | None) 
     With ``--resume`` the checkpoint's options, hyperparameters and seed are used and every
     flag it fixes is refused (``UsageError``), as the sb3 backend does."""
     from baselines._cli import UsageError
-    from baselines.training import RESUME_FIXED, env_options_from_args, resume_total
+    from baselines.runs import RESUME_FIXED, env_options_from_args, resume_total
     from swarm_env.config import make_task
 
     if args.algo != "ppo":
@@ -459,7 +460,10 @@ def _previous_rows(plan: RunPlan) -> list[dict[str, Any]]:
     return _rows_upto(plan.out, plan.done) or _rows_upto(run_dir_of(plan.resume), plan.done)
 
 
-def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None) -> int:
+def train_from_args(args: argparse.Namespace, given: set[str], argv: list[str] | None,
+                    prefix: str = "") -> int:
+    """The backend's ``train`` (:mod:`baselines.backends`): train, or continue, RLlib PPO as
+    the command line says; ``prefix`` goes unused (``--seeds`` is not this backend's)."""
     from baselines._cli import UsageError
 
     try:
@@ -499,7 +503,7 @@ def _run(ray: Any, plan: RunPlan, args: argparse.Namespace) -> int:
 def _loop(algo: Any, ray: Any, plan: RunPlan, args: argparse.Namespace, run_seed: int) -> int:
     """Train ``algo`` to the plan's total; checkpoints, progress rows, config.json and the curve."""
     from baselines.policies import layout_of
-    from baselines.training import plot_learning_curve, reference_scores
+    from baselines.runs import plot_learning_curve, reference_scores
 
     n_robots = plan.task.config.n
     if plan.resume is not None:

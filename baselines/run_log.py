@@ -151,7 +151,7 @@ class RunLog:
         return self.out / "progress.json"
 
     def save(self) -> None:
-        from .checkpoints import atomic_write_text
+        from .runs import atomic_write_text
 
         atomic_write_text(self.path, strict_json.dumps(progress_document(self.training, self.validation),
                                                        indent=1))

@@ -69,7 +69,7 @@ from baselines.policies import LearnedPolicy, check_compatible, layout_of
 from swarm_env import strict_json
 
 __all__ = ["ALGOS", "TorchRLConfig", "build", "train", "resume", "TorchRLPolicy", "load_torchrl_policy",
-           "is_torchrl_run", "read_checkpoint", "resolve_checkpoint"]
+           "is_torchrl_run", "read_checkpoint", "resolve_checkpoint", "train_from_args"]
 
 ALGOS = ("mappo", "ippo")
 GROUP = "robot"
@@ -374,7 +374,7 @@ def plan_resume(path: Path, timesteps: float | None, out: Path | None, checkpoin
                 seed: int | None = None, command: str | None = None) -> RunPlan:
     """The :class:`RunPlan` that continues ``path``'s newest readable checkpoint; ``given``
     the flags set on the command line (those the checkpoint fixes are refused)."""
-    from baselines.training import RESUME_FIXED, resume_total, run_dir_of
+    from baselines.runs import RESUME_FIXED, resume_total, run_dir_of
 
     file = resolve_checkpoint(path)
     state, meta = read_checkpoint(file)
@@ -458,7 +458,7 @@ def run(plan: RunPlan, *, torch_threads: int = 1, log_every_s: float = 30.0) -> 
 
     from baselines._cli import StopRequest
     from baselines.checkpoints import read_progress
-    from baselines.training import headline_metric, plot_learning_curve, reference_scores
+    from baselines.runs import headline_metric, plot_learning_curve, reference_scores
 
     cfg, done = plan.cfg, plan.done
     torch.set_num_threads(torch_threads)
@@ -500,7 +500,7 @@ def run(plan: RunPlan, *, torch_threads: int = 1, log_every_s: float = 30.0) -> 
     previous_wall = float(plan.previous.get("wall_seconds", 0.0))
     rows: list[dict[str, Any]] = []
     if plan.resumed_from is not None:
-        from baselines.training import run_dir_of
+        from baselines.runs import run_dir_of
 
         rows = read_progress(out / "progress.json", done)
         if rows is None and run_dir_of(plan.resumed_from) != out:
@@ -627,7 +627,7 @@ def load_torchrl_policy(path: str | Path, task: Any = None) -> TorchRLPolicy:
     net.eval()
     if task is not None:
         check_compatible(meta, task, str(file))
-    from baselines.training import run_dir_of
+    from baselines.runs import run_dir_of
 
     name = run_dir_of(file).name if file.name in (FINAL, INTERRUPTED) else file.stem
     return TorchRLPolicy(net, meta, name=name)
@@ -640,55 +640,63 @@ DEFAULT_TIMESTEPS = 200_000
 
 
 def main(args: Any, given: set[str], argv: list[str] | None = None) -> int:
-    """``train.py --backend torchrl``: a new run (the env options from the config's ``env``
-    section and the flags, as the other backends read them; the hyperparameters from
-    ``--config``, default ``baselines/configs/torchrl_<algo>.yaml``), or ``--resume``. Returns
+    """``train.py --backend torchrl``: :func:`train_from_args`, its refusals one line. Returns
     0, 2 after a one-line error, or 128 + the signal (130, 143) after SIGINT or SIGTERM."""
-    from baselines._cli import UsageError, report_errors
-    from baselines.training import _shown, default_config, env_options_from_args, load_config
+    from baselines._cli import report_errors
 
-    def plan() -> RunPlan:
-        if args.algo not in ALGOS:
-            raise UsageError(f"--algo {args.algo}: --backend torchrl trains {' or '.join(ALGOS)}")
-        if "n_worlds" in given:
-            raise UsageError("--n-worlds is not supported with --backend torchrl yet (one world per batch)")
-        command = " ".join(["python train.py"] + (argv if argv is not None else sys.argv[1:]))
-        if args.resume is not None:
-            if "algo" in given:
-                file = resolve_checkpoint(args.resume)
-                algo = read_checkpoint(file)[1]["algo"]
-                if algo != args.algo:
-                    raise UsageError(f"--resume {file}: the checkpoint was trained with --algo {algo}, "
-                                     f"not {args.algo}")
-            return plan_resume(args.resume, args.timesteps, args.out, args.checkpoint_every, given,
-                               seed=args.seed if "seed" in given else None, command=command)
-        name = f"torchrl_{args.algo}"
-        file = Path(args.config) if args.config is not None else \
-            default_config(name, args.action_level, args.scenario)
-        section = load_config(name, args.action_level, file)
-        cfg = TorchRLConfig.from_section(section, f"--config {file}")
-        options = env_options_from_args(args, section.get("env") or {})
-        if options.pop("black_death", True) is not True:  # the backend's env always has it
-            raise UsageError(f"--config {file}: env.black_death must be true (or left out) with --backend "
-                             "torchrl: every robot that can be drawn is an agent, the idle ones masked")
-        try:
-            import swarm_env
+    return report_errors("train.py", lambda: train_from_args(args, given, argv), (ValueError,))
 
-            swarm_env.parallel_env(**options)  # a bad option is refused before anything is written
-        except TypeError as exc:
-            raise UsageError(f"--config {file}: {exc}") from None
-        total = section.get("n_timesteps", DEFAULT_TIMESTEPS) if args.timesteps is None else args.timesteps
-        if not (isinstance(total, (int, float)) and math.isfinite(total) and 1 <= total < MAX_TIMESTEPS):
-            raise UsageError(f"--timesteps {total!r}: allowed [1, 2**53) robot-steps")
-        out = Path(args.out if args.out is not None else f"results/torchrl_{args.algo}")
-        return RunPlan(algo=args.algo, options=options, cfg=cfg, total=int(total), out=out, seed=args.seed,
-                       checkpoint_every=args.checkpoint_every, commands=[command], config_file=_shown(file))
 
-    def go() -> int:
-        p = plan()  # everything that can be refused, before the output directory exists
-        result = run(p, torch_threads=args.torch_threads or 1)
-        print(f"saved {result['path']} after {result['timesteps_done']} robot-steps in "
-              f"{result['wall_seconds']:.0f} s")
-        return 128 + int(result["signum"]) if result["signum"] is not None else 0
+def train_from_args(args: Any, given: set[str], argv: list[str] | None = None, prefix: str = "") -> int:
+    """The backend's ``train`` (:mod:`baselines.backends`): a new run (the env options from the
+    config's ``env`` section and the flags, as the other backends read them; the
+    hyperparameters from ``--config``, default ``baselines/configs/torchrl_<algo>.yaml``), or
+    ``--resume``; everything that can be refused (``UsageError``, ``ValueError``) is, before
+    the output directory exists. ``prefix`` goes unused (``--seeds`` is not this backend's)."""
+    p = _plan(args, given, argv)
+    result = run(p, torch_threads=args.torch_threads or 1)
+    print(f"saved {result['path']} after {result['timesteps_done']} robot-steps in "
+          f"{result['wall_seconds']:.0f} s")
+    return 128 + int(result["signum"]) if result["signum"] is not None else 0
 
-    return report_errors("train.py", go, (ValueError,))
+
+def _plan(args: Any, given: set[str], argv: list[str] | None) -> RunPlan:
+    """The :class:`RunPlan` of train.py's command line."""
+    from baselines._cli import UsageError
+    from baselines.runs import _shown, default_config, env_options_from_args, load_config
+
+    if args.algo not in ALGOS:
+        raise UsageError(f"--algo {args.algo}: --backend torchrl trains {' or '.join(ALGOS)}")
+    if "n_worlds" in given:
+        raise UsageError("--n-worlds is not supported with --backend torchrl yet (one world per batch)")
+    command = " ".join(["python train.py"] + (argv if argv is not None else sys.argv[1:]))
+    if args.resume is not None:
+        if "algo" in given:
+            file = resolve_checkpoint(args.resume)
+            algo = read_checkpoint(file)[1]["algo"]
+            if algo != args.algo:
+                raise UsageError(f"--resume {file}: the checkpoint was trained with --algo {algo}, "
+                                 f"not {args.algo}")
+        return plan_resume(args.resume, args.timesteps, args.out, args.checkpoint_every, given,
+                           seed=args.seed if "seed" in given else None, command=command)
+    name = f"torchrl_{args.algo}"
+    file = Path(args.config) if args.config is not None else \
+        default_config(name, args.action_level, args.scenario)
+    section = load_config(name, args.action_level, file)
+    cfg = TorchRLConfig.from_section(section, f"--config {file}")
+    options = env_options_from_args(args, section.get("env") or {})
+    if options.pop("black_death", True) is not True:  # the backend's env always has it
+        raise UsageError(f"--config {file}: env.black_death must be true (or left out) with --backend "
+                         "torchrl: every robot that can be drawn is an agent, the idle ones masked")
+    try:
+        import swarm_env
+
+        swarm_env.parallel_env(**options)  # a bad option is refused before anything is written
+    except TypeError as exc:
+        raise UsageError(f"--config {file}: {exc}") from None
+    total = section.get("n_timesteps", DEFAULT_TIMESTEPS) if args.timesteps is None else args.timesteps
+    if not (isinstance(total, (int, float)) and math.isfinite(total) and 1 <= total < MAX_TIMESTEPS):
+        raise UsageError(f"--timesteps {total!r}: allowed [1, 2**53) robot-steps")
+    out = Path(args.out if args.out is not None else f"results/torchrl_{args.algo}")
+    return RunPlan(algo=args.algo, options=options, cfg=cfg, total=int(total), out=out, seed=args.seed,
+                   checkpoint_every=args.checkpoint_every, commands=[command], config_file=_shown(file))

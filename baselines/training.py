@@ -1,4 +1,10 @@
-"""Training RL controllers with stable-baselines3; the logic behind ``train.py``.
+"""Training RL controllers with stable-baselines3: the ``sb3`` backend of ``train.py``.
+
+A plug-in of :mod:`baselines.backends` (:func:`train_from_args`, :func:`seed_finished`; its
+policies load through :func:`baselines.policies.load_sb3_policy`); the command line is
+:mod:`baselines.train_cli`, and what every backend shares (config files, resume rules, the
+learning curve) is :mod:`baselines.runs`. Their names stay importable from here too
+(``baselines.training.main`` is the command line's ``main``).
 
 One policy is shared by every robot: the environment is :class:`swarm_env.vec_env.SwarmVecEnv`,
 in which each robot of each world is one SB3 sub-env. The resolved configuration, the
@@ -16,8 +22,6 @@ per seed into ``OUT/seed_<s>`` (:mod:`baselines.multiseed`) and draws their curv
 from __future__ import annotations
 
 import argparse
-import ast
-import copy
 import math
 import os
 import signal
@@ -29,26 +33,16 @@ from typing import Any
 import numpy as np
 
 from swarm_env import strict_json
-from swarm_env.config import SCENARIOS
 from swarm_env.parallel import UNDEFINED
 
-from ._cli import (
-    UsageError,
-    failure_rate,
-    non_negative_float,
-    non_negative_int,
-    positive_float,
-    positive_int,
-    report_errors,
-    robot_count,
-)
-from .checkpoints import (
+from ._cli import DefaultsHelp, UsageError  # noqa: F401  (DefaultsHelp: its old home, kept importable)
+from .checkpoints import (  # noqa: F401  (POLICY_NAMES: its old home, kept importable)
     MAX_TIMESTEPS,
-    atomic_write_bytes,
-    atomic_write_text,
+    POLICY_NAMES,
     checkpoint_steps,
     load_model,
     load_replay_buffer,
+    parse_policy_kwargs,
     read_meta,
     read_progress,
     replay_buffer_path,
@@ -57,77 +51,26 @@ from .checkpoints import (
     save_replay_buffer,
 )
 from .run_log import RunLog, read_validation
+from .runs import (  # noqa: F401  (those not used here: their old home, kept importable)
+    CONFIG_DIR,
+    RESUME_FIXED,
+    _shown,
+    atomic_write_bytes,
+    atomic_write_text,
+    default_config,
+    env_options_from_args,
+    headline_metric,
+    load_config,
+    plot_learning_curve,
+    reference_scores,
+    resume_total,
+    run_dir_of,
+)
+from .train_cli import build_parser, explicit_flags, main  # noqa: F401  (their old home, kept importable)
 from .validation import default_eval_every
 
-CONFIG_DIR = Path(__file__).parent / "configs"
 # keys of a config section that are ours, not the SB3 algorithm's
 SWARM_KEYS = ("n_timesteps", "n_worlds", "env", "normalize", "normalize_reward", "policy", "residual_over")
-
-
-def default_config(algo: str, action_level: str, scenario: str | None = None) -> Path:
-    """The shipped config for ``algo`` at ``action_level``: ``configs/<algo>_<scenario>.yaml``
-    where it exists and has that section (the scenarios' own recipes), else
-    ``configs/<algo>.yaml``."""
-    import yaml
-
-    if scenario is not None:
-        path = CONFIG_DIR / f"{algo}_{scenario}.yaml"
-        if path.is_file():
-            data = yaml.safe_load(path.read_text())
-            if isinstance(data, dict) and action_level in data:
-                return path
-    return CONFIG_DIR / f"{algo}.yaml"
-
-
-def load_config(algo: str, action_level: str, path: str | Path | None = None,
-                scenario: str | None = None) -> dict[str, Any]:
-    """The hyperparameters for ``algo`` at ``action_level`` from a YAML file (rl-zoo3 style;
-    default: :func:`default_config`, which knows the scenarios' own files).
-
-    Raises ``FileNotFoundError`` or ``ValueError`` naming the file for a missing file,
-    invalid YAML or a missing section.
-    """
-    import yaml
-
-    path = Path(path) if path is not None else default_config(algo, action_level, scenario)
-    if not path.is_file():
-        raise FileNotFoundError(f"--config {path}: no such file")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise ValueError(f"--config {path}: not valid YAML ({' '.join(str(exc).split())})") from None
-    if not isinstance(data, dict) or action_level not in data:
-        have = sorted(data) if isinstance(data, dict) else type(data).__name__
-        raise ValueError(f"--config {path}: no section {action_level!r}; sections: {have}")
-    if not isinstance(data[action_level], dict):
-        raise ValueError(f"--config {path}: section {action_level!r} is not a mapping")
-    return copy.deepcopy(data[action_level])
-
-
-def env_options_from_args(args: argparse.Namespace, base: dict[str, Any]) -> dict[str, Any]:
-    """Environment options: the config's ``env`` section overridden by command-line flags."""
-    opts = dict(base)
-    opts["action_level"] = args.action_level
-    if args.scenario is not None:
-        opts["scenario"] = args.scenario
-    if args.n_robots is not None:  # N, or a (lo, hi) range drawn at each reset (a list in JSON)
-        opts["n_robots"] = list(args.n_robots) if isinstance(args.n_robots, tuple) else args.n_robots
-    if args.episode_seconds is not None:
-        opts["episode_seconds"] = args.episode_seconds
-    for name in ("range_noise", "bearing_noise", "dropout", "failure_rate"):
-        v = getattr(args, name)
-        if v is not None:
-            opts[name] = v
-    rand = dict(opts.get("randomize") or {})
-    for name in ("mass", "inertia", "motor"):
-        v = getattr(args, f"randomize_{name}")
-        if v is not None:
-            rand[name] = v
-    if args.randomize_friction is not None:
-        rand["friction"] = list(args.randomize_friction)
-    if rand:
-        opts["randomize"] = rand
-    return opts
 
 
 def make_vec_env(options: dict[str, Any], n_worlds: int, seed: int):
@@ -164,60 +107,6 @@ def algo_kwargs(cfg: dict[str, Any], algo: str = "ppo", source: str = "config") 
         except ValueError as exc:
             raise ValueError(f"{source}: {exc}") from None
     return kw
-
-
-#: the names a ``policy_kwargs`` expression may use besides literals, ``dict`` and ``list``
-POLICY_NAMES = ("nn.ReLU", "nn.Tanh", "nn.ELU", "nn.LeakyReLU", "nn.SiLU", "nn.GELU", "nn.Sigmoid")
-
-
-def parse_policy_kwargs(expr: str) -> dict[str, Any]:
-    """Parse an rl-zoo3 ``policy_kwargs`` string such as
-    ``dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)`` without ``eval``.
-
-    The grammar: numbers, strings, ``True``/``False``/``None``, lists, tuples, ``{...}`` and
-    ``dict(key=value, ...)``, and the activation names of :data:`POLICY_NAMES`. Anything else
-    (a call, an attribute, an import) is a ``ValueError`` naming what was refused.
-    """
-    try:
-        tree = ast.parse(expr, mode="eval")
-    except SyntaxError as exc:
-        raise ValueError(f"policy_kwargs {expr!r}: not an expression ({exc.msg})") from None
-
-    def refuse(node):
-        raise ValueError(f"policy_kwargs {expr!r}: {ast.unparse(node)!r} is not allowed; use literals, "
-                         f"dict(...), lists and {', '.join(POLICY_NAMES)}")
-
-    def value(node):
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float, str, bool, type(None))):
-            return node.value
-        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub) \
-                and isinstance(node.operand, ast.Constant) and type(node.operand.value) in (int, float):
-            return -node.operand.value
-        if isinstance(node, (ast.List, ast.Tuple)):
-            return [value(e) for e in node.elts]
-        if isinstance(node, ast.Dict):
-            if any(k is None for k in node.keys):
-                refuse(node)
-            keys = [value(k) for k in node.keys]
-            for k, key in zip(node.keys, keys, strict=True):
-                if not isinstance(key, str):  # {[1]: 2} would be "unhashable type" deep inside
-                    raise ValueError(f"policy_kwargs {expr!r}: the key {ast.unparse(k)} is not a string; "
-                                     "keys name SB3 policy arguments")
-            return {key: value(v) for key, v in zip(keys, node.values, strict=True)}
-        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" \
-                and not node.args and all(k.arg is not None for k in node.keywords):
-            return {k.arg: value(k.value) for k in node.keywords}
-        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
-                and f"{node.value.id}.{node.attr}" in POLICY_NAMES:
-            import torch.nn as nn
-
-            return getattr(nn, node.attr)
-        refuse(node)
-
-    out = value(tree.body)
-    if not isinstance(out, dict):
-        raise ValueError(f"policy_kwargs {expr!r}: must be a dict, got {type(out).__name__}")
-    return out
 
 
 class _Checkpointer:
@@ -263,18 +152,6 @@ CURVE_METRICS = ("tracking_rmse_speed", "tracking_rmse_angle", "edge_error_mean"
                  "edge_fraction_within_10pct", "collisions", "effort", "robots_active",
                  "leader_distance_mean", "robots_lost", "goal_reached_fraction", "arrival_time",
                  "obstacle_contacts")
-
-
-def headline_metric(options: dict[str, Any]) -> tuple[str, str, bool]:
-    """The metric of the learning curve's second panel and of the progress lines, its label
-    and whether a log scale suits it: the scenario's outcome where it has one, else the
-    tracking error."""
-    scenario = options.get("scenario", "formation")
-    if scenario == "obstacles":
-        return "goal_reached_fraction", "robots in the goal at the episode's end", False
-    if scenario == "leader":
-        return "leader_distance_mean", "followers' centroid to the leader, time mean [m]", False
-    return "tracking_rmse_speed", "tracking RMSE of q̇ [rad/s]", True
 
 
 class _Recorder:
@@ -474,217 +351,6 @@ def _restore_best(out: Path, run_dir: Path, validation: dict[str, Any], validato
     atomic_write_bytes(out / "best_model.zip", src.read_bytes())
 
 
-def plot_learning_curve(rows: list[dict[str, float]], path: Path, reference: dict[str, float] | None = None,
-                        headline: tuple[str, str, bool] = ("tracking_rmse_speed",
-                                                           "tracking RMSE of q̇ [rad/s]", True),
-                        reference_label: str = "paper's PD, same env"):
-    from swarm_env.plotting import require_matplotlib
-
-    plt = require_matplotlib()
-    if not rows:
-        return None
-    t = np.array([r["timesteps"] for r in rows])
-    fig, axs = plt.subplots(1, 2, figsize=(10, 3.8))
-    axs[0].plot(t, [r["episode_return"] for r in rows], ".-", label="learned policy (training episodes)")
-    if reference and math.isfinite(reference.get("episode_return", math.nan)):
-        axs[0].axhline(reference["episode_return"], color="k", ls="--", label=reference_label)
-        axs[0].legend(fontsize=8)
-    axs[0].set_xlabel("timesteps (robot-steps)")
-    axs[0].set_ylabel("mean episode return per robot")
-    key, label, log = headline
-    if any(key in r for r in rows):
-        axs[1].plot(t, [r.get(key, np.nan) for r in rows], ".-", label="learned policy (training episodes)")
-        if reference and key in reference and math.isfinite(reference[key]):
-            axs[1].axhline(reference[key], color="k", ls="--", label=reference_label)
-        axs[1].set_ylabel(label)
-        if log:
-            axs[1].set_yscale("log")
-        axs[1].legend(fontsize=8)
-    axs[1].set_xlabel("timesteps (robot-steps)")
-    for ax in axs:
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-class DefaultsHelp(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows a flag's default unless it is None or the help already says it."""
-
-    def _get_help_string(self, action):
-        if action.default is None or action.required or "default" in (action.help or ""):
-            return action.help
-        return super()._get_help_string(action)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog="python train.py",
-        allow_abbrev=False,  # --timestep 100 is an error, not --timesteps 100
-        description=(
-            "Train a controller shared by all robots with stable-baselines3. At action level "
-            "'torque' the policy replaces the paper's PD tracking stage (it outputs both wheels' "
-            "normalised voltages); at 'velocity' it replaces the DPD stage (it outputs u_v, u_beta)."
-        ),
-        formatter_class=DefaultsHelp,
-    )
-    ap.add_argument("--backend", default="sb3", choices=["sb3", "rllib", "torchrl"],
-                    help="stable-baselines3 on this machine, Ray RLlib's PPO (the rllib extra), locally "
-                         "or on a Ray cluster, or TorchRL's MAPPO/IPPO (--algo mappo|ippo)")
-    ap.add_argument("--algo", default=None, choices=["ppo", "sac", "mappo", "ippo"],
-                    help="RL algorithm (default: ppo; torchrl: mappo)")
-    ap.add_argument("--action-level", default="torque", choices=["torque", "velocity"],
-                    help="which stage of the paper's controller the policy replaces")
-    ap.add_argument("--timesteps", type=positive_float, default=None,
-                    help="robot-steps to train for, in all (with --resume: the whole run's total; "
-                         "default: the config's n_timesteps, or the resumed run's)")
-    ap.add_argument("--n-worlds", type=positive_int, default=None,
-                    help="worlds simulated in parallel (default: the config's n_worlds; rllib: worlds "
-                         "per env runner; torchrl: one world, the flag is refused)")
-    ap.add_argument("--n-robots", type=robot_count, default=None, metavar="N|LO:HI",
-                    help="robots per world, or a range LO:HI drawn at each reset (absent robots observe "
-                         "zeros and earn 0) (default: the scenario's: 21, 12 in obstacles)")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the algorithm and of world w (seed + w); "
-                    "the run is written into OUT itself")
-    ap.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
-                    help="train one run per seed, one after the other, each into OUT/seed_<S>/ (a complete "
-                         "run directory, as --seed writes into OUT), with OUT/seeds.json naming them and, at "
-                         "the end, OUT/validation_curves.png: every seed's validation curve and the band "
-                         "across seeds. --resume OUT then resumes the unfinished seeds and skips the "
-                         "finished ones (sb3 backend)")
-    ap.add_argument("--config", default=None,
-                    help="YAML of hyperparameters, rl-zoo3 style (default: baselines/configs/<algo>.yaml; "
-                         "rllib: rllib_ppo.yaml; torchrl: torchrl_<algo>.yaml)")
-    ap.add_argument("--out", type=Path, default=None,
-                    help="output directory (default: results/train; with --resume: the resumed run's)")
-    ap.add_argument("--resume", type=Path, default=None,
-                    help="continue a run: a model.zip, a checkpoint, or a run directory (its model.zip, "
-                         "interrupted.zip or newest checkpoint; torchrl: model.pt, interrupted.pt, "
-                         "checkpoints/*.pt). Its env options, config and algorithm are used, and flags that "
-                         "would change them are refused")
-    ap.add_argument("--progress-bar", action="store_true", help="show SB3's progress bar (tqdm + rich)")
-    ap.add_argument("--tensorboard", action="store_true", help="log to OUT/tb for TensorBoard")
-    ap.add_argument("--checkpoint-every", type=positive_int, default=500_000,
-                    help="save a checkpoint every this many robot-steps")
-    ap.add_argument("--progress-every", type=non_negative_float, default=30.0, metavar="SECONDS",
-                    help="a progress line on stderr at least every this many seconds (robot-steps, steps/s, "
-                         "ETA, the last validation against the reference), besides one at the start, after "
-                         "each evaluation and at each training episode's end; 0: only those")
-    val = ap.add_argument_group("evaluation while training (sb3 backend; docs/training.md)")
-    val.add_argument("--eval-every", type=non_negative_int, default=None, metavar="STEPS",
-                     help="evaluate the current policy deterministically every this many robot-steps "
-                          "(and before the first step, and at the end) on the validation seeds, beside the "
-                          "paper's controller on the same seeds, into progress.json; keep the best as "
-                          "best_model.zip; 0: never (default: a tenth of the run's total)")
-    val.add_argument("--eval-seeds", type=positive_int, default=8, metavar="K",
-                     help="validation seeds per evaluation: baselines.protocol.seeds('validation', K), "
-                          "20000..20000+K-1")
-    val.add_argument("--eval-seconds", type=positive_float, default=None, metavar="T",
-                     help="length of the evaluation episodes [s] (default: the training episodes')")
-    ap.add_argument("--save-replay-buffer", action=argparse.BooleanOptionalAction, default=None,
-                    help="SAC: save the replay buffer beside the newest checkpoint and the final model "
-                         "(<name>.replay_buffer.npz, plain arrays; up to buffer_size transitions, about "
-                         "0.25 kB each) and load it on --resume (default: on for SAC)")
-    ap.add_argument("--torch-threads", type=positive_int, default=None,
-                    help="torch threads (default: torch's, the cores; torchrl: 1; on a shared 2-core machine "
-                         "1 thread trained the scenarios' minibatches several times faster than 2)")
-    ray = ap.add_argument_group("Ray RLlib (--backend rllib)")
-    ray.add_argument("--ray-address", default=None,
-                     help="address of a running Ray cluster, e.g. auto or HEAD_IP:6379, with train.py "
-                          "run on a cluster node (default: start a local Ray instance)")
-    ray.add_argument("--num-env-runners", type=non_negative_int, default=None,
-                     help="RLlib env runners sampling in parallel (default: 0, sample in the driver)")
-    env = ap.add_argument_group("environment options (override the config's env section)")
-    env.add_argument("--scenario", default=None, choices=list(SCENARIOS),
-                     help="scenario: formation, aggregation, leader or obstacles")
-    env.add_argument("--episode-seconds", type=positive_float, default=None, help="episode length [s]")
-    env.add_argument("--failure-rate", type=failure_rate, default=None, metavar="R",
-                     help="robots that stop per minute per world, in [0, 10000] (a stopped robot observes "
-                          "zeros and earns 0 until its world resets) (default: the config's, else 0)")
-    nonneg = non_negative_float
-    env.add_argument("--range-noise", type=nonneg, default=None, help="range noise std [m]")
-    env.add_argument("--bearing-noise", type=nonneg, default=None, help="bearing noise std [rad]")
-    env.add_argument("--dropout", type=nonneg, default=None, help="neighbour dropout probability")
-    env.add_argument("--randomize-mass", type=nonneg, default=None, help="mass ± fraction, e.g. 0.3")
-    env.add_argument("--randomize-inertia", type=nonneg, default=None, help="yaw inertia ± fraction")
-    env.add_argument("--randomize-friction", type=positive_float, nargs=2, default=None, metavar=("LO", "HI"),
-                     help="rolling friction factor range, e.g. 0.5 2.0")
-    env.add_argument("--randomize-motor", type=nonneg, default=None, help="motor constants ± fraction")
-    return ap
-
-
-#: flags a resumed run cannot honour: the checkpoint fixes them
-RESUME_FIXED = ("backend", "action_level", "config", "scenario", "n_robots", "episode_seconds",
-                "failure_rate", "range_noise", "bearing_noise", "dropout", "randomize_mass",
-                "randomize_inertia", "randomize_friction", "randomize_motor", "eval_seeds", "eval_seconds",
-                "seeds")
-
-
-def explicit_flags(parser: argparse.ArgumentParser, argv: list[str] | None) -> set[str]:
-    """The destinations of the flags given on the command line (not left at a default)."""
-    quiet = copy.deepcopy(parser)
-    for action in quiet._actions:
-        action.default = argparse.SUPPRESS
-    ns, _ = quiet.parse_known_args(argv if argv is not None else sys.argv[1:])
-    return set(vars(ns))
-
-
-def run_dir_of(model_path: Path) -> Path:
-    """The run directory a model file belongs to (``run/model.zip``, ``run/checkpoints/x.zip``)."""
-    return model_path.parent.parent if model_path.parent.name == "checkpoints" else model_path.parent
-
-
-def reference_scores(options: dict[str, Any], seeds: list[int]) -> dict[str, float]:
-    """Mean metrics of the paper's controller on the training env (for the learning curve)."""
-    import warnings
-
-    from baselines.evaluation import evaluate
-    from baselines.reference import ReferencePolicy
-    from swarm_env.config import make_task
-
-    task = make_task(**options)
-    res = evaluate(ReferencePolicy(task), task, seeds)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN metrics (never converged)
-        return {k: float(np.nanmean(v)) for k, v in res.metrics.items()}
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    given = explicit_flags(parser, argv)
-    # a flag the chosen backend would ignore is refused, not dropped
-    sb3_only = {"seeds", "eval_every", "eval_seeds", "eval_seconds", "progress_every"}
-    other = {"sb3": {"ray_address", "num_env_runners"},
-             "rllib": {"progress_bar", "torch_threads", "save_replay_buffer"} | sb3_only,
-             "torchrl": {"ray_address", "num_env_runners", "progress_bar", "tensorboard",
-                         "save_replay_buffer"} | sb3_only}[args.backend]
-    ignored = sorted(f"--{d.replace('_', '-')}" for d in given & other)
-    if ignored:
-        sys.stderr.write(f"train.py: error: {', '.join(ignored)} has no effect with "
-                         f"--backend {args.backend}\n")
-        return 2
-    if args.backend == "torchrl":
-        from baselines.torchrl_backend import main as torchrl_main
-
-        args.algo = args.algo or "mappo"
-        return torchrl_main(args, given, argv)
-    args.algo = args.algo or "ppo"
-    if args.algo in ("mappo", "ippo"):
-        sys.stderr.write(f"train.py: error: --algo {args.algo} trains on --backend torchrl\n")
-        return 2
-    if args.backend == "rllib":
-        from baselines.rllib_backend import main as rllib_main
-
-        return rllib_main(args, argv)
-    from .multiseed import is_multiseed
-
-    if args.seeds is not None or (args.resume is not None and is_multiseed(args.resume)):
-        return report_errors("train.py", lambda: _train_seeds(parser, args, given, argv), (ValueError,))
-    return report_errors("train.py", lambda: _train(args, given, argv), (ValueError,))
-
-
 def rounded_total(model: Any, done: int, total: int) -> tuple[int, str] | None:
     """Where SB3 stops a run asked for ``total`` robot-steps from ``done``, when that is past
     ``total``: ``(end, why)``, else ``None``. PPO collects whole rollouts of ``n_steps`` per
@@ -724,32 +390,6 @@ def _resume_plan(args: argparse.Namespace, given: set[str]) -> dict[str, Any]:
     return {"path": path, "meta": meta, "done": done, "total": total, "n_worlds": n_worlds}
 
 
-def resume_total(path: Path, given: set[str], done: int, timesteps: float | None, planned: int,
-                 fixed: tuple[str, ...] = RESUME_FIXED) -> int:
-    """The whole run's robot-steps for ``--resume path`` from ``done``: ``--timesteps`` or the
-    run's ``planned`` total. Refuses (``UsageError``, one line) a flag of ``fixed`` given on
-    the command line (the checkpoint fixes it) and a total not past ``done``; the backends
-    share it."""
-    flags = sorted(f"--{d.replace('_', '-')}" for d in given & set(fixed))
-    if flags:
-        raise UsageError(f"--resume {path}: {', '.join(flags)} cannot change in a resumed run (its "
-                         "checkpoint fixes them); leave them out")
-    total = int(timesteps if timesteps is not None else planned)
-    if total <= done:
-        raise UsageError(f"--resume {path}: the checkpoint has {done:,} robot-steps of a run of "
-                         f"{total:,}; pass a larger --timesteps (the whole run's total)")
-    return total
-
-
-def _shown(path: Path) -> str:
-    """A shipped config's path from the repository root (``baselines/configs/...``), any other
-    as given."""
-    try:
-        return str(Path(path).resolve().relative_to(CONFIG_DIR.resolve().parents[1]))
-    except ValueError:
-        return str(path)
-
-
 def _previous_rows(out: Path, done: int, run_dir: Path | None = None) -> list[dict[str, float]]:
     """A resumed run's learning-curve rows up to its checkpoint (``progress.json`` in
     ``out``, else in the resumed run's own directory)."""
@@ -777,7 +417,11 @@ def _say_threads() -> None:
                      f"{os.environ.get('OMP_WAIT_POLICY', 'unset (spin)')}\n")
 
 
-def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None, prefix: str = "") -> int:
+def train_from_args(args: argparse.Namespace, given: set[str], argv: list[str] | None,
+                    prefix: str = "") -> int:
+    """The backend's ``train`` (:mod:`baselines.backends`): one SB3 run of the command line
+    (``given``: the flags set on it), fresh or resumed; ``prefix`` starts its progress lines
+    (``--seeds``: which seed)."""
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -1013,7 +657,7 @@ def _train(args: argparse.Namespace, given: set[str], argv: list[str] | None, pr
     return 128 + stopped_by[0] if interrupted else 0
 
 
-def _sb3_finished(total: int | None):
+def seed_finished(total: int | None):
     """The SB3 backend's test of a seed's directory for :func:`baselines.multiseed.seed_status`:
     ``None`` with no model file to resume from, ``True`` when its furthest model is a
     ``model.zip`` (not an interrupted run) that reached ``total`` (default: the run's own),
@@ -1028,86 +672,3 @@ def _sb3_finished(total: int | None):
         return path.name == "model.zip" and not meta.get("interrupted", False) \
             and int(data.get("num_timesteps", 0)) >= want
     return finished
-
-
-def _train_seeds(parser: argparse.ArgumentParser, args: argparse.Namespace, given: set[str],
-                 argv: list[str] | None, train_one=None, finished_test=None) -> int:
-    """``--seeds S ...``: one run per seed into ``OUT/seed_<S>``, one after the other; and
-    ``--resume OUT`` of such a run (:mod:`baselines.multiseed`).
-
-    The backend comes in as ``train_one(args, given, argv, prefix) -> exit status`` (one
-    run, fresh or resumed from ``args.resume``) and ``finished_test(total)``, the test of a
-    seed's directory (:func:`baselines.multiseed.seed_status`); SB3's by default."""
-    train_one = train_one or _train
-    finished_test = finished_test or _sb3_finished
-    from .multiseed import is_multiseed, read_plan, seed_dir, seed_status, write_plan
-
-    argv = list(argv if argv is not None else sys.argv[1:])
-    resuming = args.resume is not None
-    if resuming:
-        top = Path(args.resume)
-        if not is_multiseed(top):
-            raise UsageError(f"--resume {top} --seeds: {top} is a single run (no seeds.json); resume it "
-                             "without --seeds")
-        for flag, why in (("seeds", "the run's seeds are in its seeds.json"),
-                          ("seed", "the run's seeds are in its seeds.json"),
-                          ("out", "a multi-seed run resumes in its own directory")):
-            if flag in given:
-                raise UsageError(f"--resume {top}: --{flag} cannot be given ({why}); leave it out")
-        fixed = sorted(f"--{d.replace('_', '-')}" for d in given & set(RESUME_FIXED))
-        if fixed:
-            raise UsageError(f"--resume {top}: {', '.join(fixed)} cannot change in a resumed run (its "
-                             "checkpoints fix them); leave them out")
-        plan = read_plan(top)
-        stored = list(plan["argv"])
-        base_args, base_given = parser.parse_args(stored), explicit_flags(parser, stored)
-        if "n_worlds" in given and args.n_worlds != base_args.n_worlds:
-            raise UsageError(f"--resume {top}: --n-worlds {args.n_worlds} differs from the run's "
-                             f"{base_args.n_worlds} (the algorithm's buffers are sized by it)")
-        seeds = [int(s) for s in plan["seeds"]]
-    else:
-        if "seed" in given:
-            raise UsageError("--seed and --seeds: give one (--seed s writes one run into OUT, --seeds "
-                             "one run per seed into OUT/seed_<s>)")
-        seeds = list(args.seeds)
-        if len(set(seeds)) != len(seeds):
-            raise UsageError(f"--seeds {' '.join(map(str, seeds))}: a seed is repeated")
-        top = args.out if args.out is not None else Path("results/train")
-        stored, base_args, base_given = argv, args, given
-        write_plan(top, seeds, argv, args.backend)
-    free = given - {"resume", "out", "seeds", "seed"} if resuming else set()
-    finished = finished_test(args.timesteps if resuming and args.timesteps is not None else None)
-    for i, s in enumerate(seeds):
-        d = seed_dir(top, s)
-        prefix = f"seed {s} ({i + 1} of {len(seeds)})"
-        status = seed_status(d, finished) if resuming else "new"
-        if status == "finished":
-            sys.stderr.write(f"[train] {prefix}: {d} is finished, skipped\n")
-            continue
-        if status == "started":
-            a = copy.copy(args)
-            a.resume, a.out, a.seeds = d, None, None
-            code = train_one(a, given - {"seeds"}, argv, prefix)
-        else:
-            a = copy.copy(base_args)
-            a.resume, a.seeds, a.seed, a.out = None, None, s, d
-            a.algo = a.algo or "ppo"
-            g = (base_given - {"seeds"}) | {"seed", "out"}
-            for dest in free:  # the free flags of the resuming command (--timesteps, --torch-threads, ...)
-                setattr(a, dest, getattr(args, dest))
-                g.add(dest)
-            sys.stderr.write(f"[train] {prefix}: training into {d}\n")
-            code = train_one(a, g, stored, prefix)
-        if code != 0:
-            sys.stderr.write(f"[train] {prefix} stopped (exit {code}); `python train.py --resume {top}` "
-                             "resumes it and trains the seeds after it\n")
-            return code
-    try:
-        from baselines.curves import write_curves
-
-        png = write_curves(top)
-        if png is not None:
-            print(f"validation curves of {len(seeds)} seeds: {png}")
-    except ImportError as exc:  # matplotlib missing: the runs are saved anyway
-        sys.stderr.write(f"no validation-curve figure: {exc}\n")
-    return 0
