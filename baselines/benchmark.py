@@ -56,11 +56,10 @@ from swarm_env import strict_json
 from swarm_env.config import SCENARIO_EPISODE, SCENARIOS, make_task
 
 from . import protocol, stats
-from ._cli import UsageError, positive_float, positive_int, report_errors
+from ._cli import DefaultsHelp, UsageError, positive_float, positive_int, report_errors
 from .compare import RANDOMIZED
 from .evaluation import evaluate
 from .reference import analytic_policy, is_analytic
-from .training import DefaultsHelp
 
 __all__ = ["PRESETS", "Preset", "PRIMARY", "ANALYTIC_GROUPS", "OUTCOMES", "Method", "axes", "pick_baseline",
            "outcome_cells", "run_benchmark", "main"]

@@ -23,8 +23,7 @@ import numpy as np
 
 from swarm_env import strict_json
 
-from ._cli import UsageError, report_errors
-from .training import DefaultsHelp
+from ._cli import DefaultsHelp, UsageError, report_errors
 
 OUTCOMES = [("convergence_time", "time to settle [s]"),
             ("edge_fraction_within_10pct", "edges within 10 % of δ")]

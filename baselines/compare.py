@@ -47,11 +47,18 @@ from swarm_env import strict_json
 from swarm_env.config import SCENARIO_EPISODE, SCENARIOS, make_task
 
 from . import stats
-from ._cli import UsageError, failure_rate, positive_float, positive_int, report_errors, robot_count
+from ._cli import (
+    DefaultsHelp,
+    UsageError,
+    failure_rate,
+    positive_float,
+    positive_int,
+    report_errors,
+    robot_count,
+)
 from ._progress import Progress
 from .evaluation import EvalResult, evaluate
 from .reference import ANALYTIC, analytic_policy, is_analytic
-from .training import DefaultsHelp
 
 # the randomised condition of the training issue
 RANDOMIZED = {"randomize": {"mass": 0.3, "friction": [0.5, 2.0], "motor": 0.2},

@@ -34,11 +34,10 @@ from swarm_env import strict_json
 from swarm_env.config import make_task
 
 from . import protocol
-from ._cli import UsageError, positive_float, positive_int, report_errors
+from ._cli import DefaultsHelp, UsageError, positive_float, positive_int, report_errors
 from .benchmark import OUTCOMES, fmt_cell, outcome_cells, paired_cells
 from .evaluation import evaluate
 from .reference import ReferencePolicy
-from .training import DefaultsHelp
 
 #: the search space: name -> (section, field, low, high) on a log scale
 SPACE = {
