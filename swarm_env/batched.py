@@ -8,6 +8,7 @@ SB3 VecEnv many. Generators are passed in at reset (world ``w`` draws from ``rng
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -93,6 +94,43 @@ class BatchedSwarm:
         self.state, self.out = engine.reset(self.task, state)
         self.previous = self.state
         self.rngs = list(rngs)
+        return self.out.obs
+
+    def reset_worlds(self, worlds: np.ndarray, rngs: list[np.random.Generator]) -> np.ndarray:
+        """Reset the worlds ``worlds`` (indices into ``E``) alone, world ``worlds[k]`` drawing
+        from ``rngs[k]`` as :meth:`reset` draws it; every other world keeps its state, its
+        last output and its generator. Returns the observations of all worlds ``(E, N, D)``.
+
+        A world reset here equals the same world of a full :meth:`reset` with the same
+        generator: the worlds of a batch are independent (``swarm_env.engine``)."""
+        if self.state is None:
+            raise RuntimeError("reset_worlds() called before reset()")
+        worlds = np.asarray(worlds, dtype=np.intp).reshape(-1)
+        if len(rngs) != worlds.size:
+            raise ValueError(f"reset_worlds: {len(rngs)} generators given for {worlds.size} worlds")
+        if worlds.size and (worlds.min() < 0 or worlds.max() >= self.E
+                            or np.unique(worlds).size != worlds.size):
+            raise ValueError(f"reset_worlds: worlds {worlds.tolist()} must be distinct indices below "
+                             f"{self.E}")
+        if worlds.size == 0:
+            return self.out.obs
+        state, out = engine.reset(self.task, engine.initial_state(self.task, list(rngs)))
+
+        def splice(old, new):
+            if old is None or new is None:
+                return None
+            a = old.copy()
+            a[worlds] = new
+            return a
+
+        fields = [f.name for f in dataclasses.fields(SwarmState)]
+        self.state = SwarmState(**{f: splice(getattr(self.state, f), getattr(state, f)) for f in fields})
+        self.previous = SwarmState(**{f: splice(getattr(self.previous, f), getattr(state, f))
+                                      for f in fields})
+        self.out = PeriodOutput(**{f: splice(getattr(self.out, f), getattr(out, f))
+                                   for f in ("obs", "core", "robot", "world")})
+        for k, w in enumerate(worlds):
+            self.rngs[w] = rngs[k]
         return self.out.obs
 
     def members(self) -> np.ndarray:
