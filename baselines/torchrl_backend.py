@@ -2,11 +2,13 @@
 
 ``python train.py --backend torchrl --algo mappo|ippo --out DIR`` (or :func:`train`):
 
-* the env is :func:`swarm_env.parallel_env` with ``black_death=True`` behind TorchRL's
-  ``PettingZooWrapper`` (one group, ``"robot"``; ``return_state=True`` puts the env's
-  ``state()``, every robot's global rows ``(N, 14)``, at the root of each step): every
-  possible agent is in the group all episode, so drawn sizes (``n_robots = (lo, hi)``) and
-  failures (``failure_rate``) train, the robots that do not act masked;
+* the env is :class:`baselines.torchrl_batched.SwarmTorchRLEnv`, ``n_worlds`` worlds of
+  the batched engine in one call, with the keys and values of :func:`swarm_env.parallel_env`
+  with ``black_death=True`` behind TorchRL's ``PettingZooWrapper`` (``make_torchrl_env(...,
+  wrapper=True)``; one group, ``"robot"``; the env's ``state()``, every robot's global rows
+  ``(N, 14)``, at the root of each step): every possible agent is in the group all episode,
+  so drawn sizes (``n_robots = (lo, hi)``) and failures (``failure_rate``) train, the robots
+  that do not act masked;
 * the actor is a ``MultiAgentMLP`` with ``share_params=True`` (one network for all robots)
   on each robot's own observation, a tanh-squashed Gaussian within the action box
   ``[-1, 1]²``;
@@ -85,7 +87,9 @@ class TorchRLConfig:
     to a swarm of 21): ``frames_per_batch`` env steps per update (each holds every robot),
     ``epochs`` passes over it in ``minibatch`` env steps, discount ``gamma`` and GAE's
     ``lmbda``, ``clip`` ε, ``entropy`` coefficient, ``lr`` Adam's step, ``hidden`` the width
-    of both networks' two layers, ``max_grad_norm`` the gradient clip."""
+    of both networks' two layers, ``max_grad_norm`` the gradient clip; ``n_worlds`` worlds
+    stepped together (:class:`baselines.torchrl_batched.SwarmTorchRLEnv`, a divisor of
+    ``frames_per_batch``; ``None``: one world without a batch dimension)."""
 
     frames_per_batch: int = 1000
     epochs: int = 4
@@ -97,12 +101,18 @@ class TorchRLConfig:
     lr: float = 3e-4
     hidden: int = 64
     max_grad_norm: float = 1.0
+    n_worlds: int | None = None
 
     def __post_init__(self):
         for name in ("frames_per_batch", "epochs", "minibatch", "hidden"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} = {v!r}: must be a whole number >= 1")
+        w = self.n_worlds
+        if w is not None and (isinstance(w, bool) or not isinstance(w, int) or w < 1
+                              or self.frames_per_batch % w):
+            raise ValueError(f"n_worlds = {w!r}: must be a whole number >= 1 that divides frames_per_batch = "
+                             f"{self.frames_per_batch}, or null")
         if self.minibatch > self.frames_per_batch:
             raise ValueError(f"minibatch = {self.minibatch} > frames_per_batch = {self.frames_per_batch}")
         for name in ("gamma", "lmbda", "clip", "entropy", "lr", "max_grad_norm"):
@@ -197,10 +207,17 @@ def _active_infos(raw):
     return ActiveInfos(raw)
 
 
-def make_torchrl_env(options: dict[str, Any], seed: int):
-    """The swarm env as a TorchRL env (``PettingZooWrapper``, the global state returned,
-    ``black_death=True``: every possible agent in the group; the infos cut to the mask,
-    ``("robot", "info", "active")``) and the task behind it."""
+def make_torchrl_env(options: dict[str, Any], seed: int, n_worlds: int | None = None, wrapper: bool = False):
+    """The swarm env as a TorchRL env and the task behind it: by default the batched env
+    over the engine (:class:`baselines.torchrl_batched.SwarmTorchRLEnv`, ``n_worlds``
+    worlds); with ``wrapper`` one world through TorchRL's ``PettingZooWrapper`` (the global
+    state returned, ``black_death=True``; the infos cut to the mask,
+    ``("robot", "info", "active")``), the same keys, kept as the reference it is tested on."""
+    if not wrapper:
+        from baselines.torchrl_batched import SwarmTorchRLEnv
+
+        env = SwarmTorchRLEnv(n_worlds, seed=seed, **dict(options))
+        return env, env.task
     from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
     import swarm_env
@@ -230,13 +247,14 @@ def build(algo: str, options: dict[str, Any], cfg: TorchRLConfig, seed: int = 0)
     from tensordict.nn import TensorDictModule
 
     torch.manual_seed(seed)
-    env, task = make_torchrl_env(options, seed)
-    n_agents, obs_dim = env.observation_spec[GROUP, "observation"].shape
+    env, task = make_torchrl_env(options, seed, cfg.n_worlds)
+    n_agents, obs_dim = env.observation_spec[GROUP, "observation"].shape[-2:]
     act_dim = env.full_action_spec[GROUP, "action"].shape[-1]
-    state_rows, state_dim = env.observation_spec["state"].shape
-    spec = env.full_action_spec[GROUP, "action"]
-    actor = _policy_module(_actor_net(obs_dim, act_dim, n_agents, cfg.hidden), spec.space.low,
-                           spec.space.high)
+    state_rows, state_dim = env.observation_spec["state"].shape[-2:]
+    box = env.full_action_spec[GROUP, "action"].space
+    world = (0,) * len(env.batch_size)  # one world's bounds: the distribution broadcasts them
+    actor = _policy_module(_actor_net(obs_dim, act_dim, n_agents, cfg.hidden), box.low[world],
+                           box.high[world])
     net, in_keys = _critic_net(algo, obs_dim, state_rows, state_dim, n_agents, cfg.hidden)
     critic = TensorDictModule(net, in_keys=in_keys, out_keys=[(GROUP, "state_value")])
     meta = {"backend": "torchrl", "algo": algo, "env_options": dict(options), "n_agents": int(n_agents),
@@ -422,32 +440,6 @@ def advantages(loss, data) -> None:
                              target_params=loss.target_critic_network_params)
 
 
-class _Returns:
-    """Episode returns per robot across batches: the mean over the robots that were members
-    at the episode's start (absent robots left out; failed ones count with what they
-    earned), as the SB3 trainer's learning curve counts them."""
-
-    def __init__(self, n: int):
-        self.ret = np.zeros(n)
-        self.members: np.ndarray | None = None
-
-    def add(self, data) -> list[float]:
-        reward = data["next", GROUP, "reward"][..., 0].numpy().astype(np.float64)
-        active = data[GROUP, "info", "active"].numpy() > 0.5
-        ended = data["next", "done"].reshape(-1).numpy()
-        out = []
-        for t in range(len(reward)):
-            if self.members is None:
-                self.members = active[t]
-            self.ret += reward[t]
-            if ended[t]:
-                if self.members.any():
-                    out.append(float(self.ret[self.members].mean()))
-                self.ret[:] = 0.0
-                self.members = None
-        return out
-
-
 def run(plan: RunPlan, *, torch_threads: int = 1, log_every_s: float = 30.0) -> dict:
     """Train (or continue) ``plan``; checkpoints, progress rows, config.json and the curve.
     Returns the summary written to ``config.json``."""
@@ -506,7 +498,9 @@ def run(plan: RunPlan, *, torch_threads: int = 1, log_every_s: float = 30.0) -> 
         if rows is None and run_dir_of(plan.resumed_from) != out:
             rows = read_progress(run_dir_of(plan.resumed_from) / "progress.json", done)
         rows = rows or []
-    returns = _Returns(n)
+    from baselines.torchrl_batched import EpisodeReturns
+
+    returns = EpisodeReturns(n)  # per world
     every = int(plan.checkpoint_every)
     next_ckpt = (done // every + 1) * every
     stop = StopRequest("batch")
@@ -651,7 +645,8 @@ def main(args: Any, given: set[str], argv: list[str] | None = None) -> int:
         if args.algo not in ALGOS:
             raise UsageError(f"--algo {args.algo}: --backend torchrl trains {' or '.join(ALGOS)}")
         if "n_worlds" in given:
-            raise UsageError("--n-worlds is not supported with --backend torchrl yet (one world per batch)")
+            raise UsageError("--n-worlds is not supported with --backend torchrl: set n_worlds in the "
+                             "--config")
         command = " ".join(["python train.py"] + (argv if argv is not None else sys.argv[1:]))
         if args.resume is not None:
             if "algo" in given:

@@ -5,7 +5,8 @@
 #   env               environment options (see swarm_env.parallel_env; black_death is always on)
 #   the fields of baselines.torchrl_backend.TorchRLConfig: frames_per_batch (env steps per
 #   update, each of every robot), epochs, minibatch (env steps), gamma, lmbda (GAE), clip,
-#   entropy, lr, hidden (both networks' two layers), max_grad_norm
+#   entropy, lr, hidden (both networks' two layers), max_grad_norm, n_worlds (worlds stepped
+#   together in one call of the engine, a divisor of frames_per_batch; null: one world)
 torque:
   n_timesteps: 200000
   env:
@@ -13,7 +14,8 @@ torque:
     reward:
       w_angle: 1.0          # as in ppo.yaml: weigh the wheel-angle error like the speed error
       w_slip: 1.0
-  frames_per_batch: 1000
+  frames_per_batch: 1000   # 50 env steps of each of 20 worlds
+  n_worlds: 20
   epochs: 4
   minibatch: 250
   gamma: 0.95
@@ -34,7 +36,8 @@ velocity:                   # as ppo.yaml's: a 10 Hz residual over the 100 Hz DP
       w_formation: 1.0
       w_action: 0.01
       w_collision: 4.0
-  frames_per_batch: 400     # 40 s of 10 Hz steps
+  frames_per_batch: 400     # 40 s of 10 Hz steps: 5 s of each of 8 worlds
+  n_worlds: 8
   epochs: 10
   minibatch: 100
   gamma: 0.95
