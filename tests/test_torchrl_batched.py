@@ -21,6 +21,8 @@ CASES = {
     "changing": CHANGING,
     "leader": {"scenario": "leader", "n_robots": (3, 5), "failure_rate": 300.0, "init_radius": 1.0,
                "episode_seconds": 0.2},
+    "obstacles": {"scenario": "obstacles", "n_robots": (2, 3), "failure_rate": 900.0,
+                  "episode_seconds": 0.25},
     "velocity_10hz": {"n_robots": 4, "init_radius": 1.0, "episode_seconds": 1.0, "action_level": "velocity",
                       "policy_period": 0.05, "residual": True},
 }
@@ -102,8 +104,8 @@ def test_a_rollout_equals_separate_parallel_envs_seeded_alike(case):
                                               [infos[a]["active"] for a in pz.possible_agents])
                 np.testing.assert_array_equal(td["state"][w].numpy(), pz.state())
     assert ends.min() >= 1  # every world ended an episode and went on from a reset
-    if case == "changing":
-        assert partial > 0  # and some ended while others went on
+    if case in ("changing", "obstacles"):
+        assert partial > 0  # and some ended while others went on (their obstacles redrawn alone)
 
 
 def test_masks_follow_drawn_sizes_and_failures():
