@@ -11,7 +11,7 @@ RUN = [b for b in BLOCKS if not b.startswith("# not run")]
 
 
 def test_the_page_has_its_snippets():
-    assert len(BLOCKS) == 8 and len(RUN) == 6
+    assert len(BLOCKS) == 9 and len(RUN) == 7
 
 
 @pytest.mark.parametrize("code", RUN, ids=[f"block{i}" for i in range(len(RUN))])
@@ -23,3 +23,6 @@ def test_snippet_runs(code, capsys):
     if "swarm_edge_error_mean" in code:  # the shapes the page says it prints
         printed = out.replace("torch.Size([", "(").replace("])", ")").split("\n")
         assert printed[:2] == ["(50, 6)", "(50, 6, 14)"], out
+    if "SwarmTorchRLEnv" in code:
+        printed = out.replace("torch.Size([", "(").replace("])", ")").strip()
+        assert printed == "(8, 40, 6, 29) (8, 40, 6, 14)", out
