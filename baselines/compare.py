@@ -5,8 +5,9 @@
     python -m baselines.compare --scenario obstacles --action-level velocity \\
         --policies reference models/ppo_obstacles --out results/compare_obstacles
 
-Every policy (the keyword ``reference`` for the paper's controller, or a ``model.zip``
-written by ``train.py``) goes through one code path, :func:`baselines.evaluation.evaluate`,
+Every policy (the keyword ``reference`` for the paper's controller, or a model written by
+``train.py``: SB3's ``model.zip``, an RLlib checkpoint, a TorchRL ``.pt``, or the run
+directory of any of them) goes through one code path, :func:`baselines.evaluation.evaluate`,
 on the same ``K`` seeded initial swarms. The environment is the one the first model was
 trained on (its saved options) unless ``--nominal``, ``--randomized`` or explicit flags say
 otherwise. Writes ``comparison.json``, ``comparison.md`` (every metric with its 95 %
@@ -225,7 +226,8 @@ def resolve_options(args: argparse.Namespace, metas: list[dict[str, Any]]) -> di
 
 def load_policies(specs: list[str], task) -> list[tuple[str, Any]]:
     """``(name, policy)`` for each spec: a name of :data:`baselines.reference.ANALYTIC` or a
-    path to a trained model (``model.zip``, a run directory, an RLlib checkpoint)."""
+    path to a trained model (``model.zip``, an RLlib checkpoint, a TorchRL ``.pt``, or the
+    run directory of any of the three: :func:`baselines.policies.load_policy`)."""
     out = []
     for spec in specs:
         if is_analytic(spec):
@@ -379,8 +381,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--policies", nargs="+", default=["reference"],
                     help="analytic policies (reference: the paper's controller; pd_ff: its PD with "
                          "desired-speed feed-forward; computed_torque: inverse dynamics of eq. (26) plus PD; "
-                         "zero: do nothing) and/or trained models: a model.zip, a run directory or an RLlib "
-                         "checkpoint written by train.py")
+                         "zero: do nothing) and/or trained models of train.py: a model.zip or run directory "
+                         "(SB3), an RLlib checkpoint or run directory, a TorchRL .pt or run directory")
     ap.add_argument("--seeds", type=positive_int, default=8,
                     help="number of seeded swarms K (seeds first-seed .. first-seed + K - 1)")
     ap.add_argument("--first-seed", type=int, default=1000,

@@ -113,11 +113,27 @@ class SB3Policy(LearnedPolicy):
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 
+def _rllib_checkpoint_of(path: Path) -> Path | None:
+    """The RLlib checkpoint a directory names: the checkpoint itself, or of a run directory
+    of ``train.py --backend rllib`` (``checkpoint/``, ``checkpoints/step_*/``) the newest
+    (:func:`baselines.rllib_backend.resolve_checkpoint`); ``None`` for any other directory.
+    Imports no ray."""
+    from .rllib_backend import STEP_PREFIX, is_rllib_checkpoint, resolve_checkpoint
+
+    if is_rllib_checkpoint(path):
+        return path
+    if is_rllib_checkpoint(path / "checkpoint") or any(
+            is_rllib_checkpoint(c) for c in (path / "checkpoints").glob(f"{STEP_PREFIX}*")):
+        return resolve_checkpoint(path)
+    return None
+
+
 def load_policy(path: str | Path, task: TaskParams | None = None, which: str = "last"):
     """Load a policy trained by ``train.py``; check it against ``task`` if given.
 
     ``path`` is a ``model.zip`` (SB3), a run directory (its ``model.zip``, else its newest
-    checkpoint), an RLlib checkpoint directory written by ``train.py --backend rllib``, or a
+    checkpoint), an RLlib checkpoint directory written by ``train.py --backend rllib`` or
+    its run directory (the newest of its checkpoints), or a
     TorchRL checkpoint (``.pt``) or run directory (its newest readable checkpoint) of
     ``--backend torchrl``. ``which="best"`` takes an SB3 run directory's ``best_model.zip``
     instead, the model that did best on the validation seeds while training
@@ -143,12 +159,11 @@ def load_policy(path: str | Path, task: TaskParams | None = None, which: str = "
                                     "another backend, or before evaluation while training)")
         path = path / "best_model.zip"
     if path.is_dir():
-        from .rllib_backend import is_rllib_checkpoint
-
-        if is_rllib_checkpoint(path):
+        checkpoint = _rllib_checkpoint_of(path)
+        if checkpoint is not None:
             from .rllib_backend import load_rllib_policy
 
-            return load_rllib_policy(path, task)
+            return load_rllib_policy(checkpoint, task)
     from .torchrl_backend import is_torchrl_run  # imports torch only when it loads one
 
     if is_torchrl_run(path):

@@ -218,3 +218,39 @@ def test_a_model_judged_on_a_longer_horizon_than_it_trained_on_says_so(tmp_path)
     assert data["policies"]["ppo_torque"]["longer_horizon_than_trained"]
     assert not data["policies"]["reference (paper's PD)"]["longer_horizon_than_trained"]
     assert "longer than trained on: ppo_torque (10 s)" in (out / "comparison.md").read_text()
+
+
+def _fake_rllib_checkpoint(path, steps: int):
+    """A directory that reads as an RLlib checkpoint of train.py (its two marker files, no
+    weights): enough for a path to resolve, not to load."""
+    from baselines.rllib_backend import META_FILE
+
+    path.mkdir(parents=True)
+    (path / "rllib_checkpoint.json").write_text("{}")
+    (path / META_FILE).write_text(json.dumps({"algo": "rllib_ppo", "timesteps_done": steps}))
+    return path
+
+
+@pytest.mark.parametrize("layout", ["final", "steps only"])
+def test_an_rllib_run_directory_is_taken_where_a_checkpoint_is(tmp_path, monkeypatch, layout):
+    """compare and load_policy take the run directory of train.py --backend rllib (its newest
+    checkpoint), not only the checkpoint inside it; before, it was "no model.zip"."""
+    from baselines import policies, rllib_backend
+
+    run = tmp_path / "run"
+    _fake_rllib_checkpoint(run / "checkpoints" / "step_400", 400)
+    _fake_rllib_checkpoint(run / "checkpoints" / "step_800", 800)
+    if layout == "final":
+        _fake_rllib_checkpoint(run / "checkpoint", 1200)
+    loaded = []
+    monkeypatch.setattr(rllib_backend, "load_rllib_policy",
+                        lambda path, task=None: loaded.append(path) or path)
+    assert policies.load_policy(run) == (run / "checkpoint" if layout == "final" else
+                                         run / "checkpoints" / "step_800")
+    assert policies.load_policy(run / "checkpoints" / "step_400") == run / "checkpoints" / "step_400"
+    assert len(loaded) == 2
+    # a directory that is neither stays refused as before
+    other = tmp_path / "other"
+    other.mkdir()
+    with pytest.raises(FileNotFoundError, match="model.zip"):
+        policies.load_policy(other)
