@@ -1,7 +1,8 @@
 # One command sets up and runs the main job, one sets up and runs the tests.
 #   make reproduce   -> .venv with the package, then the paper's section 3 into results/paper
 #   make test        -> .venv with every extra, then ruff and the whole test suite, then the
-#                       RLlib tests in .venv-rllib (ray pins gymnasium: a venv of its own)
+#                       RLlib tests in .venv-rllib (ray pins gymnasium: a venv of its own), then
+#                       the BenchMARL tests in .venv-benchmarl (BenchMARL pins torchrl<0.12)
 #   make test-fast   -> the tests not marked slow (each under 5 s), for the edit-test loop
 # torch is installed first from TORCH_SPEC (on the project's machines a CPU build of
 # torch 2.13.0 lies on disk and pip takes it); elsewhere pass the build you want, e.g.
@@ -12,7 +13,8 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 
 .PHONY: setup setup-train reproduce figures train train-models compare compare-velocity train-scenarios \
-	compare-scenarios tune benchmark benchmark-analytic regimes train-regime test test-fast test-rllib lint bench \
+	compare-scenarios tune benchmark benchmark-analytic regimes train-regime test test-fast test-rllib \
+	test-benchmarl lint bench \
 	bench-docs clean
 
 $(BIN)/python:
@@ -136,6 +138,7 @@ test: setup-train
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 	$(MAKE) test-rllib
+	$(MAKE) test-benchmarl
 
 test-fast: setup-train
 	$(BIN)/python -m pytest -q -m "not slow"
@@ -152,6 +155,23 @@ $(RLLIB_VENV)/.rllib: pyproject.toml
 
 test-rllib: $(RLLIB_VENV)/.rllib
 	$(RLLIB_VENV)/bin/python -m pytest -q tests_rllib
+
+# BenchMARL in a venv of its own (benchmarl 1.5 pins torchrl<0.12, older than the main venv's):
+# the scenarios as a BenchMARL task and one tiny MAPPO run. BenchMARL asks for torchvision (any
+# release); TORCHVISION_SPEC is the release of TORCH_SPEC's torch, else pip takes the newest and
+# the newer torch it pins (docs/ecosystem.md). Pass the pair you want elsewhere.
+BENCHMARL_VENV := .venv-benchmarl
+TORCHVISION_SPEC ?= torchvision==0.28.*
+
+$(BENCHMARL_VENV)/.benchmarl: pyproject.toml
+	$(PYTHON) -m venv $(BENCHMARL_VENV)
+	$(BENCHMARL_VENV)/bin/python -m pip install -q --upgrade pip
+	$(BENCHMARL_VENV)/bin/pip install -q $(TORCH_SPEC)
+	$(BENCHMARL_VENV)/bin/pip install -q -e '.[benchmarl,dev]' '$(TORCHVISION_SPEC)'
+	touch $@
+
+test-benchmarl: $(BENCHMARL_VENV)/.benchmarl
+	$(BENCHMARL_VENV)/bin/python -m pytest -q tests_benchmarl
 
 lint: setup-train
 	$(BIN)/ruff check .
@@ -170,4 +190,4 @@ bench-docs: bench
 	cp results/bench_step.txt results/bench_step.json docs/results/
 
 clean:
-	rm -rf $(VENV) $(RLLIB_VENV) results .pytest_cache .ruff_cache
+	rm -rf $(VENV) $(RLLIB_VENV) $(BENCHMARL_VENV) results .pytest_cache .ruff_cache

@@ -11,7 +11,7 @@ RUN = [b for b in BLOCKS if not b.startswith("# not run")]
 
 
 def test_the_page_has_its_snippets():
-    assert len(BLOCKS) == 8 and len(RUN) == 6
+    assert len(BLOCKS) == 9 and len(RUN) == 6
 
 
 @pytest.mark.parametrize("code", RUN, ids=[f"block{i}" for i in range(len(RUN))])
