@@ -1,7 +1,8 @@
 # One command sets up and runs the main job, one sets up and runs the tests.
 #   make reproduce   -> .venv with the package, then the paper's section 3 into results/paper
 #   make test        -> .venv with every extra, then ruff and the whole test suite, then the
-#                       RLlib tests in .venv-rllib (ray pins gymnasium: a venv of its own), then
+#                       RLlib tests in .venv-rllib (ray pins gymnasium: a venv of its own, which
+#                       holds SB3 and TorchRL too: one comparison of all three backends), then
 #                       the BenchMARL tests in .venv-benchmarl (BenchMARL pins torchrl<0.12)
 #   make test-fast   -> the tests not marked slow (each under 5 s), for the edit-test loop
 # torch is installed first from TORCH_SPEC (on the project's machines a CPU build of
@@ -143,14 +144,16 @@ test: setup-train
 test-fast: setup-train
 	$(BIN)/python -m pytest -q -m "not slow"
 
-# Ray RLlib in a venv of its own (ray pins gymnasium exactly): a tiny training, resume and compare
+# Ray RLlib in a venv of its own (ray pins gymnasium exactly): a tiny training, resume and
+# compare. The train extra (SB3) and the dev extra (TorchRL) install beside it, so this is the
+# venv where SB3, RLlib and TorchRL policies are compared in one table (docs/training.md)
 RLLIB_VENV := .venv-rllib
 
 $(RLLIB_VENV)/.rllib: pyproject.toml
 	$(PYTHON) -m venv $(RLLIB_VENV)
 	$(RLLIB_VENV)/bin/python -m pip install -q --upgrade pip
 	$(RLLIB_VENV)/bin/pip install -q $(TORCH_SPEC)
-	$(RLLIB_VENV)/bin/pip install -q -e '.[rllib,plot,dev]'
+	$(RLLIB_VENV)/bin/pip install -q -e '.[rllib,train,plot,dev]'
 	touch $@
 
 test-rllib: $(RLLIB_VENV)/.rllib
