@@ -17,7 +17,8 @@ import torch  # noqa: E402
 from benchmarl.algorithms import MappoConfig  # noqa: E402
 from benchmarl.experiment import Experiment, ExperimentConfig  # noqa: E402
 from benchmarl.models import MlpConfig  # noqa: E402
-from torchrl.envs import TransformedEnv  # noqa: E402
+from torchrl.envs import Compose, TransformedEnv  # noqa: E402
+from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 import swarm_env as se  # noqa: E402
 from baselines.benchmarl_task import SwarmTask, SwarmTaskClass  # noqa: E402
@@ -32,6 +33,20 @@ def test_every_scenario_is_a_task():
     assert isinstance(task, SwarmTaskClass) and task.options() == {"n_robots": 5, "scenario": "leader"}
     # no config: the scenario's own defaults (BenchMARL's YAML is not looked for)
     assert SwarmTask.OBSTACLES.get_from_yaml().options() == {"scenario": "obstacles"}
+
+
+@pytest.mark.parametrize("member", list(SwarmTask), ids=lambda t: t.name.lower())
+def test_every_scenario_passes_torchrls_spec_check_as_benchmarl_transforms_it(member):
+    task = member.get_task({"n_robots": 4, "episode_seconds": 0.2})
+    env = task.get_env_fun(1, True, 0, "cpu")()
+    flat = TransformedEnv(env, Compose(*task.get_env_transforms(env)))
+    check_env_specs(flat)
+    # the agents are the robots that act (in "leader" robot 0 is scripted: not an agent);
+    # the state holds every robot's row, the leader's too
+    acting = [f"robot_{i}" for i in range(1 if member is SwarmTask.LEADER else 0, 4)]
+    assert task.group_map(flat) == {"robot": acting}
+    assert task.state_spec(flat)["state"].shape == (4 * 14,)
+    assert task.max_steps(flat) == 20
 
 
 def test_the_task_refuses_what_it_cannot_be():
