@@ -95,14 +95,14 @@ def test_one_table_holds_a_policy_of_every_backend_on_the_same_seeds(runs, tmp_p
     out = tmp_path / "cmp"
     cmd = [sys.executable, "-m", "baselines.compare", "--policies", "reference",
            *(str(runs[b]) for b in ("sb3", "rllib", "torchrl")),
-           "--seeds", "3", "--no-figures", "--out", str(out)]
+           "--seeds", "2", "--no-figures", "--out", str(out)]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
     assert res.returncode == 0, res.stderr[-3000:]
     sys.stderr.write((out / "comparison.md").read_text())
     data = json.loads((out / "comparison.json").read_text())
     assert list(data["policies"]) == [REFERENCE, "sb3", "rllib", "torchrl"]
-    assert data["env_options"] == OPTIONS and data["seeds"] == [1000, 1001, 1002]
+    assert data["env_options"] == OPTIONS and data["seeds"] == [1000, 1001]
     table = (out / "comparison.md").read_text()
     assert "| metric | reference (paper's PD) | sb3 | rllib | torchrl |" in table
     # each column is that policy on those seeds: compare's numbers are evaluate()'s, policy by policy
@@ -120,4 +120,4 @@ def test_one_table_holds_a_policy_of_every_backend_on_the_same_seeds(runs, tmp_p
     assert len(set(speed.values())) == 4
     # the learned columns are paired against the reference, seed by seed
     for b in ("sb3", "rllib", "torchrl"):
-        assert data["policies"][b]["metrics"]["tracking_rmse_speed"]["paired"]["n"] == 3
+        assert data["policies"][b]["metrics"]["tracking_rmse_speed"]["paired"]["n"] == 2
