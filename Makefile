@@ -170,7 +170,7 @@ $(BENCHMARL_VENV)/.benchmarl: pyproject.toml
 	$(PYTHON) -m venv $(BENCHMARL_VENV)
 	$(BENCHMARL_VENV)/bin/python -m pip install -q --upgrade pip
 	$(BENCHMARL_VENV)/bin/pip install -q $(TORCH_SPEC)
-	$(BENCHMARL_VENV)/bin/pip install -q -e '.[benchmarl,dev]' '$(TORCHVISION_SPEC)'
+	$(BENCHMARL_VENV)/bin/pip install -q -e '.[benchmarl]' '$(TORCHVISION_SPEC)' 'pytest>=7'
 	touch $@
 
 test-benchmarl: $(BENCHMARL_VENV)/.benchmarl

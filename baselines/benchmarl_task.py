@@ -25,12 +25,16 @@ per-agent mask: with a drawn size or failures the robots that do not act are in 
 with zero observations and rewards, as in SB3's and RLlib's. Continuous actions only.
 
 The tasks are built in Python (``SwarmTask.<SCENARIO>.get_task(config)``), not from
-BenchMARL's hydra YAML (``benchmarl/run.py task=...`` knows only its own tasks).
+BenchMARL's hydra YAML (``benchmarl/run.py task=...`` knows only its own tasks). The envs
+one ``get_env_fun`` makes are seeded ``seed``, ``seed + 1``, ... in the order they are made
+(BenchMARL's ``SerialEnv`` of ``n_envs_per_worker`` envs; with ``parallel_collection`` each
+process gets a copy of the function, so they all start at ``seed``).
 """
 
 from __future__ import annotations
 
 import copy
+import itertools
 from collections.abc import Callable
 from typing import Any
 
@@ -68,9 +72,12 @@ class SwarmTaskClass(TaskClass):
             raise ValueError(f"task {self.name}: the swarm's actions are continuous only")
         options = self.options()
         seed = 0 if seed is None else int(seed)
+        made = itertools.count()
 
         def make() -> EnvBase:
-            env, _ = make_torchrl_env(options, seed)
+            # BenchMARL's SerialEnv builds its envs from this one function: the k-th is seeded
+            # seed + k, or all of them would replay the same swarms
+            env, _ = make_torchrl_env(options, seed + next(made))
             return env.to(device)
 
         return make

@@ -17,7 +17,7 @@ import torch  # noqa: E402
 from benchmarl.algorithms import MappoConfig  # noqa: E402
 from benchmarl.experiment import Experiment, ExperimentConfig  # noqa: E402
 from benchmarl.models import MlpConfig  # noqa: E402
-from torchrl.envs import Compose, TransformedEnv  # noqa: E402
+from torchrl.envs import Compose, SerialEnv, TransformedEnv  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 import swarm_env as se  # noqa: E402
@@ -82,6 +82,19 @@ def test_specs_hold_every_possible_robot_and_the_flat_state():
     rollout = flat.rollout(1000, break_when_any_done=True)
     done = rollout["next", "done"]
     assert rollout.shape == (50,) and done[-1].all() and not done[:-1].any()
+
+
+def test_the_envs_of_one_env_fun_draw_different_swarms():
+    """BenchMARL batches envs made by one function (SerialEnv): each gets its own seed."""
+    task = SwarmTask.FORMATION.get_task(OPTIONS)
+    batched = SerialEnv(2, task.get_env_fun(2, True, 5, "cpu"))
+    state = batched.reset()["state"]
+    assert state.shape == (2, 4, 14) and not torch.equal(state[0], state[1])
+    batched.close()
+    # and the same function's envs, made again, draw the same swarms again
+    again = SerialEnv(2, task.get_env_fun(2, True, 5, "cpu"))
+    assert torch.equal(again.reset()["state"], state)
+    again.close()
 
 
 def test_one_tiny_mappo_run(tmp_path):
