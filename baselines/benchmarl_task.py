@@ -28,7 +28,7 @@ The tasks are built in Python (``SwarmTask.<SCENARIO>.get_task(config)``), not f
 BenchMARL's hydra YAML (``benchmarl/run.py task=...`` knows only its own tasks). The envs
 one ``get_env_fun`` makes are seeded ``seed``, ``seed + 1``, ... in the order they are made
 (BenchMARL's ``SerialEnv`` of ``n_envs_per_worker`` envs; with ``parallel_collection`` each
-process gets a copy of the function, so they all start at ``seed``).
+process gets a copy of the function, so they may all start at ``seed``).
 """
 
 from __future__ import annotations
