@@ -118,7 +118,8 @@ def load_policy(path: str | Path, task: TaskParams | None = None, which: str = "
     """Load a policy trained by ``train.py``; check it against ``task`` if given.
 
     ``path`` is a ``model.zip`` (SB3), a run directory (its ``model.zip``, else its newest
-    checkpoint), an RLlib checkpoint directory written by ``train.py --backend rllib``, or a
+    checkpoint), an RLlib checkpoint directory written by ``train.py --backend rllib`` or
+    its run directory (the newest of its checkpoints), or a
     TorchRL checkpoint (``.pt``) or run directory (its newest readable checkpoint) of
     ``--backend torchrl``. ``which="best"`` takes an SB3 run directory's ``best_model.zip``
     instead, the model that did best on the validation seeds while training

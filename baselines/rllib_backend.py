@@ -135,6 +135,33 @@ def is_rllib_checkpoint(path: str | Path) -> bool:
     return True
 
 
+def rllib_checkpoint_of(path: str | Path) -> Path | None:
+    """The RLlib checkpoint a path names: the checkpoint itself, or of a run directory of
+    ``train.py --backend rllib`` (``checkpoint/``, ``checkpoints/step_*/``) the newest
+    (:func:`resolve_checkpoint`); ``None`` for anything else. Imports no ray."""
+    path = Path(path)
+    if not path.is_dir():
+        return None
+    if is_rllib_checkpoint(path):
+        return path
+    if is_rllib_checkpoint(path / "checkpoint") or any(
+            is_rllib_checkpoint(c) for c in (path / "checkpoints").glob(f"{STEP_PREFIX}*")):
+        return resolve_checkpoint(path)
+    return None
+
+
+def is_rllib_run(path: str | Path) -> bool:
+    """The backend's ``is_run`` (:mod:`baselines.backends`): an RLlib checkpoint or a run
+    directory holding one."""
+    return rllib_checkpoint_of(path) is not None
+
+
+def load_rllib_run(path: str | Path, task: Any = None) -> RLlibPolicy:
+    """The backend's ``load``: :func:`load_rllib_policy` of the checkpoint ``path`` names (a
+    run directory: its newest)."""
+    return load_rllib_policy(rllib_checkpoint_of(path) or path, task)
+
+
 def resolve_checkpoint(path: str | Path) -> Path:
     """The checkpoint a path names: the checkpoint directory itself, or in a run directory
     the newest (most robot-steps) of ``checkpoint/`` and ``checkpoints/step_*/``."""
