@@ -14,7 +14,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 
 .PHONY: setup setup-train reproduce figures train train-models compare compare-velocity train-scenarios \
-	compare-scenarios tune tune-leader-fast train-velocity-tuned benchmark-velocity benchmark benchmark-analytic \
+	compare-scenarios tune tune-leader-fast train-velocity-models benchmark-velocity benchmark benchmark-analytic \
 	regimes train-regime test test-fast test-rllib test-benchmarl lint bench \
 	bench-docs clean
 
@@ -121,18 +121,28 @@ benchmark: setup-train
 	$(BIN)/python -m baselines.benchmark --policies $(BENCHMARK_POLICIES) --out results/benchmark
 
 # the learned DPD stage against the tuned DPD (docs/training.md, "A learned DPD stage against the
-# tuned DPD"): three recipes of residual PPO over the tuned gains, three seeds each (3 M, 3 M and
-# 10 M robot-steps: 2, 2 and 7 min per seed on 2 cores, torch on one thread), then their
-# leaderboard on the test split (formation at the velocity level, N = 10/21/40/80, randomised)
+# tuned DPD"), three training seeds each, torch on one thread (about 2 min a seed on 2 cores, the
+# _long recipe 7 min, MAPPO 3-4 min): PPO's residual over the paper's DPD and direct recipes
+# retrained, three recipes of residual PPO over the tuned gains, and MAPPO on the direct recipe;
+# then their leaderboard on the test split (formation at the velocity level, N = 10/21/40/80,
+# randomised)
 VELOCITY_TUNED := ppo_velocity_residual_tuned ppo_velocity_residual_tuned_edges ppo_velocity_residual_tuned_long
-train-velocity-tuned: setup-train
+VELOCITY_MODELS := ppo_velocity_seeds ppo_velocity_direct_seeds $(VELOCITY_TUNED) mappo_velocity_direct
+train-velocity-models: setup-train
+	$(BIN)/python train.py --action-level velocity --torch-threads 1 --seeds 0 1 2 --out models/ppo_velocity_seeds
+	$(BIN)/python train.py --action-level velocity --torch-threads 1 --seeds 0 1 2 \
+		--config baselines/configs/ppo_velocity_direct.yaml --out models/ppo_velocity_direct_seeds
 	for m in $(VELOCITY_TUNED); do e=""; case $$m in *_long) e="--eval-every 1000000";; esac; \
 		$(BIN)/python train.py --action-level velocity --torch-threads 1 --config baselines/configs/$$m.yaml \
-		--seeds 0 1 2 $$e --out models/$$m || exit 1; rm -rf models/$$m/seed_*/checkpoints models/$$m/seed_*/best; done
+		--seeds 0 1 2 $$e --out models/$$m || exit 1; done
+	for s in 0 1 2; do $(BIN)/python train.py --backend torchrl --algo mappo --action-level velocity \
+		--config baselines/configs/torchrl_mappo_velocity_direct.yaml --seed $$s --torch-threads 1 \
+		--out models/mappo_velocity_direct/seed_$$s || exit 1; done
+	rm -rf $(foreach m,$(VELOCITY_MODELS),models/$(m)/seed_*/checkpoints models/$(m)/seed_*/best)
 benchmark-velocity: setup-train
 	$(BIN)/python -m baselines.benchmark --levels velocity --scenarios formation --policies reference \
 		dpd_100hz dpd_tuned zero models/ppo_velocity models/ppo_velocity_direct \
-		$(addprefix models/,$(VELOCITY_TUNED)) --out docs/results/benchmark_velocity
+		$(addprefix models/,$(VELOCITY_MODELS)) --out docs/results/benchmark_velocity
 
 # the analytic policies alone at the small preset: the leaderboard in docs/results/benchmark_analytic
 BENCHMARK_ANALYTIC := reference pd_ff computed_torque sliding_mode zero dpd_100hz dpd_tuned
