@@ -89,7 +89,10 @@ class TorchRLConfig:
     ``lmbda``, ``clip`` ε, ``entropy`` coefficient, ``lr`` Adam's step, ``hidden`` the width
     of both networks' two layers, ``max_grad_norm`` the gradient clip; ``n_worlds`` worlds
     stepped together (:class:`baselines.torchrl_batched.SwarmTorchRLEnv`, a divisor of
-    ``frames_per_batch``; ``None``: one world without a batch dimension)."""
+    ``frames_per_batch``; ``None``: one world without a batch dimension); ``reward_scale``
+    multiplies the rewards that GAE and the critic see (> 0; the logged rewards stay the
+    env's), and ``normalize_advantage`` standardises each minibatch's advantages, what
+    SB3's PPO does by default and its ``VecNormalize`` does for the rewards."""
 
     frames_per_batch: int = 1000
     epochs: int = 4
@@ -102,6 +105,8 @@ class TorchRLConfig:
     hidden: int = 64
     max_grad_norm: float = 1.0
     n_worlds: int | None = None
+    reward_scale: float = 1.0
+    normalize_advantage: bool = False
 
     def __post_init__(self):
         for name in ("frames_per_batch", "epochs", "minibatch", "hidden"):
@@ -115,7 +120,9 @@ class TorchRLConfig:
                              f"{self.frames_per_batch}, or null")
         if self.minibatch > self.frames_per_batch:
             raise ValueError(f"minibatch = {self.minibatch} > frames_per_batch = {self.frames_per_batch}")
-        for name in ("gamma", "lmbda", "clip", "entropy", "lr", "max_grad_norm"):
+        if not isinstance(self.normalize_advantage, bool):
+            raise ValueError(f"normalize_advantage = {self.normalize_advantage!r}: must be true or false")
+        for name in ("gamma", "lmbda", "clip", "entropy", "lr", "max_grad_norm", "reward_scale"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ValueError(f"{name} = {v!r}: must be a number")
@@ -123,10 +130,11 @@ class TorchRLConfig:
             v = getattr(self, name)
             if not (lo < v <= hi):
                 raise ValueError(f"{name} = {v!r}: allowed ({lo}, {hi}]")
-        for name in ("entropy", "lr", "max_grad_norm"):
+        for name in ("entropy", "lr", "max_grad_norm", "reward_scale"):
             v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0) or (name == "lr" and v == 0):
-                raise ValueError(f"{name} = {v!r}: must be finite and {'> 0' if name == 'lr' else '>= 0'}")
+            positive = name in ("lr", "reward_scale")
+            if not (math.isfinite(v) and v >= 0) or (positive and v == 0):
+                raise ValueError(f"{name} = {v!r}: must be finite and {'> 0' if positive else '>= 0'}")
 
     @classmethod
     def from_section(cls, section: dict[str, Any], source: str) -> TorchRLConfig:
@@ -414,12 +422,13 @@ def make_loss(actor, critic, cfg: TorchRLConfig):
     from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
     loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=cfg.clip,
-                       entropy_coeff=cfg.entropy, normalize_advantage=False)
+                       entropy_coeff=cfg.entropy, normalize_advantage=cfg.normalize_advantage)
     loss.set_keys(reward=(GROUP, "reward"), action=(GROUP, "action"), value=(GROUP, "state_value"),
                   done=(GROUP, "done"), terminated=(GROUP, "terminated"),
                   sample_log_prob=(GROUP, "action_log_prob"))
     loss.loss_mask_key = (GROUP, "acting")
     loss.make_value_estimator(ValueEstimators.GAE, gamma=cfg.gamma, lmbda=cfg.lmbda)
+    loss.reward_scale = float(cfg.reward_scale)  # read by advantages()
     return loss
 
 
@@ -435,9 +444,15 @@ def advantages(loss, data) -> None:
     data[GROUP, "acting"] = active.unsqueeze(-1)
     for key in ("terminated", "done"):
         data["next", GROUP, key] = data["next", GROUP, key] | failed.unsqueeze(-1)
+    scale = getattr(loss, "reward_scale", 1.0)
+    reward = data["next", GROUP, "reward"]
+    if scale != 1.0:  # what GAE and the critic's targets see; the batch keeps the env's rewards
+        data["next", GROUP, "reward"] = reward * scale
     with torch.no_grad():
         loss.value_estimator(data, params=loss.critic_network_params,
                              target_params=loss.target_critic_network_params)
+    if scale != 1.0:
+        data["next", GROUP, "reward"] = reward
 
 
 def run(plan: RunPlan, *, torch_threads: int = 1, log_every_s: float = 30.0) -> dict:

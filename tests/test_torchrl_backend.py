@@ -61,6 +61,30 @@ def test_the_critic_of_each_algorithm_sees_its_own_inputs(algo):
     torch.testing.assert_close(loc[2], loc[0])
 
 
+def test_reward_scale_scales_the_advantages_and_leaves_the_batch_rewards_alone():
+    """GAE is linear in the rewards: with a critic that outputs 0, ``reward_scale`` k gives k
+    times the advantages and value targets of k = 1, and the batch keeps the env's rewards."""
+    import dataclasses
+
+    env, actor, critic, _ = tb.build("ippo", OPTIONS, TINY, seed=3)
+    with torch.no_grad():
+        for p in critic.parameters():
+            p.zero_()
+        data = env.rollout(30, actor, break_when_any_done=False)
+    one, five = data.clone(), data.clone()
+    tb.advantages(tb.make_loss(actor, critic, TINY), one)
+    tb.advantages(tb.make_loss(actor, critic, dataclasses.replace(TINY, reward_scale=5.0)), five)
+    assert one["advantage"].abs().max() > 0
+    for key in ("advantage", "value_target"):
+        torch.testing.assert_close(five[key], 5.0 * one[key])
+    torch.testing.assert_close(five["next", "robot", "reward"], data["next", "robot", "reward"])
+    loss = tb.make_loss(actor, critic, dataclasses.replace(TINY, normalize_advantage=True))
+    assert loss.normalize_advantage
+    for bad in ({"reward_scale": 0.0}, {"reward_scale": float("inf")}, {"normalize_advantage": 1}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            dataclasses.replace(TINY, **bad)
+
+
 @pytest.mark.parametrize("algo", tb.ALGOS)
 def test_robots_that_do_not_act_are_in_no_term_of_the_loss_and_gae_stops_at_a_failure(algo):
     """On a drawn size with failures: what the absent and failed robots record at the steps

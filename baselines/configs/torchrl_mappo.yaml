@@ -6,7 +6,9 @@
 #   the fields of baselines.torchrl_backend.TorchRLConfig: frames_per_batch (env steps per
 #   update, each of every robot), epochs, minibatch (env steps), gamma, lmbda (GAE), clip,
 #   entropy, lr, hidden (both networks' two layers), max_grad_norm, n_worlds (worlds stepped
-#   together in one call of the engine, a divisor of frames_per_batch; null: one world)
+#   together in one call of the engine, a divisor of frames_per_batch; null: one world),
+#   reward_scale (the rewards GAE and the critic see, x; default 1), normalize_advantage
+#   (standardise each minibatch's advantages; default false)
 torque:
   n_timesteps: 200000
   env:
