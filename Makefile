@@ -127,7 +127,8 @@ benchmark: setup-train
 # then their leaderboard on the test split (formation at the velocity level, N = 10/21/40/80,
 # randomised)
 VELOCITY_TUNED := ppo_velocity_residual_tuned ppo_velocity_residual_tuned_edges ppo_velocity_residual_tuned_long
-VELOCITY_MODELS := ppo_velocity_seeds ppo_velocity_direct_seeds $(VELOCITY_TUNED) mappo_velocity_direct
+VELOCITY_MODELS := ppo_velocity_seeds ppo_velocity_direct_seeds $(VELOCITY_TUNED) mappo_velocity_direct \
+	mappo_velocity_direct_norm
 train-velocity-models: setup-train
 	$(BIN)/python train.py --action-level velocity --torch-threads 1 --seeds 0 1 2 --out models/ppo_velocity_seeds
 	$(BIN)/python train.py --action-level velocity --torch-threads 1 --seeds 0 1 2 \
@@ -135,9 +136,10 @@ train-velocity-models: setup-train
 	for m in $(VELOCITY_TUNED); do e=""; case $$m in *_long) e="--eval-every 1000000";; esac; \
 		$(BIN)/python train.py --action-level velocity --torch-threads 1 --config baselines/configs/$$m.yaml \
 		--seeds 0 1 2 $$e --out models/$$m || exit 1; done
-	for s in 0 1 2; do $(BIN)/python train.py --backend torchrl --algo mappo --action-level velocity \
-		--config baselines/configs/torchrl_mappo_velocity_direct.yaml --seed $$s --torch-threads 1 \
-		--out models/mappo_velocity_direct/seed_$$s || exit 1; done
+	for m in mappo_velocity_direct mappo_velocity_direct_norm; do for s in 0 1 2; do \
+		$(BIN)/python train.py --backend torchrl --algo mappo --action-level velocity --seed $$s \
+		--config baselines/configs/torchrl_$$m.yaml --torch-threads 1 --out models/$$m/seed_$$s || exit 1; \
+		done; done
 	rm -rf $(foreach m,$(VELOCITY_MODELS),models/$(m)/seed_*/checkpoints models/$(m)/seed_*/best)
 benchmark-velocity: setup-train
 	$(BIN)/python -m baselines.benchmark --levels velocity --scenarios formation --policies reference \
