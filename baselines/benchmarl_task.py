@@ -16,8 +16,9 @@ empty by default (the scenario's own defaults)::
                model_config=MlpConfig.get_from_yaml(), critic_model_config=MlpConfig.get_from_yaml(),
                seed=0, config=ExperimentConfig.get_from_yaml()).run()
 
-The env is the one ``train.py --backend torchrl`` trains on
-(:func:`baselines.torchrl_backend.make_torchrl_env`): ``swarm_env.parallel_env(...,
+The env is the one ``train.py --backend torchrl`` trains on, one world of it
+(:func:`baselines.torchrl_backend.make_torchrl_env` with ``wrapper=True``; the backend steps
+many worlds in one call, BenchMARL batches envs itself): ``swarm_env.parallel_env(...,
 black_death=True)`` behind TorchRL's ``PettingZooWrapper``, one group ``"robot"`` with every
 possible robot, the global state ``(N, 14)`` at ``"state"`` (MAPPO's critic takes it), the
 robots' ``active`` mask at ``("robot", "info", "active")``. BenchMARL's losses have no
@@ -77,7 +78,9 @@ class SwarmTaskClass(TaskClass):
         def make() -> EnvBase:
             # BenchMARL's SerialEnv builds its envs from this one function: the k-th is seeded
             # seed + k, or all of them would replay the same swarms
-            env, _ = make_torchrl_env(options, seed + next(made))
+            # the PettingZooWrapper path (one world: BenchMARL batches its envs itself, and reads
+            # the wrapper's group_map; it runs an older TorchRL than the batched env is written for)
+            env, _ = make_torchrl_env(options, seed + next(made), wrapper=True)
             return env.to(device)
 
         return make
