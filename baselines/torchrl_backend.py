@@ -676,11 +676,11 @@ def _plan(args: Any, given: set[str], argv: list[str] | None) -> RunPlan:
 
     if args.algo not in ALGOS:
         raise UsageError(f"--algo {args.algo}: --backend torchrl trains {' or '.join(ALGOS)}")
-    if "n_worlds" in given:
-        raise UsageError("--n-worlds is not supported with --backend torchrl: set n_worlds in the "
-                         "--config")
     command = " ".join(["python train.py"] + (argv if argv is not None else sys.argv[1:]))
     if args.resume is not None:
+        if "n_worlds" in given:
+            raise UsageError(f"--resume {args.resume}: --n-worlds cannot change in a resumed run (the run's "
+                             "config fixes it)")
         if "algo" in given:
             file = resolve_checkpoint(args.resume)
             algo = read_checkpoint(file)[1]["algo"]
@@ -693,7 +693,16 @@ def _plan(args: Any, given: set[str], argv: list[str] | None) -> RunPlan:
     file = Path(args.config) if args.config is not None else \
         default_config(name, args.action_level, args.scenario)
     section = load_config(name, args.action_level, file)
-    cfg = TorchRLConfig.from_section(section, f"--config {file}")
+    if "n_worlds" in given:  # the worlds stepped together, instead of the config's
+        section = {**section, "n_worlds": args.n_worlds}
+    try:
+        cfg = TorchRLConfig.from_section(section, f"--config {file}")
+    except ValueError as exc:
+        if "n_worlds" in given and "n_worlds =" in str(exc):
+            fpb = section.get("frames_per_batch")
+            raise UsageError(f"--n-worlds {args.n_worlds}: must be a whole number >= 1 that divides "
+                             f"frames_per_batch = {fpb} (--config {file})") from None
+        raise
     options = env_options_from_args(args, section.get("env") or {})
     if options.pop("black_death", True) is not True:  # the backend's env always has it
         raise UsageError(f"--config {file}: env.black_death must be true (or left out) with --backend "

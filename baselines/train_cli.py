@@ -55,7 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "default: the config's n_timesteps, or the resumed run's)")
     ap.add_argument("--n-worlds", type=positive_int, default=None,
                     help="worlds simulated in parallel (default: the config's n_worlds; rllib: worlds "
-                         "per env runner; torchrl: one world, the flag is refused)")
+                         "per env runner; torchrl: worlds stepped together, a divisor of the config's "
+                         "frames_per_batch)")
     ap.add_argument("--n-robots", type=robot_count, default=None, metavar="N|LO:HI",
                     help="robots per world, or a range LO:HI drawn at each reset (absent robots observe "
                          "zeros and earn 0) (default: the scenario's: 21, 12 in obstacles)")

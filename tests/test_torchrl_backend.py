@@ -322,13 +322,19 @@ def test_train_py_runs_the_torchrl_backend_and_refuses_what_it_cannot(tmp_path, 
     config = _strict((tmp_path / "r" / "config.json").read_text())
     assert config["algo"] == "ippo" and config["hyperparameters"]["frames_per_batch"] == 50
     assert config["config_file"] == str(tmp_path / "tiny.yaml")
+    # --n-worlds sets the worlds stepped together (a divisor of frames_per_batch)
+    assert training.main([*run[:-1], str(tmp_path / "w2"), "--n-worlds", "2"]) == 0
+    assert _strict((tmp_path / "w2" / "config.json").read_text())["hyperparameters"]["n_worlds"] == 2
     capsys.readouterr()
     refused = [
         (["--algo", "mappo", *flags], "--algo mappo trains on --backend torchrl"),
         (["--backend", "torchrl", "--algo", "sac", *flags], "--backend torchrl trains mappo or ippo"),
         (["--backend", "torchrl", "--num-env-runners", "2", *flags],
          "--num-env-runners has no effect with --backend torchrl"),
-        (["--backend", "torchrl", "--n-worlds", "2", *flags], "--n-worlds is not supported"),
+        (["--backend", "torchrl", "--n-worlds", "3", *flags, "--out", str(tmp_path / "w3")],
+         "--n-worlds 3: must be a whole number >= 1 that divides frames_per_batch = 50"),
+        (["--backend", "torchrl", "--resume", str(tmp_path / "r"), "--n-worlds", "2"],
+         "--n-worlds cannot change in a resumed run"),
         (["--backend", "torchrl", "--resume", str(tmp_path / "r"), "--n-robots", "5"],
          "--n-robots cannot change in a resumed run"),
         (["--backend", "torchrl", "--resume", str(tmp_path / "r"), "--algo", "mappo"],
