@@ -639,7 +639,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "small: 6 test seeds, 20 s (30 s with a leader or obstacles), N = 10/40; quick: 2 "
                          "seeds, 1 s, tiny swarms (CI)")
     ap.add_argument("--test-seeds", type=positive_int, default=None,
-                    help="test seeds per table (default: the preset's)")
+                    help="seeds per table, of the --split (default: the preset's)")
     ap.add_argument("--validation-seeds", type=positive_int, default=None,
                     help="validation seeds of the baseline rule (default: the preset's)")
     ap.add_argument("--episode-seconds", type=positive_float, default=None,

@@ -448,10 +448,11 @@ def advantages(loss, data) -> None:
     reward = data["next", GROUP, "reward"]
     if scale != 1.0:  # what GAE and the critic's targets see; the batch keeps the env's rewards
         data["next", GROUP, "reward"] = reward * scale
-    with torch.no_grad():
-        loss.value_estimator(data, params=loss.critic_network_params,
-                             target_params=loss.target_critic_network_params)
-    if scale != 1.0:
+    try:
+        with torch.no_grad():
+            loss.value_estimator(data, params=loss.critic_network_params,
+                                 target_params=loss.target_critic_network_params)
+    finally:
         data["next", GROUP, "reward"] = reward
 
 
