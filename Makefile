@@ -122,13 +122,13 @@ benchmark: setup-train
 
 # the learned DPD stage against the tuned DPD (docs/training.md, "A learned DPD stage against the
 # tuned DPD"), three training seeds each, torch on one thread (about 2 min a seed on 2 cores, the
-# _long recipe 7 min, MAPPO 3-4 min): PPO's residual over the paper's DPD and direct recipes
+# _long recipe 7 min, MAPPO and IPPO 1.5-4 min): PPO's residual over the paper's DPD and direct recipes
 # retrained, three recipes of residual PPO over the tuned gains, and MAPPO on the direct recipe;
 # then their leaderboard on the test split (formation at the velocity level, N = 10/21/40/80,
 # randomised)
 VELOCITY_TUNED := ppo_velocity_residual_tuned ppo_velocity_residual_tuned_edges ppo_velocity_residual_tuned_long
 VELOCITY_MODELS := ppo_velocity_seeds ppo_velocity_direct_seeds $(VELOCITY_TUNED) mappo_velocity_direct \
-	mappo_velocity_direct_norm
+	mappo_velocity_direct_norm ippo_velocity_direct_norm
 train-velocity-models: setup-train
 	$(BIN)/python train.py --action-level velocity --torch-threads 1 --seeds 0 1 2 --out models/ppo_velocity_seeds
 	$(BIN)/python train.py --action-level velocity --torch-threads 1 --seeds 0 1 2 \
@@ -140,6 +140,9 @@ train-velocity-models: setup-train
 		$(BIN)/python train.py --backend torchrl --algo mappo --action-level velocity --seed $$s \
 		--config baselines/configs/torchrl_$$m.yaml --torch-threads 1 --out models/$$m/seed_$$s || exit 1; \
 		done; done
+	for s in 0 1 2; do $(BIN)/python train.py --backend torchrl --algo ippo --action-level velocity --seed $$s \
+		--config baselines/configs/torchrl_mappo_velocity_direct_norm.yaml --torch-threads 1 \
+		--out models/ippo_velocity_direct_norm/seed_$$s || exit 1; done
 	rm -rf $(foreach m,$(VELOCITY_MODELS),models/$(m)/seed_*/checkpoints models/$(m)/seed_*/best)
 benchmark-velocity: setup-train
 	$(BIN)/python -m baselines.benchmark --levels velocity --scenarios formation --policies reference \
