@@ -37,6 +37,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -248,7 +249,12 @@ def load_policies(specs: list[str], task) -> list[tuple[str, Any]]:
             from .policies import load_policy
 
             pol = load_policy(spec, task)
-            out.append((pol.name, pol))
+            name = pol.name
+            if re.match(r"seed_\d+", name):  # one run of several seeds: name the method too
+                run = Path(spec) if Path(spec).is_dir() else Path(spec).parent
+                if run.name == name.split(" ")[0]:
+                    name = f"{run.parent.name}/{name}"
+            out.append((name, pol))
     # two models of the same name (run directories named alike): tell them apart by position
     names = [n for n, _ in out]
     return [(f"{n} ({i + 1})" if names.count(n) > 1 else n, p) for i, (n, p) in enumerate(out)]

@@ -1,9 +1,11 @@
 """baselines.compare with the analytic policies: outcome-led tables and valid JSON."""
 
 import json
+from pathlib import Path
 
 import pytest
 
+import swarm_env as se
 from baselines import compare
 
 
@@ -254,3 +256,12 @@ def test_an_rllib_run_directory_is_taken_where_a_checkpoint_is(tmp_path, monkeyp
     other.mkdir()
     with pytest.raises(FileNotFoundError, match="model.zip"):
         policies.load_policy(other)
+
+
+def test_a_run_of_several_seeds_is_named_with_its_method():
+    from baselines.compare import load_policies
+
+    root = Path(__file__).resolve().parents[1] / "models" / "ppo_velocity_residual_tuned"
+    task = se.make_task(**json.loads((root / "seed_0" / "config.json").read_text())["env_options"])
+    (name, _), (other, _) = load_policies([str(root / "seed_0"), str(root / "seed_1" / "model.zip")], task)
+    assert (name, other) == ("ppo_velocity_residual_tuned/seed_0", "ppo_velocity_residual_tuned/seed_1")
