@@ -148,6 +148,9 @@ benchmark-velocity: setup-train
 	$(BIN)/python -m baselines.benchmark --levels velocity --scenarios formation --policies reference \
 		dpd_100hz dpd_tuned zero models/ppo_velocity models/ppo_velocity_direct \
 		$(addprefix models/,$(VELOCITY_MODELS)) --out docs/results/benchmark_velocity
+	$(BIN)/python -m baselines.compare --policies dpd_tuned models/mappo_velocity_direct_norm/seed_0 \
+		models/ppo_velocity_direct_seeds/seed_0 models/ippo_velocity_direct_norm/seed_0 --action-level velocity \
+		--seeds 4 --first-seed 30000 --episode-seconds 30 --nominal --out docs/results/compare_velocity_learned
 
 # the analytic policies alone at the small preset: the leaderboard in docs/results/benchmark_analytic
 BENCHMARK_ANALYTIC := reference pd_ff computed_torque sliding_mode zero dpd_100hz dpd_tuned
