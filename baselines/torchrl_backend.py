@@ -92,7 +92,10 @@ class TorchRLConfig:
     ``frames_per_batch``; ``None``: one world without a batch dimension); ``reward_scale``
     multiplies the rewards that GAE and the critic see (> 0; the logged rewards stay the
     env's), and ``normalize_advantage`` standardises each minibatch's advantages, what
-    SB3's PPO does by default and its ``VecNormalize`` does for the rewards."""
+    SB3's PPO does by default and its ``VecNormalize`` does for the rewards; ``init_scale``
+    is the actor's initial exploration scale (the Gaussian's before the tanh, at a zero
+    output; SB3's ``log_std_init`` as a scale: 0.135 for −2), small for a residual that
+    should start near its base."""
 
     frames_per_batch: int = 1000
     epochs: int = 4
@@ -107,6 +110,7 @@ class TorchRLConfig:
     n_worlds: int | None = None
     reward_scale: float = 1.0
     normalize_advantage: bool = False
+    init_scale: float = 1.0
 
     def __post_init__(self):
         for name in ("frames_per_batch", "epochs", "minibatch", "hidden"):
@@ -122,7 +126,8 @@ class TorchRLConfig:
             raise ValueError(f"minibatch = {self.minibatch} > frames_per_batch = {self.frames_per_batch}")
         if not isinstance(self.normalize_advantage, bool):
             raise ValueError(f"normalize_advantage = {self.normalize_advantage!r}: must be true or false")
-        for name in ("gamma", "lmbda", "clip", "entropy", "lr", "max_grad_norm", "reward_scale"):
+        for name in ("gamma", "lmbda", "clip", "entropy", "lr", "max_grad_norm", "reward_scale",
+                     "init_scale"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ValueError(f"{name} = {v!r}: must be a number")
@@ -130,9 +135,9 @@ class TorchRLConfig:
             v = getattr(self, name)
             if not (lo < v <= hi):
                 raise ValueError(f"{name} = {v!r}: allowed ({lo}, {hi}]")
-        for name in ("entropy", "lr", "max_grad_norm", "reward_scale"):
+        for name in ("entropy", "lr", "max_grad_norm", "reward_scale", "init_scale"):
             v = getattr(self, name)
-            positive = name in ("lr", "reward_scale")
+            positive = name in ("lr", "reward_scale", "init_scale")
             if not (math.isfinite(v) and v >= 0) or (positive and v == 0):
                 raise ValueError(f"{name} = {v!r}: must be finite and {'> 0' if positive else '>= 0'}")
 
@@ -156,7 +161,9 @@ class TorchRLConfig:
 CONFIG_OWN_KEYS = ("n_timesteps", "env")
 
 
-def _actor_net(obs_dim: int, act_dim: int, n_agents: int, hidden: int):
+def _actor_net(obs_dim: int, act_dim: int, n_agents: int, hidden: int, init_scale: float = 1.0):
+    """The shared actor: an MLP to the location and scale of each action's Gaussian (before
+    the tanh); the scale is a softplus biased so that a zero output gives ``init_scale``."""
     import torch
     from tensordict.nn import NormalParamExtractor
     from torchrl.modules import MultiAgentMLP
@@ -165,7 +172,7 @@ def _actor_net(obs_dim: int, act_dim: int, n_agents: int, hidden: int):
         MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=2 * act_dim, n_agents=n_agents,
                       centralised=False, share_params=True, depth=2, num_cells=hidden,
                       activation_class=torch.nn.Tanh),
-        NormalParamExtractor())
+        NormalParamExtractor(scale_mapping=f"biased_softplus_{float(init_scale)}"))
 
 
 def _state_critic(state_rows: int, state_dim: int, n_agents: int, hidden: int):
@@ -261,7 +268,7 @@ def build(algo: str, options: dict[str, Any], cfg: TorchRLConfig, seed: int = 0)
     state_rows, state_dim = env.observation_spec["state"].shape[-2:]
     box = env.full_action_spec[GROUP, "action"].space
     world = (0,) * len(env.batch_size)  # one world's bounds: the distribution broadcasts them
-    actor = _policy_module(_actor_net(obs_dim, act_dim, n_agents, cfg.hidden), box.low[world],
+    actor = _policy_module(_actor_net(obs_dim, act_dim, n_agents, cfg.hidden, cfg.init_scale), box.low[world],
                            box.high[world])
     net, in_keys = _critic_net(algo, obs_dim, state_rows, state_dim, n_agents, cfg.hidden)
     critic = TensorDictModule(net, in_keys=in_keys, out_keys=[(GROUP, "state_value")])

@@ -80,7 +80,15 @@ def test_reward_scale_scales_the_advantages_and_leaves_the_batch_rewards_alone()
     torch.testing.assert_close(five["next", "robot", "reward"], data["next", "robot", "reward"])
     loss = tb.make_loss(actor, critic, dataclasses.replace(TINY, normalize_advantage=True))
     assert loss.normalize_advantage
-    for bad in ({"reward_scale": 0.0}, {"reward_scale": float("inf")}, {"normalize_advantage": 1}):
+    # init_scale: the actor's exploration scale at a zero output
+    _, small, _, _ = tb.build("ippo", OPTIONS, dataclasses.replace(TINY, init_scale=0.135), seed=3)
+    with torch.no_grad():
+        for p in small.parameters():
+            p.zero_()
+        scale = small(env.reset())["robot", "scale"]
+    torch.testing.assert_close(scale, torch.full_like(scale, 0.135))
+    for bad in ({"reward_scale": 0.0}, {"reward_scale": float("inf")}, {"normalize_advantage": 1},
+                {"init_scale": 0.0}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             dataclasses.replace(TINY, **bad)
 
