@@ -128,7 +128,7 @@ benchmark: setup-train
 # randomised)
 VELOCITY_TUNED := ppo_velocity_residual_tuned ppo_velocity_residual_tuned_edges ppo_velocity_residual_tuned_long
 VELOCITY_MODELS := ppo_velocity_seeds ppo_velocity_direct_seeds $(VELOCITY_TUNED) mappo_velocity_direct \
-	mappo_velocity_direct_norm ippo_velocity_direct_norm
+	mappo_velocity_direct_norm ippo_velocity_direct_norm mappo_velocity_residual_tuned
 train-velocity-models: setup-train
 	$(BIN)/python train.py --action-level velocity --torch-threads 1 --seeds 0 1 2 --out models/ppo_velocity_seeds
 	$(BIN)/python train.py --action-level velocity --torch-threads 1 --seeds 0 1 2 \
@@ -136,7 +136,7 @@ train-velocity-models: setup-train
 	for m in $(VELOCITY_TUNED); do e=""; case $$m in *_long) e="--eval-every 1000000";; esac; \
 		$(BIN)/python train.py --action-level velocity --torch-threads 1 --config baselines/configs/$$m.yaml \
 		--seeds 0 1 2 $$e --out models/$$m || exit 1; done
-	for m in mappo_velocity_direct mappo_velocity_direct_norm; do for s in 0 1 2; do \
+	for m in mappo_velocity_direct mappo_velocity_direct_norm mappo_velocity_residual_tuned; do for s in 0 1 2; do \
 		$(BIN)/python train.py --backend torchrl --algo mappo --action-level velocity --seed $$s \
 		--config baselines/configs/torchrl_$$m.yaml --torch-threads 1 --out models/$$m/seed_$$s || exit 1; \
 		done; done
